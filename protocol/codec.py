@@ -1,0 +1,178 @@
+"""Binary codec: a UTF-8 JSON header in the Zenoh attachment, binary parts in the payload.
+
+Header: {"v": 1, "type": "Observation", "body": {...},
+         "parts": [{"name": "frame", "encoding": "jpeg", "length": 1234},
+                   {"name": "depth", "encoding": "png-u16-mm", "length": 567, "eval_only": true}]}
+The payload is the parts' bytes concatenated in header order. No pickle anywhere.
+"""
+
+import json
+from typing import TypeVar
+
+import cv2
+import numpy as np
+from pydantic import BaseModel, ValidationError
+
+from protocol.errors import ProtocolError
+from protocol.messages import MESSAGE_TYPES, PROTOCOL_VERSION, Observation
+
+DEFAULT_MAX_BYTES = 8 * 1024 * 1024
+FRAME_ENCODINGS = ("jpeg", "rgb8")
+DEPTH_ENCODING = "png-u16-mm"  # uint16 millimetres in a 16-bit PNG; 0 means no return
+DEPTH_MAX_M = 65.535
+
+M = TypeVar("M", bound=BaseModel)
+
+
+def encode(msg: BaseModel, *, frame_encoding: str = "jpeg", jpeg_quality: int = 90) -> tuple[bytes, bytes]:
+    """Returns (payload, attachment)."""
+    parts: list[tuple[dict, bytes]] = []
+    if isinstance(msg, Observation):
+        if msg.frame is None:
+            raise ValueError("an Observation needs a frame")
+        parts.append(_encode_frame(msg, frame_encoding, jpeg_quality))
+        if msg.depth is not None:
+            parts.append(_encode_depth(msg))
+    header = {
+        "v": PROTOCOL_VERSION,
+        "type": type(msg).__name__,
+        "body": msg.model_dump(mode="json"),
+        "parts": [meta for meta, _ in parts],
+    }
+    return b"".join(data for _, data in parts), json.dumps(header, separators=(",", ":")).encode()
+
+
+def decode(payload: bytes, attachment: bytes | None, expect: type[M] | None = None,
+           max_bytes: int = DEFAULT_MAX_BYTES) -> M:
+    """Decodes one message or raises ProtocolError naming why it cannot be trusted."""
+    size = len(payload) + len(attachment or b"")
+    if size > max_bytes:
+        raise ProtocolError("oversize", f"message is {size} bytes, the cap is {max_bytes}")
+    header = _header(attachment)
+    if header.get("v") != PROTOCOL_VERSION:
+        raise ProtocolError("version", f"unknown protocol version {header.get('v')!r} (this side speaks {PROTOCOL_VERSION})")
+    name = header.get("type")
+    cls = MESSAGE_TYPES.get(name) if isinstance(name, str) else None
+    if cls is None:
+        raise ProtocolError("type", f"unknown message type {name!r}")
+    if expect is not None and cls is not expect:
+        raise ProtocolError("type", f"expected {expect.__name__}, got {name}")
+    body = header.get("body")
+    if not isinstance(body, dict):
+        raise ProtocolError("header", "header has no 'body' object")
+    if "v" in cls.model_fields and body.get("v", PROTOCOL_VERSION) != PROTOCOL_VERSION:
+        raise ProtocolError("version", f"unknown {name} version {body.get('v')!r}")
+    parts = _split_parts(header.get("parts", []), payload)
+    try:
+        msg = cls.model_validate(body)
+    except ValidationError as e:
+        raise ProtocolError("value", _describe(name, e)) from None
+    if isinstance(msg, Observation):
+        _attach_images(msg, parts)
+    elif parts:
+        raise ProtocolError("parts", f"{name} carries no binary parts, got {sorted(parts)}")
+    return msg
+
+
+def _header(attachment: bytes | None) -> dict:
+    if not attachment:
+        raise ProtocolError("header", "no header in the attachment")
+    try:
+        header = json.loads(bytes(attachment).decode("utf-8"))
+    except UnicodeDecodeError as e:
+        raise ProtocolError("header", f"header is not UTF-8: {e.reason} at byte {e.start}") from None
+    except json.JSONDecodeError as e:
+        raise ProtocolError("header", f"header is not JSON: {e.msg} at char {e.pos}") from None
+    if not isinstance(header, dict):
+        raise ProtocolError("header", "header is not a JSON object")
+    return header
+
+
+def _split_parts(metas, payload: bytes) -> dict[str, tuple[str, memoryview]]:
+    if not isinstance(metas, list):
+        raise ProtocolError("parts", "'parts' is not a list")
+    out: dict[str, tuple[str, memoryview]] = {}
+    view, offset = memoryview(payload), 0
+    for i, meta in enumerate(metas):
+        if not isinstance(meta, dict):
+            raise ProtocolError("parts", f"part {i} is not an object")
+        name, enc, length = meta.get("name"), meta.get("encoding"), meta.get("length")
+        if name not in ("frame", "depth"):
+            raise ProtocolError("parts", f"part {i} has unknown name {name!r}")
+        if name in out:
+            raise ProtocolError("parts", f"part {name!r} appears twice")
+        if type(length) is not int or length < 0:
+            raise ProtocolError("parts", f"part {name!r} has invalid length {length!r}")
+        if offset + length > len(payload):
+            raise ProtocolError("parts", f"part lengths add up past the payload ({offset + length} > {len(payload)} bytes)")
+        out[name] = (enc, view[offset:offset + length])
+        offset += length
+    if offset != len(payload):
+        raise ProtocolError("parts", f"part lengths add up to {offset} bytes but the payload has {len(payload)}")
+    return out
+
+
+def _describe(name: str, e: ValidationError) -> str:
+    first = e.errors()[0]
+    loc = ".".join(str(x) for x in first["loc"]) or "(root)"
+    more = f" (+{e.error_count() - 1} more)" if e.error_count() > 1 else ""
+    return f"{name}.{loc}: {first['msg']}{more}"
+
+
+def _encode_frame(obs: Observation, encoding: str, quality: int) -> tuple[dict, bytes]:
+    frame = obs.frame
+    if frame.dtype != np.uint8 or frame.shape != (obs.height, obs.width, 3):
+        raise ValueError(f"frame must be uint8 {obs.height}x{obs.width}x3, got {frame.dtype} {frame.shape}")
+    if encoding == "jpeg":
+        ok, buf = cv2.imencode(".jpg", cv2.cvtColor(frame, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, quality])
+        if not ok:
+            raise ValueError("JPEG encoding failed")
+        data = buf.tobytes()
+    elif encoding == "rgb8":
+        data = np.ascontiguousarray(frame).tobytes()
+    else:
+        raise ValueError(f"unknown frame encoding {encoding!r}, use one of {FRAME_ENCODINGS}")
+    return {"name": "frame", "encoding": encoding, "length": len(data)}, data
+
+
+def _encode_depth(obs: Observation) -> tuple[dict, bytes]:
+    depth = np.asarray(obs.depth, dtype=np.float32)
+    if depth.shape != (obs.height, obs.width):
+        raise ValueError(f"depth must be {obs.height}x{obs.width}, got {depth.shape}")
+    mm = np.round(np.clip(np.nan_to_num(depth, nan=0.0), 0.0, DEPTH_MAX_M) * 1000.0).astype(np.uint16)
+    ok, buf = cv2.imencode(".png", mm, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    if not ok:
+        raise ValueError("PNG encoding failed")
+    data = buf.tobytes()
+    return {"name": "depth", "encoding": DEPTH_ENCODING, "length": len(data), "eval_only": True}, data
+
+
+def _attach_images(obs: Observation, parts: dict[str, tuple[str, memoryview]]) -> None:
+    if "frame" not in parts:
+        raise ProtocolError("parts", "Observation has no 'frame' part")
+    h, w = obs.height, obs.width
+    enc, data = parts["frame"]
+    if enc == "jpeg":
+        img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR) if len(data) else None
+        if img is None:
+            raise ProtocolError("image", f"frame is not a decodable JPEG ({len(data)} bytes)")
+        frame = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+    elif enc == "rgb8":
+        if len(data) != h * w * 3:
+            raise ProtocolError("image", f"rgb8 frame has {len(data)} bytes, {w}x{h}x3 needs {h * w * 3}")
+        frame = np.frombuffer(data, np.uint8).reshape(h, w, 3).copy()
+    else:
+        raise ProtocolError("image", f"unknown frame encoding {enc!r}")
+    if frame.shape != (h, w, 3):
+        raise ProtocolError("image", f"frame is {frame.shape[1]}x{frame.shape[0]}, header says {w}x{h}")
+    obs.frame = frame
+    if "depth" in parts:
+        enc, data = parts["depth"]
+        if enc != DEPTH_ENCODING:
+            raise ProtocolError("image", f"unknown depth encoding {enc!r}")
+        mm = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED) if len(data) else None
+        if mm is None:
+            raise ProtocolError("image", f"depth is not a decodable PNG ({len(data)} bytes)")
+        if mm.dtype != np.uint16 or mm.shape != (h, w):
+            raise ProtocolError("image", f"depth is {mm.dtype} {mm.shape}, expected uint16 ({h}, {w})")
+        obs.depth = mm.astype(np.float32) / 1000.0

@@ -1,0 +1,150 @@
+"""Pydantic message models of protocol v1. Every message carries `v`.
+
+Numbers are finite and range-checked: a NaN or an impossible value fails validation,
+which the codec turns into a ProtocolError("value", ...).
+"""
+
+from enum import Enum
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+PROTOCOL_VERSION = 1
+
+_U64 = 2**64 - 1
+_VID = r"^[A-Za-z0-9_.\-]{1,64}$"
+
+
+class Action(str, Enum):
+    forward = "forward"  # 0.25 m
+    left = "left"  # yaw +45°
+    right = "right"  # yaw -45°
+    backward = "backward"  # 0.25 m, recovery only
+    hover = "hover"
+    takeoff = "takeoff"
+    land = "land"
+    observe = "observe"  # send a fresh observation, do not move
+    emergency = "emergency"
+
+
+# The paper's action space A = {a_F, a_L, a_R}, in network-output order.
+LEARNED_ACTIONS = (Action.forward, Action.left, Action.right)
+
+
+class FlightState(str, Enum):
+    landed = "landed"
+    taking_off = "taking_off"
+    flying = "flying"
+    hovering = "hovering"
+    landing = "landing"
+    emergency = "emergency"
+    unknown = "unknown"
+
+
+class Message(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=False)
+    v: Literal[1] = PROTOCOL_VERSION
+
+
+class Pose(BaseModel):
+    """Ground-truth pose in the arena frame (evaluation-only on the wire)."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    x: float = Field(ge=-1e4, le=1e4)
+    y: float = Field(ge=-1e4, le=1e4)
+    z: float = Field(ge=-1e3, le=1e3)
+    yaw_deg: float = Field(ge=-360.0, le=360.0)
+
+
+class Observation(Message):
+    """A camera frame after executing command `cmd_seq` (0 before any command).
+
+    The frame (H×W×3 uint8 RGB) and the optional depth (H×W float32 metres) travel as
+    binary parts. `depth`, `collided` and `pose` are evaluation/oracle-only: only the sim
+    sets them and only the oracle depth estimator and evaluation may read them.
+    """
+
+    model_config = ConfigDict(arbitrary_types_allowed=True)
+    vehicle: str = Field(pattern=_VID)
+    seq: int = Field(ge=0, le=_U64)
+    cmd_seq: int = Field(ge=0, le=_U64)
+    t_capture_ns: int = Field(ge=0, le=_U64)
+    t_send_ns: int = Field(default=0, ge=0, le=_U64)
+    # Time the client spent executing the command and capturing, so a peer can subtract
+    # it from its own round trip and see what the bus added.
+    exec_ns: int = Field(default=0, ge=0, le=_U64)
+    width: int = Field(ge=1, le=8192)
+    height: int = Field(ge=1, le=8192)
+    collided: bool | None = None
+    pose: Pose | None = None
+    frame: np.ndarray | None = Field(default=None, exclude=True, repr=False)
+    depth: np.ndarray | None = Field(default=None, exclude=True, repr=False)
+
+
+class Command(Message):
+    vehicle: str = Field(pattern=_VID)
+    seq: int = Field(ge=1, le=_U64)
+    action: Action
+    # Echo of the observation this command answers, for round-trip timing on either clock.
+    obs_seq: int = Field(default=0, ge=0, le=_U64)
+    obs_t_send_ns: int = Field(default=0, ge=0, le=_U64)
+    t_send_ns: int = Field(default=0, ge=0, le=_U64)
+
+
+class Telemetry(Message):
+    vehicle: str = Field(pattern=_VID)
+    t_ns: int = Field(ge=0, le=_U64)
+    battery_pct: float = Field(ge=0.0, le=100.0)
+    altitude_m: float = Field(ge=-10.0, le=100.0)
+    state: FlightState = FlightState.unknown
+
+
+class VehicleInfo(Message):
+    vehicle: str = Field(pattern=_VID)
+    kind: Literal["sim", "ardrone"]
+    camera_width: int = Field(ge=1, le=8192)
+    camera_height: int = Field(ge=1, le=8192)
+    hfov_deg: float = Field(gt=0.0, lt=180.0)
+    vfov_deg: float = Field(gt=0.0, lt=180.0)
+    primitives: list[Action]
+    frame_encoding: Literal["jpeg", "rgb8"] = "jpeg"
+    arena: str | None = None
+    starts: int = Field(default=0, ge=0, le=10_000)
+
+
+class ResetRequest(Message):
+    """Payload of `sim/reset`: a start index of the arena, or an explicit pose."""
+
+    start: int | None = Field(default=None, ge=0, le=10_000)
+    pose: Pose | None = None
+    seed: int | None = Field(default=None, ge=0, le=2**32 - 1)
+
+
+class SessionStatus(Message):
+    session: str = Field(pattern=_VID)
+    vehicle: str = Field(pattern=_VID)
+    phase: Literal["idle", "expert", "pretrain", "online", "recover", "stopped", "fly"]
+    step: int = Field(ge=0, le=_U64)
+    episode: int = Field(default=0, ge=0, le=_U64)
+    # Probability of the greedy action (the paper's ε, §IV-G); None outside learning.
+    p_greedy: float | None = Field(default=None, ge=0.0, le=1.0)
+    loss: float | None = None
+    reward: float | None = Field(default=None, ge=-1.0, le=1.0)
+    action: Action | None = None
+    q_values: list[float] = Field(default_factory=list, max_length=16)
+    d_l: float | None = Field(default=None, ge=0.0)
+    d_c: float | None = Field(default=None, ge=0.0)
+    d_r: float | None = Field(default=None, ge=0.0)
+    crashed: bool = False
+    virtual_crashes: int = Field(default=0, ge=0)
+    collisions: int = Field(default=0, ge=0)
+    distance_m: float = Field(default=0.0, ge=0.0)
+    rejects: int = Field(default=0, ge=0)
+    depth_estimator: str = "oracle"
+
+
+MESSAGE_TYPES: dict[str, type[BaseModel]] = {
+    cls.__name__: cls
+    for cls in (Observation, Command, Telemetry, VehicleInfo, SessionStatus, ResetRequest, Pose)
+}

@@ -1,0 +1,134 @@
+"""`navren`: one entry point, one subcommand per job (DESIGN §2)."""
+
+import argparse
+import json
+import logging
+import os
+import signal
+import sys
+import threading
+from pathlib import Path
+
+from protocol.bus import BusSettings
+
+
+def _bus(args) -> BusSettings:
+    over = {k: v for k, v in (("router", getattr(args, "router", None)), ("prefix", getattr(args, "prefix", None))) if v}
+    return BusSettings(**over)
+
+
+def _stop_event() -> threading.Event:
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    return stop
+
+
+def cmd_router(args) -> int:
+    from server.router import run_router
+
+    run_router([args.listen or BusSettings().router], _stop_event())
+    return 0
+
+
+def cmd_server(args) -> int:
+    from protocol.bus import open_session
+    from server.flight import Flight, FlightError, query_info, wait_for_vehicle
+    from server.settings import FlightSettings
+
+    over = {k: v for k, v in (("vehicle", args.vehicle), ("policy", args.policy)) if v}
+    settings, bus = FlightSettings(**over), _bus(args)
+    stop = _stop_event()
+    log = logging.getLogger("navren.server")
+    with open_session(bus) as session:
+        try:
+            vid = wait_for_vehicle(session, bus, settings.vehicle, settings.vehicle_wait_s)
+            info = query_info(session, bus, vid)
+            flight = Flight(session, bus, settings, vid, info)
+            log.info("flying %s (%s, arena %s) with policy %s, depth estimator oracle",
+                     vid, info.kind, info.arena, settings.policy)
+            stats = flight.run(args.steps, stop)
+        except FlightError as e:
+            log.error("%s", e)
+            return 1
+        summary = {"vehicle": vid, "arena": info.arena, "policy": settings.policy, **stats.summary()}
+        log.info(json.dumps({"event": "summary", **summary}))
+        if args.summary_json:
+            Path(args.summary_json).write_text(json.dumps(summary, indent=2))
+        flight.close()
+    return 0
+
+
+def cmd_sim(args) -> int:
+    # The CLI starts clients as processes, never by importing them (DESIGN §2).
+    os.execv(sys.executable, [sys.executable, "-m", "sim_client", *args.sim_args])
+
+
+def cmd_up(args) -> int:
+    from server.up import run_up
+
+    return run_up(args)
+
+
+def cmd_bench(args) -> int:
+    from server.bench import bench_loop
+
+    return bench_loop(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="navren", description="NAVREN-RL flight service")
+    ap.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    def bus_opts(p):
+        p.add_argument("--router", help="Zenoh router endpoint (default NAVREN_ROUTER or tcp/127.0.0.1:7447)")
+        p.add_argument("--prefix", help="key expression prefix (default NAVREN_PREFIX or navren)")
+
+    p = sub.add_parser("router", help="run the Zenoh router (eclipse-zenoh, router mode)")
+    p.add_argument("--listen", help="endpoint to listen on (default NAVREN_ROUTER or tcp/127.0.0.1:7447)")
+    p.set_defaults(func=cmd_router)
+
+    p = sub.add_parser("server", help="fly a vehicle over the bus (server v0)")
+    bus_opts(p)
+    p.add_argument("--vehicle", help="vehicle id (default: the first one alive)")
+    p.add_argument("--policy", choices=["expert", "sl"], help="flight policy (default expert)")
+    p.add_argument("--steps", type=int, help="stop after N steps")
+    p.add_argument("--summary-json", help="write the final summary here")
+    p.set_defaults(func=cmd_server)
+
+    p = sub.add_parser("sim", help="run a sim vehicle (python -m sim_client)", add_help=False)
+    p.add_argument("sim_args", nargs=argparse.REMAINDER)
+    p.set_defaults(func=cmd_sim)
+
+    p = sub.add_parser("up", help="router, server and sim on loopback, the expert flying")
+    p.add_argument("--arena", default="hallway", help="arena name or JSON path")
+    p.add_argument("--steps", type=int, help="exit after N steps with a summary")
+    p.add_argument("--policy", choices=["expert", "sl"], default="expert")
+    p.add_argument("--router", default=None, help="router endpoint (default tcp/127.0.0.1:7447)")
+    p.add_argument("--log-dir", default=".navren/logs", help="where the processes' logs go")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=cmd_up)
+
+    p = sub.add_parser("bench", help="benchmarks (print a table, write JSON)")
+    bsub = p.add_subparsers(dest="bench", required=True)
+    b = bsub.add_parser("loop", help="scripted-expert loop in process vs over the bus")
+    b.add_argument("--json", required=True, help="write the results here")
+    b.add_argument("--arena", default="hallway")
+    b.add_argument("--steps", type=int, default=600)
+    b.add_argument("--warmup", type=int, default=30)
+    b.add_argument("--repeats", type=int, default=3, help="alternating in-process/bus runs")
+    b.add_argument("--encoding", choices=["jpeg", "rgb8"], default="jpeg")
+    b.set_defaults(func=cmd_bench)
+    return ap
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
+                        format="%(asctime)s %(name)s %(levelname)s %(message)s", stream=sys.stderr)
+    return args.func(args) or 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,73 @@
+"""Flight policies for server v0: `sl` (always forward) and a scripted depth `expert`."""
+
+import math
+
+import numpy as np
+
+from protocol import Action
+
+
+class StraightLine:
+    """The SL baseline: always forward (the next allowed action when forward is masked)."""
+
+    name = "sl"
+
+    def act(self, depth: np.ndarray, mask: frozenset = frozenset()) -> Action:
+        for a in (Action.forward, Action.left, Action.right):
+            if a not in mask:
+                return a
+        return Action.forward
+
+
+class ScriptedExpert:
+    """Steers away from the nearest obstacle in the hull's path, seen in the depth map.
+
+    Each pixel is back-projected with the camera's field of view; the ones inside a tube
+    as wide and tall as the hull plus a margin are "in the path". If the nearest of them
+    is beyond `clearance_m` the expert flies forward; otherwise it turns toward the side
+    with more free space and keeps turning that way until the path is clear (hysteresis,
+    so that it does not dither left-right in front of a wall).
+    """
+
+    name = "expert"
+
+    def __init__(self, hfov_deg: float, vfov_deg: float, clearance_m: float = 0.75,
+                 half_width_m: float = 0.32, half_height_m: float = 0.14, cap_m: float = 10.0):
+        self.tan_h = math.tan(math.radians(hfov_deg) / 2)
+        self.tan_v = math.tan(math.radians(vfov_deg) / 2)
+        self.clearance, self.half_w, self.half_h, self.cap = clearance_m, half_width_m, half_height_m, cap_m
+        self.turning: Action | None = None
+        self._grid: tuple | None = None
+
+    def _rays(self, shape):
+        if self._grid is None or self._grid[0] != shape:
+            h, w = shape
+            u = ((np.arange(w) + 0.5) / w * 2 - 1) * self.tan_h
+            v = ((np.arange(h) + 0.5) / h * 2 - 1) * self.tan_v
+            self._grid = (shape, np.abs(u)[None, :], np.abs(v)[:, None])
+        return self._grid[1], self._grid[2]
+
+    def path_distance(self, depth: np.ndarray) -> float:
+        au, av = self._rays(depth.shape)
+        in_tube = (au * depth < self.half_w) & (av * depth < self.half_h)
+        return float(depth[in_tube].min()) if in_tube.any() else math.inf
+
+    def act(self, depth: np.ndarray, mask: frozenset = frozenset()) -> Action:
+        if self.path_distance(depth) > self.clearance and Action.forward not in mask:
+            self.turning = None
+            return Action.forward
+        if self.turning is None:
+            d = np.clip(depth, 0.0, self.cap)
+            half = d.shape[1] // 2
+            self.turning = Action.left if d[:, :half].mean() >= d[:, -half:].mean() else Action.right
+        if self.turning in mask:
+            self.turning = Action.right if self.turning == Action.left else Action.left
+        return self.turning
+
+
+def make_policy(name: str, hfov_deg: float, vfov_deg: float, cap_m: float = 10.0):
+    if name == "sl":
+        return StraightLine()
+    if name == "expert":
+        return ScriptedExpert(hfov_deg, vfov_deg, cap_m=cap_m)
+    raise ValueError(f"unknown policy {name!r}; choose sl or expert")

@@ -1,0 +1,82 @@
+"""`navren up`: the embedded default. Router, server and sim as separate processes on
+loopback, the scripted expert flying, progress shown from the session status on the bus."""
+
+import json
+import queue
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from tqdm import tqdm
+
+from protocol import SessionStatus, decode
+from protocol.bus import BusSettings, open_session
+from server.procs import endpoint_port, spawn, stop_all, wait_port
+
+
+def run_up(args) -> int:
+    bus = BusSettings(**({"router": args.router} if args.router else {}))
+    log_dir = Path(args.log_dir)
+    log_dir.mkdir(parents=True, exist_ok=True)
+    summary_path = Path(tempfile.mkdtemp(prefix="navren-up-")) / "summary.json"
+    host, port = endpoint_port(bus.router)
+    procs = []
+    try:
+        procs.append(spawn("server", "router", "--listen", bus.router, log_path=log_dir / "router.log"))
+        wait_port(host, port, proc=procs[0])
+        server_args = ["server", "--router", bus.router, "--prefix", bus.prefix, "--policy", args.policy,
+                       "--summary-json", str(summary_path)]
+        if args.steps:
+            server_args += ["--steps", str(args.steps)]
+        procs.append(spawn("server", *server_args, log_path=log_dir / "server.log"))
+        procs.append(spawn("sim_client", "--arena", str(args.arena), "--router", bus.router, "--prefix", bus.prefix,
+                           "--seed", str(args.seed), log_path=log_dir / "sim.log"))
+        print(f"navren up: router {bus.router}, server and sim (arena {args.arena}); logs in {log_dir}/",
+              file=sys.stderr)
+        _watch(bus, procs, args.steps)
+    except KeyboardInterrupt:
+        print("\nnavren up: stopping", file=sys.stderr)
+    finally:
+        server_rc = _finish(procs)
+    if summary_path.exists():
+        s = json.loads(summary_path.read_text())
+        print(f"summary: {s['steps']} steps in {s['arena']} with the {s['policy']} policy: "
+              f"distance flown {s['distance_m']:.1f} m, virtual crashes {s['virtual_crashes']}, "
+              f"collisions {s['collisions']}, episodes {s['episodes']}, rejected messages {s['rejects']}")
+        print(json.dumps(s))
+    return server_rc if args.steps else 0
+
+
+def _watch(bus: BusSettings, procs, steps: int | None) -> None:
+    statuses: queue.Queue = queue.Queue()
+    with open_session(bus) as session:
+        sub = session.declare_subscriber(bus.keys.session_status("*"), lambda s: statuses.put(s))
+        bar = tqdm(total=steps, unit="step", desc="flying", dynamic_ncols=True, mininterval=0.5)
+        server = procs[1]
+        while server.poll() is None:
+            if any(p.poll() is not None for p in procs):
+                bad = [p.args[2] for p in procs if p.poll() is not None]
+                raise RuntimeError(f"process exited early: {bad}; see the logs")
+            try:
+                sample = statuses.get(timeout=0.5)
+            except queue.Empty:
+                continue
+            st = decode(sample.payload.to_bytes(), sample.attachment.to_bytes(), SessionStatus)
+            bar.update(st.step - bar.n)
+            bar.set_postfix_str(f"{st.phase} {st.action.value if st.action else '':8s} d_c={st.d_c or 0:.3f} "
+                                f"dist={st.distance_m:.1f}m crashes={st.virtual_crashes}")
+        bar.close()
+        sub.undeclare()
+
+
+def _finish(procs) -> int:
+    server = procs[1] if len(procs) > 1 else None
+    if server is not None:
+        try:
+            server.wait(timeout=10)
+        except Exception:
+            pass
+    stop_all(procs)
+    time.sleep(0)
+    return server.returncode if server is not None and server.returncode is not None else 1

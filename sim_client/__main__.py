@@ -1,0 +1,57 @@
+"""`python -m sim_client --arena NAME|PATH`: one sim vehicle on the bus."""
+
+import argparse
+import logging
+import signal
+import sys
+import threading
+
+from protocol.bus import BusSettings
+from sim_client.arena import ArenaError, load_arena
+from sim_client.bridge import SimBridge
+from sim_client.world import SimSettings, World
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="python -m sim_client", description="pybullet sim vehicle on the Zenoh bus")
+    ap.add_argument("--arena", default="hallway", help="shipped arena name or path to an arena JSON file")
+    ap.add_argument("--vehicle", default="sim0", help="vehicle id on the bus")
+    ap.add_argument("--router", help="Zenoh endpoint to connect to (default: NAVREN_ROUTER or tcp/127.0.0.1:7447)")
+    ap.add_argument("--prefix", help="key expression prefix (default: NAVREN_PREFIX or navren)")
+    ap.add_argument("--width", type=int, help="camera width (default 160)")
+    ap.add_argument("--height", type=int, help="camera height (default 90)")
+    ap.add_argument("--encoding", choices=["jpeg", "rgb8"], default="jpeg", help="frame encoding on the wire")
+    ap.add_argument("--jpeg-quality", type=int, default=90)
+    ap.add_argument("--seed", type=int, default=0, help="seed of the primitives' noise and the start choice")
+    ap.add_argument("--start", type=int, default=0, help="arena start index to begin at")
+    ap.add_argument("--no-noise", action="store_true", help="exact kinematics")
+    ap.add_argument("--randomize-colors", action="store_true", help="new colours every episode")
+    ap.add_argument("--no-depth", action="store_true", help="do not send the evaluation-only depth part")
+    return ap
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    bus = BusSettings(**{k: v for k, v in (("router", args.router), ("prefix", args.prefix)) if v})
+    overrides = {k: v for k, v in (("width", args.width), ("height", args.height)) if v}
+    if args.no_noise:
+        overrides.update(noise_dist_m=0.0, noise_yaw_deg=0.0, noise_drift_m=0.0)
+    if args.randomize_colors:
+        overrides["randomize_colors"] = True
+    try:
+        world = World(load_arena(args.arena), SimSettings(**overrides), seed=args.seed)
+        world.reset(start=args.start)
+    except (ArenaError, ValueError) as e:
+        print(f"navren sim: {e}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    SimBridge(world, bus, args.vehicle, args.encoding, args.jpeg_quality, send_depth=not args.no_depth).run(stop)
+    world.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

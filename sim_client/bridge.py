@@ -1,0 +1,160 @@
+"""The sim's bus bridge: lock-step `cmd` → `obs`, telemetry, `info`, `sim/reset`, `sim/pose`.
+
+Zenoh callbacks only enqueue (calling Zenoh or blocking inside a callback may deadlock);
+one thread owns pybullet and answers everything in arrival order.
+"""
+
+import logging
+import queue
+import threading
+import time
+
+import numpy as np
+import zenoh
+
+from protocol import (Action, Command, FlightState, Observation, Pose, ProtocolError, ResetRequest,
+                      Telemetry, VehicleInfo, decode, encode)
+from protocol.bus import BusSettings, open_session, put
+from sim_client.world import World
+
+log = logging.getLogger("navren.sim")
+
+MOVES = {Action.forward, Action.backward, Action.left, Action.right}
+
+
+class SimBridge:
+    def __init__(self, world: World, bus: BusSettings, vehicle: str = "sim0",
+                 frame_encoding: str = "jpeg", jpeg_quality: int = 90, telemetry_hz: float = 5.0,
+                 send_depth: bool = True):
+        self.world, self.bus, self.vid = world, bus, vehicle
+        self.keys = bus.keys
+        self.frame_encoding, self.jpeg_quality = frame_encoding, jpeg_quality
+        self.telemetry_period = 1.0 / telemetry_hz
+        self.send_depth = send_depth
+        self.state = FlightState.hovering
+        self.inbox: queue.Queue = queue.Queue()
+        self.seq = 0
+        self.last_cmd = 0
+        self.rejects = 0
+        self.executed = 0
+        self.t0 = time.monotonic()
+        self._lock = threading.Lock()  # guards `state` between the main and telemetry threads
+
+    def info(self) -> VehicleInfo:
+        s = self.world.s
+        return VehicleInfo(vehicle=self.vid, kind="sim", camera_width=s.width, camera_height=s.height,
+                           hfov_deg=self.world.hfov_deg, vfov_deg=self.world.vfov_deg,
+                           primitives=list(Action), frame_encoding=self.frame_encoding,
+                           arena=self.world.arena.name, starts=len(self.world.arena.starts))
+
+    def pose(self) -> Pose:
+        x, y, z, yaw = self.world.pose()
+        return Pose(x=x, y=y, z=z, yaw_deg=yaw)
+
+    def run(self, stop: threading.Event) -> None:
+        k, vid = self.keys, self.vid
+        with open_session(self.bus) as session:
+            self.obs_pub = session.declare_publisher(
+                k.obs(vid), congestion_control=zenoh.CongestionControl.BLOCK, express=True)
+            tele_pub = session.declare_publisher(k.telemetry(vid))
+            subs = [
+                session.declare_subscriber(k.cmd(vid), lambda s: self.inbox.put(("cmd", s))),
+                session.declare_queryable(k.info(vid), lambda q: self.inbox.put(("info", q))),
+                session.declare_queryable(k.sim_reset(vid), lambda q: self.inbox.put(("reset", q))),
+                session.declare_queryable(k.sim_pose(vid), lambda q: self.inbox.put(("pose", q))),
+            ]
+            token = session.liveliness().declare_token(k.alive_vehicle(vid))
+            tele = threading.Thread(target=self._telemetry_loop, args=(tele_pub, stop), daemon=True)
+            tele.start()
+            log.info("sim vehicle %s up in arena %s on %s", vid, self.world.arena.name, self.bus.router)
+            try:
+                while not stop.is_set():
+                    try:
+                        kind, item = self.inbox.get(timeout=0.2)
+                    except queue.Empty:
+                        continue
+                    self._handle(kind, item)
+            finally:
+                token.undeclare()
+                for s in subs:
+                    s.undeclare()
+                tele.join(timeout=1.0)
+
+    def _handle(self, kind: str, item) -> None:
+        if kind == "cmd":
+            t_recv = time.perf_counter_ns()
+            try:
+                cmd = decode(item.payload.to_bytes(), _att(item), Command, self.bus.max_payload_bytes)
+                if cmd.vehicle != self.vid:
+                    raise ProtocolError("value", f"command for vehicle {cmd.vehicle!r} on {self.vid!r}'s key")
+            except ProtocolError as e:
+                self.rejects += 1
+                log.warning("vehicle %s rejected command #%d: %s", self.vid, self.rejects, e)
+                return
+            self._execute(cmd, t_recv)
+            return
+        try:
+            if kind == "info":
+                reply = self.info()
+            elif kind == "pose":
+                reply = self.pose()
+            else:
+                payload = item.payload.to_bytes() if item.payload is not None else b""
+                req = decode(payload, _att(item), ResetRequest) if _att(item) else ResetRequest()
+                if req.seed is not None:
+                    self.world.rng = np.random.default_rng(req.seed)
+                pose = (req.pose.x, req.pose.y, req.pose.yaw_deg) if req.pose else None
+                self.world.reset(start=req.start, pose=pose)
+                with self._lock:
+                    self.state = FlightState.hovering
+                reply = self.pose()
+            payload, att = encode(reply)
+            item.reply(item.key_expr, payload, attachment=att)
+        except (ProtocolError, ValueError) as e:
+            log.warning("vehicle %s refused %s query: %s", self.vid, kind, e)
+            item.reply_err(str(e).encode())
+        finally:
+            item.drop()
+
+    def _execute(self, cmd: Command, t_recv: int) -> None:
+        collided = False
+        with self._lock:
+            state = self.state
+        if cmd.action in MOVES and state in (FlightState.hovering, FlightState.flying):
+            collided = self.world.move(cmd.action.value).collided
+        elif cmd.action == Action.takeoff:
+            state = FlightState.hovering
+        elif cmd.action == Action.land:
+            state = FlightState.landed
+        elif cmd.action == Action.emergency:
+            state = FlightState.emergency
+        with self._lock:
+            self.state = state
+        self.executed += 1
+        self.last_cmd = cmd.seq
+        self.publish_observation(cmd, collided, t_recv)
+
+    def publish_observation(self, cmd: Command, collided: bool, t_recv: int) -> None:
+        rgb, depth = self.world.render()
+        t_capture = time.time_ns()
+        self.seq += 1
+        s = self.world.s
+        obs = Observation(vehicle=self.vid, seq=self.seq, cmd_seq=cmd.seq, t_capture_ns=t_capture,
+                          exec_ns=time.perf_counter_ns() - t_recv, t_send_ns=time.time_ns(),
+                          width=s.width, height=s.height, collided=collided, pose=self.pose(),
+                          frame=rgb, depth=depth if self.send_depth else None)
+        put(self.obs_pub, obs, frame_encoding=self.frame_encoding, jpeg_quality=self.jpeg_quality)
+
+    def _telemetry_loop(self, pub, stop: threading.Event) -> None:
+        while not stop.wait(self.telemetry_period):
+            with self._lock:
+                state = self.state
+            minutes = (time.monotonic() - self.t0) / 60.0
+            battery = max(0.0, 100.0 - 100.0 * minutes / 60.0)  # an hour of "flight"
+            altitude = 0.0 if state == FlightState.landed else self.world.z
+            put(pub, Telemetry(vehicle=self.vid, t_ns=time.time_ns(), battery_pct=battery,
+                               altitude_m=altitude, state=state))
+
+
+def _att(sample) -> bytes | None:
+    return sample.attachment.to_bytes() if sample.attachment is not None else None

@@ -1,0 +1,66 @@
+"""Gymnasium env over the same world, with the paper's three actions (F, L, R).
+
+The sim computes no reward (DESIGN §1: clients never compute rewards): `reward` is 0 and
+`info` carries what a server-side wrapper needs (the oracle `depth`, `collided`, `pose`).
+Reach it through the registry: `gymnasium.make("sim_client:navren/Arena-v0", arena=...)`.
+"""
+
+import gymnasium as gym
+import numpy as np
+
+from sim_client.arena import load_arena
+from sim_client.world import SimSettings, World
+
+ACTIONS = ("forward", "left", "right")
+ENV_ID = "navren/Arena-v0"
+
+
+class NavrenArenaEnv(gym.Env):
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 5}
+
+    def __init__(self, arena: str = "hallway", settings: SimSettings | dict | None = None,
+                 max_steps: int = 1000, render_mode: str | None = None):
+        if isinstance(settings, dict):
+            settings = SimSettings(**settings)
+        self.world = World(load_arena(arena), settings)
+        s = self.world.s
+        self.observation_space = gym.spaces.Box(0, 255, shape=(s.height, s.width, 3), dtype=np.uint8)
+        self.action_space = gym.spaces.Discrete(len(ACTIONS))
+        self.max_steps = max_steps
+        self.render_mode = render_mode
+        self._steps = 0
+        self._rgb: np.ndarray | None = None
+
+    def _observe(self, collided: bool) -> tuple[np.ndarray, dict]:
+        self._rgb, depth = self.world.render()
+        info = {"depth": depth, "collided": collided, "pose": self.world.pose(),
+                "distance_m": self.world.distance_m, "steps": self._steps}
+        return self._rgb, info
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if seed is not None:
+            self.world.rng = np.random.default_rng(seed)
+        options = options or {}
+        self._steps = 0
+        self.world.reset(start=options.get("start"), pose=options.get("pose"))
+        return self._observe(False)
+
+    def step(self, action):
+        if not self.action_space.contains(action):
+            raise ValueError(f"action {action!r} is not in {self.action_space} ({ACTIONS})")
+        result = self.world.move(ACTIONS[int(action)])
+        self._steps += 1
+        obs, info = self._observe(result.collided)
+        return obs, 0.0, result.collided, self._steps >= self.max_steps, info
+
+    def render(self):
+        return self._rgb
+
+    def close(self):
+        self.world.close()
+
+
+def register_envs() -> None:
+    if ENV_ID not in gym.registry:
+        gym.register(id=ENV_ID, entry_point="sim_client.gym_env:NavrenArenaEnv")
