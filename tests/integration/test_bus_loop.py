@@ -1,0 +1,84 @@
+"""Router, server and sim client as three OS processes on loopback."""
+
+import json
+import queue
+
+from protocol import Command, Observation, decode
+from protocol.bus import BusSettings, open_session
+from server.procs import stop_all
+
+from procs_util import json_lines, start, wait_until
+
+PREFIX = "itest"
+
+
+def test_lock_step_crash_recovery_and_garbage(router, tmp_path):
+    bus = BusSettings(router=router, prefix=PREFIX)
+    k = bus.keys
+    seen: queue.Queue = queue.Queue()
+    with open_session(bus) as session:
+        def record(kind):
+            return lambda s: seen.put((kind, s.payload.to_bytes(), s.attachment.to_bytes() if s.attachment else None))
+
+        subs = [session.declare_subscriber(k.cmd("sim0"), record("cmd")),
+                session.declare_subscriber(k.obs("sim0"), record("obs"))]
+        sim = start(tmp_path, "sim", "sim_client", "--arena", "hallway", "--router", router, "--prefix", PREFIX,
+                    "--no-noise", "--start", "0")
+        summary = tmp_path / "summary.json"
+        server = start(tmp_path, "server", "server", "server", "--router", router, "--prefix", PREFIX,
+                       "--policy", "sl", "--steps", "100", "--summary-json", str(summary))
+        try:
+            events = []
+            wait_until(lambda: any(e[0] == "obs" for e in _drain(seen, events)) or False, 30, "first observation")
+            garbage = session.declare_publisher(k.obs("sim0"))
+            for payload, att in [(b"\x00\x01garbage", None), (b"", b"not json"), (b"", b'{"v":2,"type":"Observation"}'),
+                                 (b"xx", b'{"v":1,"type":"Observation","body":{},"parts":[]}')]:
+                garbage.put(payload, attachment=att)
+            assert server.wait(60) == 0, (tmp_path / "server.log").read_text()[-3000:]
+            _drain(seen, events)
+        finally:
+            stop_all([server, sim])
+            for s in subs:
+                s.undeclare()
+
+    # Commands and observations strictly in lock-step order: cmd k, then obs answering k.
+    cmds, last_cmd = 0, 0
+    for kind, payload, att in events:
+        if kind == "cmd":
+            cmd = decode(payload, att, Command)
+            assert cmd.seq == last_cmd + 1
+            last_cmd, cmds = cmd.seq, cmds + 1
+        else:
+            try:
+                obs = decode(payload, att, Observation)
+            except Exception:
+                continue  # our own garbage
+            assert obs.cmd_seq == last_cmd, "an observation must answer the latest command"
+    assert cmds == 101  # one initial observe + 100 steps
+
+    steps = json_lines(tmp_path / "server.log", "step")
+    assert [s["step"] for s in steps] == list(range(1, 101))
+    crash_at = next(i for i, s in enumerate(steps) if s["crash"])
+    assert steps[crash_at]["action"] == "forward"
+    recovering = steps[crash_at + 1:]
+    assert recovering[0]["phase"] == "recover" and recovering[0]["action"] == "backward"
+    back = next(i for i, s in enumerate(recovering) if s["phase"] == "fly")
+    assert all(s["action"] == "backward" for s in recovering[:back])
+    assert recovering[back]["action"] != "forward", "the crash action is masked at the new episode's first state"
+
+    result = json.loads(summary.read_text())
+    assert result["steps"] == 100
+    assert result["virtual_crashes"] >= 1 and result["recoveries_failed"] == 0
+    assert result["rejects"] == 4
+    log = (tmp_path / "server.log").read_text()
+    for reason in ("header: no header", "header: header is not JSON", "version: unknown protocol version 2",
+                   "parts: part lengths add up to 0 bytes but the payload has 2"):
+        assert reason in log
+
+
+def _drain(q, into):
+    while True:
+        try:
+            into.append(q.get_nowait())
+        except queue.Empty:
+            return into

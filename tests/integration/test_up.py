@@ -1,0 +1,44 @@
+"""`navren up --steps N` and `navren bench loop` as a user runs them."""
+
+import json
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+from server.procs import free_port
+from sim_client.arena import ARENA_DIR
+
+
+def run_navren(*args, timeout=180):
+    return subprocess.run([sys.executable, "-m", "server", *args], capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.mark.parametrize("arena", ["hallway", "sc_room", "path"])
+def test_up_steps_prints_summary(arena, tmp_path):
+    if arena == "path":
+        custom = tmp_path / "my_room.json"
+        shutil.copy(ARENA_DIR / "sc_room.json", custom)
+        arena = str(custom)
+    r = run_navren("up", "--arena", arena, "--steps", "200", "--router", f"tcp/127.0.0.1:{free_port()}",
+                   "--log-dir", str(tmp_path / "logs"))
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "summary: 200 steps" in r.stdout
+    s = json.loads(r.stdout.strip().splitlines()[-1])
+    assert s["steps"] == 200 and s["arena"] in ("hallway", "sc_room")
+    assert s["distance_m"] > 5.0  # the expert really flies
+    assert s["rejects"] == 0
+    assert (tmp_path / "logs" / "server.log").read_text().count('"event": "step"') == 200
+
+
+def test_bench_loop_writes_the_table_and_json(tmp_path):
+    out = tmp_path / "bench.json"
+    r = run_navren("bench", "loop", "--json", str(out), "--steps", "20", "--warmup", "2", "--repeats", "1")
+    assert r.returncode == 0, r.stderr[-3000:]
+    d = json.loads(out.read_text())
+    for key in ("inproc_steps_per_s", "bus_steps_per_s", "ratio", "rtt_p50_ms", "rtt_p99_ms", "frame"):
+        assert key in d
+    assert d["inproc_steps_per_s"] > 0 and d["bus_steps_per_s"] > 0 and d["rtt_p99_ms"] >= d["rtt_p50_ms"] > 0
+    assert d["frame"] == "160x90 jpeg"
+    assert "ratio" in r.stdout and "over the bus" in r.stdout
