@@ -47,6 +47,9 @@ class Keys:
     def vehicle_of(self, key: str) -> str:
         """The vehicle id in a vehicle or liveliness key."""
         parts = str(key).split("/")
+        pre = self.prefix.split("/")
+        if parts[:len(pre)] == pre:  # skip the prefix: it may itself contain "vehicle"
+            parts = parts[len(pre):]
         for marker in ("vehicle",):
             if marker in parts:
                 i = parts.index(marker)

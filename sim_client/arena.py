@@ -84,6 +84,8 @@ def load_arena(name_or_path: str | Path) -> Arena:
         raw = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ArenaError(f"{path}: no such arena file") from None
+    except OSError as e:  # a directory, no permission, ...
+        raise ArenaError(f"{path}: cannot read arena file ({e.strerror or e})") from None
     except (UnicodeDecodeError, json.JSONDecodeError) as e:
         raise ArenaError(f"{path}: not valid JSON ({e})") from None
     try:

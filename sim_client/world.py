@@ -76,13 +76,16 @@ class World:
     # -- building ------------------------------------------------------------------
     def _body(self, shape, half_or_dims, pos, yaw, rgba, visible=True) -> int:
         pb = self.pb
+        # A body without a visual shape is drawn from its collision shape, so an invisible
+        # body gets a fully transparent one instead (TinyRenderer skips alpha 0).
+        vis_rgba = rgba if visible else (*rgba[:3], 0.0)
         if shape == p.GEOM_BOX:
             col = pb.createCollisionShape(p.GEOM_BOX, halfExtents=half_or_dims)
-            vis = pb.createVisualShape(p.GEOM_BOX, halfExtents=half_or_dims, rgbaColor=rgba) if visible else -1
+            vis = pb.createVisualShape(p.GEOM_BOX, halfExtents=half_or_dims, rgbaColor=vis_rgba)
         else:
             r, h = half_or_dims
             col = pb.createCollisionShape(p.GEOM_CYLINDER, radius=r, height=h)
-            vis = pb.createVisualShape(p.GEOM_CYLINDER, radius=r, length=h, rgbaColor=rgba) if visible else -1
+            vis = pb.createVisualShape(p.GEOM_CYLINDER, radius=r, length=h, rgbaColor=vis_rgba)
         body = pb.createMultiBody(0, col, vis, basePosition=pos, baseOrientation=_quat(yaw))
         if visible:
             self._visuals.append((body, tuple(rgba)))
@@ -117,9 +120,10 @@ class World:
                 body = self._body(p.GEOM_CYLINDER, (o.radius, o.height), o.center, 0.0, rgba)
             self.obstacles.append(body)
         # The hull is dynamic (mass 1, never stepped) so that contact queries against the
-        # static world work; it has no visual shape and so never occludes the camera.
+        # static world work; its visual shape is transparent, so it never occludes the camera.
         hull = pb.createCollisionShape(p.GEOM_BOX, halfExtents=[h / 2 for h in HULL])
-        self.hull = pb.createMultiBody(1.0, hull, -1, basePosition=[0, 0, a.flight_height])
+        hull_vis = pb.createVisualShape(p.GEOM_BOX, halfExtents=[h / 2 for h in HULL], rgbaColor=[0, 0, 0, 0])
+        self.hull = pb.createMultiBody(1.0, hull, hull_vis, basePosition=[0, 0, a.flight_height])
         pb.configureDebugVisualizer(p.COV_ENABLE_RENDERING, 1)
 
     # -- state -----------------------------------------------------------------------
