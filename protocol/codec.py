@@ -139,7 +139,10 @@ def _encode_depth(obs: Observation) -> tuple[dict, bytes]:
     depth = np.asarray(obs.depth, dtype=np.float32)
     if depth.shape != (obs.height, obs.width):
         raise ValueError(f"depth must be {obs.height}x{obs.width}, got {depth.shape}")
-    mm = np.round(np.clip(np.nan_to_num(depth, nan=0.0), 0.0, DEPTH_MAX_M) * 1000.0).astype(np.uint16)
+    mm = depth * np.float32(1000.0)
+    mm[~(mm >= 0.0)] = 0.0  # NaN and negative: no return
+    mm = np.minimum(mm, np.float32(65535.0), out=mm)
+    mm = np.rint(mm, out=mm).astype(np.uint16)
     ok, buf = cv2.imencode(".png", mm, [cv2.IMWRITE_PNG_COMPRESSION, 1])
     if not ok:
         raise ValueError("PNG encoding failed")

@@ -21,7 +21,7 @@ from protocol.bus import BusSettings, open_session
 from server.flight import Flight, query_info, wait_for_vehicle
 from server.policies import ScriptedExpert
 from server.procs import free_port, spawn, stop_all, wait_port
-from server.reward import compute_reward
+from server.reward import RewardSettings, depth_values, reward_from_windows
 from server.settings import FlightSettings
 
 ENV_ID = "sim_client:navren/Arena-v0"
@@ -32,15 +32,18 @@ def run_inproc(env, steps: int, warmup: int, seed: int = 0) -> list[int]:
     world = env.unwrapped.world
     expert = ScriptedExpert(world.hfov_deg, world.vfov_deg)
     _, info = env.reset(seed=seed, options={"start": 0})
+    w = depth_values(info["depth"], RewardSettings())
     times = []
     for i in range(warmup + steps):
         t0 = time.perf_counter_ns()
         a = expert.act(info["depth"])
-        _, _, terminated, truncated, nxt = env.step(INDEX[a])
-        compute_reward(info["depth"], a, nxt["depth"])
-        info = nxt
+        _, _, terminated, truncated, info = env.step(INDEX[a])
+        w_next = depth_values(info["depth"], RewardSettings())
+        reward_from_windows(w, a, w_next)
+        w = w_next
         if terminated or truncated:
             _, info = env.reset(options={"start": 0})
+            w = depth_values(info["depth"], RewardSettings())
         if i >= warmup:
             times.append(time.perf_counter_ns() - t0)
     return times

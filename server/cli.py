@@ -42,7 +42,7 @@ def cmd_server(args) -> int:
     log = logging.getLogger("navren.server")
     with open_session(bus) as session:
         try:
-            vid = wait_for_vehicle(session, bus, settings.vehicle, settings.vehicle_wait_s)
+            vid = wait_for_vehicle(session, bus, settings.vehicle, settings.vehicle_wait_s, stop)
             info = query_info(session, bus, vid)
             flight = Flight(session, bus, settings, vid, info)
             log.info("flying %s (%s, arena %s) with policy %s, depth estimator oracle",
@@ -59,9 +59,9 @@ def cmd_server(args) -> int:
     return 0
 
 
-def cmd_sim(args) -> int:
+def exec_sim(argv: list[str]) -> None:
     # The CLI starts clients as processes, never by importing them (DESIGN §2).
-    os.execv(sys.executable, [sys.executable, "-m", "sim_client", *args.sim_args])
+    os.execv(sys.executable, [sys.executable, "-m", "sim_client", *argv])
 
 
 def cmd_up(args) -> int:
@@ -97,9 +97,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--summary-json", help="write the final summary here")
     p.set_defaults(func=cmd_server)
 
-    p = sub.add_parser("sim", help="run a sim vehicle (python -m sim_client)", add_help=False)
-    p.add_argument("sim_args", nargs=argparse.REMAINDER)
-    p.set_defaults(func=cmd_sim)
+    # Its options are the sim client's own (navren sim --help lists them); main() hands them over.
+    sub.add_parser("sim", help="run a sim vehicle (python -m sim_client)", add_help=False)
 
     p = sub.add_parser("up", help="router, server and sim on loopback, the expert flying")
     p.add_argument("--arena", default="hallway", help="arena name or JSON path")
@@ -124,6 +123,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["sim"]:
+        exec_sim(argv[1:])
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
                         format="%(asctime)s %(name)s %(levelname)s %(message)s", stream=sys.stderr)

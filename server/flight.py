@@ -20,7 +20,7 @@ import zenoh
 from protocol import Action, Command, Observation, ProtocolError, SessionStatus, VehicleInfo, decode
 from protocol.bus import BusSettings, put
 from server.policies import make_policy
-from server.reward import compute_reward
+from server.reward import depth_values, reward_from_windows
 from server.settings import FlightSettings
 
 log = logging.getLogger("navren.server")
@@ -50,14 +50,17 @@ class FlightStats:
                 "recoveries_failed": self.recoveries_failed, "rejects": self.rejects}
 
 
-def wait_for_vehicle(session: zenoh.Session, bus: BusSettings, vehicle: str | None, timeout_s: float) -> str:
+def wait_for_vehicle(session: zenoh.Session, bus: BusSettings, vehicle: str | None, timeout_s: float,
+                     stop: threading.Event | None = None) -> str:
     """The id of `vehicle` (or of the first vehicle) once its liveliness token is seen."""
     deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
+    while time.monotonic() < deadline and not (stop and stop.is_set()):
         for reply in session.liveliness().get(bus.keys.alive_vehicle(vehicle or "*"), timeout=1.0):
             if reply.ok is not None:
                 return bus.keys.vehicle_of(str(reply.ok.key_expr))
         time.sleep(0.2)
+    if stop and stop.is_set():
+        raise FlightError("stopped while waiting for a vehicle")
     raise FlightError(f"no vehicle {vehicle or '(any)'} alive on {bus.router} after {timeout_s:.0f} s")
 
 
@@ -95,19 +98,26 @@ class Flight:
             x.undeclare()
 
     # -- lock-step ------------------------------------------------------------------
-    def _send(self, action: Action, last: Observation | None) -> tuple[Observation, int]:
+    def _publish(self, action: Action, last: Observation | None) -> None:
         self.seq += 1
-        cmd = Command(vehicle=self.vid, seq=self.seq, action=action,
-                      obs_seq=last.seq if last else 0, obs_t_send_ns=last.t_send_ns if last else 0)
+        self._pending = Command(vehicle=self.vid, seq=self.seq, action=action,
+                                obs_seq=last.seq if last else 0, obs_t_send_ns=last.t_send_ns if last else 0,
+                                t_send_ns=time.time_ns())
+        self._t_pending = time.perf_counter_ns()
+        put(self._cmd, self._pending)
+
+    def _reply(self) -> Observation:
+        """The observation answering the pending command; resends it on a timeout."""
         for attempt in range(self.s.cmd_retries + 1):
-            t0 = time.perf_counter_ns()
-            cmd.t_send_ns = time.time_ns()
-            put(self._cmd, cmd)
+            if attempt:
+                # The client answers a repeated seq with a fresh observation, without moving.
+                log.warning("vehicle %s: no observation for command %d, resending (%d)", self.vid, self.seq, attempt)
+                self._pending.t_send_ns = time.time_ns()
+                put(self._cmd, self._pending)
             obs = self._await(self.seq, time.monotonic() + self.s.cmd_timeout_s)
             if obs is not None:
-                return obs, time.perf_counter_ns() - t0
-            # The client answers a repeated seq with a fresh observation, without moving.
-            log.warning("vehicle %s: no observation for command %d, resending (%d)", self.vid, self.seq, attempt + 1)
+                self.stats.rtt_ns.append(max(0, time.perf_counter_ns() - self._t_pending - obs.exec_ns))
+                return obs
         raise FlightError(f"vehicle {self.vid} stopped answering (command {self.seq})")
 
     def _await(self, seq: int, deadline: float) -> Observation | None:
@@ -131,28 +141,26 @@ class Flight:
 
     # -- the loop ---------------------------------------------------------------------
     def run(self, max_steps: int | None = None, stop: threading.Event | None = None) -> FlightStats:
+        """Flies until `max_steps` or `stop`. The next command goes out before this step's
+        logging and status, so that bookkeeping overlaps the vehicle's move and render."""
         stop = stop or threading.Event()
-        obs, _ = self._send(Action.observe, None)
-        mask: frozenset = frozenset()
-        phase = "fly"
-        crash_action: Action | None = None
-        recover_steps = 0
+        self._publish(Action.observe, None)
+        obs = self._reply()
         self.stats.episodes = 1
-        while not stop.is_set() and (max_steps is None or self.stats.steps < max_steps):
-            if phase == "fly":
-                action = self.policy.act(obs.depth, mask)
-                mask = frozenset()
-            else:
-                action = OPPOSITE[crash_action]
-            t_step = time.perf_counter_ns()
-            nxt, rtt = self._send(action, obs)
-            r = compute_reward(obs.depth, action, nxt.depth, self.s.reward)
+        phase, mask, crash_action, recover_steps = "fly", frozenset(), None, 0
+        action = self.policy.act(obs.depth, mask)
+        self._publish(action, obs)
+        t_step = time.perf_counter_ns()
+        w_obs = depth_values(obs.depth, self.s.reward)
+        while True:
+            nxt = self._reply()
+            w_nxt = depth_values(nxt.depth, self.s.reward)  # each frame's windows once
+            r = reward_from_windows(w_obs, action, w_nxt, self.s.reward)
             self.stats.steps += 1
-            self.stats.rtt_ns.append(rtt - nxt.exec_ns)
             self._account_distance(obs, nxt)
             crashed = r.crashed or bool(nxt.collided)
             self.stats.collisions += bool(nxt.collided)
-            self._log_step(phase, action, r, nxt)
+            step_phase = phase
             if phase == "fly" and crashed:
                 self.stats.virtual_crashes += 1
                 phase, crash_action, recover_steps = "recover", action, 0
@@ -163,14 +171,24 @@ class Flight:
                         self.stats.recoveries_failed += 1
                         log.warning("vehicle %s: recovery gave up after %d steps (d_c %.3f)",
                                     self.vid, recover_steps, r.d_c)
+                    # New episode from the recovered state; the crash action is masked there.
                     phase, mask = "fly", frozenset({crash_action})
                     self.stats.episodes += 1
+            done = stop.is_set() or (max_steps is not None and self.stats.steps >= max_steps)
+            if not done:
+                nxt_action = self.policy.act(nxt.depth, mask) if phase == "fly" else OPPOSITE[crash_action]
+                mask = frozenset() if phase == "fly" else mask
+                self._publish(nxt_action, nxt)
+            self._log_step(step_phase, action, r, nxt)
             self._publish_status(phase, action, r, crashed)
-            self.stats.step_ns.append(time.perf_counter_ns() - t_step)
             if self.on_step:
                 self.on_step(self.stats)
-            obs = nxt
-        return self.stats
+            now = time.perf_counter_ns()
+            self.stats.step_ns.append(now - t_step)
+            t_step = now
+            if done:
+                return self.stats
+            obs, action, w_obs = nxt, nxt_action, w_nxt
 
     def _account_distance(self, a: Observation, b: Observation) -> None:
         # Ground-truth pose is evaluation-only: used for the flown-distance statistic only.

@@ -6,7 +6,6 @@ import socket
 import subprocess
 import sys
 import time
-from contextlib import contextmanager
 
 
 def free_port() -> int:
@@ -30,7 +29,7 @@ def wait_port(host: str, port: int, timeout_s: float = 15.0, proc: subprocess.Po
 
 def spawn(module: str, *args: str, log_path=None, env: dict | None = None) -> subprocess.Popen:
     """`python -m module args`, its output to log_path (or inherited)."""
-    out = open(log_path, "ab") if log_path else None
+    out = open(log_path, "wb") if log_path else None
     return subprocess.Popen([sys.executable, "-m", module, *args], stdout=out, stderr=subprocess.STDOUT if out else None,
                             env={**os.environ, **(env or {})}, start_new_session=True)
 
@@ -46,17 +45,6 @@ def stop_all(procs: list[subprocess.Popen], timeout_s: float = 5.0) -> None:
         except subprocess.TimeoutExpired:
             p.kill()
             p.wait()
-
-
-@contextmanager
-def running(*procs_factories):
-    procs: list[subprocess.Popen] = []
-    try:
-        for make in procs_factories:
-            procs.append(make())
-        yield procs
-    finally:
-        stop_all(procs)
 
 
 def endpoint_port(endpoint: str) -> tuple[str, int]:

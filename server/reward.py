@@ -73,14 +73,19 @@ def global_depth(depth: np.ndarray, settings: RewardSettings) -> float:
     """Our reading of "global depth": the mean of the map clipped to [0, cap] metres.
 
     Non-finite pixels are ignored (none reach here from compute_reward, which rejects
-    them); a map with no finite pixel is as far as the cap. Summed in sorted order so the
-    result does not depend on pixel order (exact mirror symmetry).
+    them); a map with no finite pixel is as far as the cap. The mean is taken over
+    d + fliplr(d), which is the same array for a map and its mirror image (a + b == b + a
+    exactly), so mirror symmetry holds to the bit without sorting.
     """
     d = np.asarray(depth, dtype=np.float64)
-    d = d[np.isfinite(d)]
-    if d.size == 0:
+    finite = np.isfinite(d)
+    if not finite.any():
         return settings.depth_cap_m
-    return float(np.sort(_sanitize(d, settings.depth_cap_m)).mean())
+    d = np.where(finite, _sanitize(d, settings.depth_cap_m), 0.0)
+    n = finite.sum()
+    if d.ndim == 2:
+        d, n = d + d[:, ::-1], 2 * n
+    return float(d.sum() / n)
 
 
 def _margin(n: int, k: float, lo: int) -> int:
@@ -146,7 +151,13 @@ def compute_reward(depth_s: np.ndarray, action: Action | str, depth_s_next: np.n
     d0, d1 = _check("depth_s", depth_s), _check("depth_s_next", depth_s_next)
     if d0.shape != d1.shape:
         raise ValueError(f"depth_s and depth_s_next differ in shape: {d0.shape} vs {d1.shape}")
-    w0, w1 = depth_values(d0, s), depth_values(d1, s)
+    return reward_from_windows(depth_values(d0, s), a, depth_values(d1, s), s)
+
+
+def reward_from_windows(w0: DepthWindows, action: Action, w1: DepthWindows,
+                        settings: RewardSettings | None = None) -> Reward:
+    """Algorithm 1 from the DepthValues of s and s' (a flight loop computes each once)."""
+    s, a = settings or RewardSettings(), Action(action)
     (l0, _, r0), (l1, c1, r1) = w0.scaled, w1.scaled
     # Only F/L/R are in the learned action space; any other action (backward, hover,
     # observe, ...) is scored like forward: the reward is just the centre clearance at s'.

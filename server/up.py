@@ -3,9 +3,9 @@ loopback, the scripted expert flying, progress shown from the session status on 
 
 import json
 import queue
+import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 from tqdm import tqdm
@@ -34,11 +34,18 @@ def run_up(args) -> int:
                            "--seed", str(args.seed), log_path=log_dir / "sim.log"))
         print(f"navren up: router {bus.router}, server and sim (arena {args.arena}); logs in {log_dir}/",
               file=sys.stderr)
-        _watch(bus, procs, args.steps)
+        _watch(bus, procs, args.steps, log_dir)
+        server_rc = _finish(procs)
+    except EarlyExit as e:
+        stop_all(procs)
+        print(f"navren up: {e}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("\nnavren up: stopping", file=sys.stderr)
-    finally:
         server_rc = _finish(procs)
+    except BaseException:
+        stop_all(procs)
+        raise
     if summary_path.exists():
         s = json.loads(summary_path.read_text())
         print(f"summary: {s['steps']} steps in {s['arena']} with the {s['policy']} policy: "
@@ -48,16 +55,24 @@ def run_up(args) -> int:
     return server_rc if args.steps else 0
 
 
-def _watch(bus: BusSettings, procs, steps: int | None) -> None:
+class EarlyExit(RuntimeError):
+    pass
+
+
+NAMES = ("router", "server", "sim")
+
+
+def _watch(bus: BusSettings, procs, steps: int | None, log_dir: Path) -> None:
     statuses: queue.Queue = queue.Queue()
     with open_session(bus) as session:
         sub = session.declare_subscriber(bus.keys.session_status("*"), lambda s: statuses.put(s))
         bar = tqdm(total=steps, unit="step", desc="flying", dynamic_ncols=True, mininterval=0.5)
         server = procs[1]
         while server.poll() is None:
-            if any(p.poll() is not None for p in procs):
-                bad = [p.args[2] for p in procs if p.poll() is not None]
-                raise RuntimeError(f"process exited early: {bad}; see the logs")
+            for name, p in zip(NAMES, procs):
+                if p.poll() is not None:
+                    tail = (log_dir / f"{name}.log").read_text(errors="replace").strip().splitlines()[-3:]
+                    raise EarlyExit(f"the {name} exited early (code {p.returncode}):\n  " + "\n  ".join(tail))
             try:
                 sample = statuses.get(timeout=0.5)
             except queue.Empty:
@@ -71,12 +86,11 @@ def _watch(bus: BusSettings, procs, steps: int | None) -> None:
 
 
 def _finish(procs) -> int:
-    server = procs[1] if len(procs) > 1 else None
-    if server is not None:
-        try:
-            server.wait(timeout=10)
-        except Exception:
-            pass
+    """Lets the server finish its summary, then stops everything; the server's exit code."""
+    server = procs[1]
+    try:
+        server.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        pass
     stop_all(procs)
-    time.sleep(0)
-    return server.returncode if server is not None and server.returncode is not None else 1
+    return server.returncode if server.returncode is not None else 1

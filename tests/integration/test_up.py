@@ -42,3 +42,14 @@ def test_bench_loop_writes_the_table_and_json(tmp_path):
     assert d["inproc_steps_per_s"] > 0 and d["bus_steps_per_s"] > 0 and d["rtt_p99_ms"] >= d["rtt_p50_ms"] > 0
     assert d["frame"] == "160x90 jpeg"
     assert "ratio" in r.stdout and "over the bus" in r.stdout
+
+
+def test_up_with_a_bad_arena_says_which_file_and_exits_nonzero(tmp_path):
+    bad = tmp_path / "broken.json"
+    bad.write_text('{"name": "x", "flight_height": 0.8, "walls": [{"from": [0, 0], "to": [1, 0], "height": -2}], '
+                   '"starts": [{"xy": [0.5, 0.5]}]}')
+    r = run_navren("up", "--arena", str(bad), "--steps", "10", "--router", f"tcp/127.0.0.1:{free_port()}",
+                   "--log-dir", str(tmp_path / "logs"), timeout=60)
+    assert r.returncode == 1
+    assert "the sim exited early" in r.stderr
+    assert "broken.json" in r.stderr and "walls.0.height" in r.stderr
