@@ -3,7 +3,8 @@
 obs s → policy → cmd a → obs s′ → reward f_r(s, a, s′) (Algorithm 1, oracle depth) → log.
 On a virtual crash (d_c(s′) < d_thresh, or a reported contact) it performs the paper's
 recovery (§IV-C): opposite actions until d_c ≥ d_recover; the next episode starts from
-the recovered state with the crash action masked at its first state.
+the recovered state with the crash action masked at its first state. A real contact
+reported by the sim (evaluation-only) ends the episode; the sim restarts the vehicle.
 """
 
 import json
@@ -157,11 +158,17 @@ class Flight:
             w_nxt = depth_values(nxt.depth, self.s.reward)  # each frame's windows once
             r = reward_from_windows(w_obs, action, w_nxt, self.s.reward)
             self.stats.steps += 1
-            self._account_distance(obs, nxt)
+            if not nxt.collided:  # a collided observation comes from the restart pose
+                self._account_distance(obs, nxt)
             crashed = r.crashed or bool(nxt.collided)
-            self.stats.collisions += bool(nxt.collided)
             step_phase = phase
-            if phase == "fly" and crashed:
+            if nxt.collided:
+                # A real contact (sim, evaluation-only): the sim has put the vehicle back
+                # at a start, so the episode ends there without a recovery.
+                self.stats.collisions += 1
+                self.stats.episodes += 1
+                phase, mask = "fly", frozenset()
+            elif phase == "fly" and crashed:
                 self.stats.virtual_crashes += 1
                 phase, crash_action, recover_steps = "recover", action, 0
             elif phase == "recover":

@@ -31,8 +31,10 @@ class ScriptedExpert:
 
     name = "expert"
 
-    def __init__(self, hfov_deg: float, vfov_deg: float, clearance_m: float = 0.75,
-                 half_width_m: float = 0.32, half_height_m: float = 0.14, cap_m: float = 10.0):
+    # Defaults from a sweep over both arenas (5 starts each): a tube wider than the hull
+    # (0.225 m half-width) keeps side walls far enough for the hull's corners to turn.
+    def __init__(self, hfov_deg: float, vfov_deg: float, clearance_m: float = 0.6,
+                 half_width_m: float = 0.42, half_height_m: float = 0.14, cap_m: float = 10.0):
         self.tan_h = math.tan(math.radians(hfov_deg) / 2)
         self.tan_v = math.tan(math.radians(vfov_deg) / 2)
         self.clearance, self.half_w, self.half_h, self.cap = clearance_m, half_width_m, half_height_m, cap_m

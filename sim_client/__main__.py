@@ -27,6 +27,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--no-noise", action="store_true", help="exact kinematics")
     ap.add_argument("--randomize-colors", action="store_true", help="new colours every episode")
     ap.add_argument("--no-depth", action="store_true", help="do not send the evaluation-only depth part")
+    ap.add_argument("--stay-on-collision", action="store_true",
+                    help="stay in contact after a collision instead of restarting at the next start")
     return ap
 
 
@@ -48,7 +50,8 @@ def main(argv=None) -> int:
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
-    SimBridge(world, bus, args.vehicle, args.encoding, args.jpeg_quality, send_depth=not args.no_depth).run(stop)
+    SimBridge(world, bus, args.vehicle, args.encoding, args.jpeg_quality, send_depth=not args.no_depth,
+              reset_on_collision=not args.stay_on_collision).run(stop)
     world.close()
     return 0
 

@@ -25,12 +25,16 @@ MOVES = {Action.forward, Action.backward, Action.left, Action.right}
 class SimBridge:
     def __init__(self, world: World, bus: BusSettings, vehicle: str = "sim0",
                  frame_encoding: str = "jpeg", jpeg_quality: int = 90, telemetry_hz: float = 5.0,
-                 send_depth: bool = True):
+                 send_depth: bool = True, reset_on_collision: bool = True):
         self.world, self.bus, self.vid = world, bus, vehicle
         self.keys = bus.keys
         self.frame_encoding, self.jpeg_quality = frame_encoding, jpeg_quality
         self.telemetry_period = 1.0 / telemetry_hz
         self.send_depth = send_depth
+        # After a real contact the sim puts the vehicle back at the next start, as a person
+        # would pick up a crashed drone; the observation says `collided` (evaluation-only).
+        self.reset_on_collision = reset_on_collision
+        self._next_start = 0
         self.state = FlightState.hovering
         self.inbox: queue.Queue = queue.Queue()
         self.seq = 0
@@ -120,8 +124,13 @@ class SimBridge:
         collided = False
         with self._lock:
             state = self.state
-        if cmd.action in MOVES and state in (FlightState.hovering, FlightState.flying):
+        if cmd.seq == self.last_cmd:
+            pass  # a resent command: answer with a fresh observation, do not move again
+        elif cmd.action in MOVES and state in (FlightState.hovering, FlightState.flying):
             collided = self.world.move(cmd.action.value).collided
+            if collided and self.reset_on_collision:
+                self._next_start = (self._next_start + 1) % len(self.world.arena.starts)
+                self.world.reset(start=self._next_start)
         elif cmd.action == Action.takeoff:
             state = FlightState.hovering
         elif cmd.action == Action.land:

@@ -82,3 +82,30 @@ def _drain(q, into):
             into.append(q.get_nowait())
         except queue.Empty:
             return into
+
+
+def test_collision_with_invisible_glass_restarts_the_vehicle(router, tmp_path):
+    arena = tmp_path / "glass_box.json"
+    walls = [[[0, 0], [8, 0]], [[8, 0], [8, 2]], [[8, 2], [0, 2]], [[0, 2], [0, 0]]]
+    arena.write_text(json.dumps({
+        "name": "glass_box", "flight_height": 0.8,
+        "walls": [{"from": a, "to": b, "height": 2.6} for a, b in walls]
+                 + [{"from": [3, 0], "to": [3, 2], "height": 2.6, "glass": True}],
+        "starts": [{"xy": [1.0, 1.0], "yaw_deg": 0}, {"xy": [6.0, 1.0], "yaw_deg": 180}]}))
+    sim = start(tmp_path, "sim", "sim_client", "--arena", str(arena), "--router", router, "--prefix", PREFIX,
+                "--no-noise")
+    summary = tmp_path / "summary.json"
+    server = start(tmp_path, "server", "server", "server", "--router", router, "--prefix", PREFIX,
+                   "--policy", "sl", "--steps", "12", "--summary-json", str(summary))
+    try:
+        assert server.wait(60) == 0, (tmp_path / "server.log").read_text()[-3000:]
+    finally:
+        stop_all([server, sim])
+    steps = json_lines(tmp_path / "server.log", "step")
+    hit = next(i for i, s in enumerate(steps) if s["collided"])
+    # The glass is 1.74 m from the nose: the 7th forward step reaches it, unseen (no virtual crash before).
+    assert hit == 6 and not any(s["crash"] for s in steps[:hit])
+    assert all(s["phase"] == "fly" for s in steps)  # restarted by the sim, so no recovery
+    result = json.loads(summary.read_text())
+    assert result["collisions"] == 1 and result["episodes"] == 2
+    assert 1.4 < result["distance_m"] < 1.8 + 5 * 0.25 + 0.01  # the restart jump is not counted
