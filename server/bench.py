@@ -16,9 +16,10 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-from protocol import Action, ResetRequest, encode
+from protocol import Action
 from protocol.bus import BusSettings, open_session
-from server.flight import Flight, query_info, wait_for_vehicle
+from server.flight import Flight
+from server.link import query_info, reset_vehicle, wait_for_vehicle
 from server.policies import ScriptedExpert
 from server.procs import free_port, spawn, stop_all, wait_port
 from server.reward import RewardSettings, depth_values, reward_from_windows
@@ -50,8 +51,7 @@ def run_inproc(env, steps: int, warmup: int, seed: int = 0) -> list[int]:
 
 
 def run_bus(session, bus: BusSettings, vid: str, info, steps: int, warmup: int, seed: int = 0):
-    payload, att = encode(ResetRequest(start=0, seed=seed))
-    list(session.get(bus.keys.sim_reset(vid), payload=payload, attachment=att, timeout=5.0))
+    reset_vehicle(session, bus, vid, start=0, seed=seed)
     flight = Flight(session, bus, FlightSettings(policy="expert"), vid, info)
     try:
         stats = flight.run(warmup + steps)

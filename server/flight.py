@@ -1,7 +1,7 @@
 """Server v0: fly one vehicle lock-step over the bus with a pluggable policy.
 
 obs s → policy → cmd a → obs s′ → reward f_r(s, a, s′) (Algorithm 1, oracle depth) → log.
-On a virtual crash (d_c(s′) < d_thresh, or a reported contact) it performs the paper's
+On a virtual crash (d_c(s′) < d_thresh) it performs the paper's
 recovery (§IV-C): opposite actions until d_c ≥ d_recover; the next episode starts from
 the recovered state with the crash action masked at its first state. A real contact
 reported by the sim (evaluation-only) ends the episode; the sim restarts the vehicle.
@@ -10,7 +10,6 @@ reported by the sim (evaluation-only) ends the episode; the sim restarts the veh
 import json
 import logging
 import math
-import queue
 import threading
 import time
 from dataclasses import dataclass, field
@@ -18,8 +17,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import zenoh
 
-from protocol import Action, Command, Observation, ProtocolError, SessionStatus, VehicleInfo, decode
+from protocol import Action, Observation, SessionStatus, VehicleInfo
 from protocol.bus import BusSettings, put
+from server.link import FlightError, VehicleLink, query_info, wait_for_vehicle  # noqa: F401 (re-exported)
 from server.policies import make_policy
 from server.reward import depth_values, reward_from_windows
 from server.settings import FlightSettings
@@ -27,10 +27,6 @@ from server.settings import FlightSettings
 log = logging.getLogger("navren.server")
 
 OPPOSITE = {Action.forward: Action.backward, Action.left: Action.right, Action.right: Action.left}
-
-
-class FlightError(RuntimeError):
-    pass
 
 
 @dataclass
@@ -51,28 +47,6 @@ class FlightStats:
                 "recoveries_failed": self.recoveries_failed, "rejects": self.rejects}
 
 
-def wait_for_vehicle(session: zenoh.Session, bus: BusSettings, vehicle: str | None, timeout_s: float,
-                     stop: threading.Event | None = None) -> str:
-    """The id of `vehicle` (or of the first vehicle) once its liveliness token is seen."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline and not (stop and stop.is_set()):
-        for reply in session.liveliness().get(bus.keys.alive_vehicle(vehicle or "*"), timeout=1.0):
-            if reply.ok is not None:
-                return bus.keys.vehicle_of(str(reply.ok.key_expr))
-        time.sleep(0.2)
-    if stop and stop.is_set():
-        raise FlightError("stopped while waiting for a vehicle")
-    raise FlightError(f"no vehicle {vehicle or '(any)'} alive on {bus.router} after {timeout_s:.0f} s")
-
-
-def query_info(session: zenoh.Session, bus: BusSettings, vehicle: str, timeout_s: float = 5.0) -> VehicleInfo:
-    for reply in session.get(bus.keys.info(vehicle), timeout=timeout_s):
-        if reply.ok is not None:
-            return decode(reply.ok.payload.to_bytes(), reply.ok.attachment.to_bytes(), VehicleInfo)
-        log.warning("info query for %s failed: %s", vehicle, reply.err.payload.to_string())
-    raise FlightError(f"vehicle {vehicle} did not answer its info query")
-
-
 class Flight:
     """One vehicle, one lock-step loop. `run(max_steps)` returns the stats."""
 
@@ -85,76 +59,26 @@ class Flight:
         self.sid = f"fly-{vehicle}"
         self.stats = FlightStats()
         self.on_step = on_step
-        self.seq = 0
-        self._inbox: queue.Queue = queue.Queue()
-        k = bus.keys
-        self._sub = session.declare_subscriber(k.obs(vehicle), lambda s: self._inbox.put(s))
-        self._cmd = session.declare_publisher(k.cmd(vehicle), congestion_control=zenoh.CongestionControl.BLOCK,
-                                              express=True)
-        self._status = session.declare_publisher(k.session_status(self.sid))
-        self._token = session.liveliness().declare_token(k.alive_server(self.sid))
+        self.link = VehicleLink(session, bus, vehicle, self.sid, settings.cmd_timeout_s, settings.cmd_retries)
 
     def close(self) -> None:
-        for x in (self._token, self._sub, self._cmd, self._status):
-            x.undeclare()
-
-    # -- lock-step ------------------------------------------------------------------
-    def _publish(self, action: Action, last: Observation | None) -> None:
-        self.seq += 1
-        self._pending = Command(vehicle=self.vid, seq=self.seq, action=action,
-                                obs_seq=last.seq if last else 0, obs_t_send_ns=last.t_send_ns if last else 0,
-                                t_send_ns=time.time_ns())
-        self._t_pending = time.perf_counter_ns()
-        put(self._cmd, self._pending)
-
-    def _reply(self) -> Observation:
-        """The observation answering the pending command; resends it on a timeout."""
-        for attempt in range(self.s.cmd_retries + 1):
-            if attempt:
-                # The client answers a repeated seq with a fresh observation, without moving.
-                log.warning("vehicle %s: no observation for command %d, resending (%d)", self.vid, self.seq, attempt)
-                self._pending.t_send_ns = time.time_ns()
-                put(self._cmd, self._pending)
-            obs = self._await(self.seq, time.monotonic() + self.s.cmd_timeout_s)
-            if obs is not None:
-                self.stats.rtt_ns.append(max(0, time.perf_counter_ns() - self._t_pending - obs.exec_ns))
-                return obs
-        raise FlightError(f"vehicle {self.vid} stopped answering (command {self.seq})")
-
-    def _await(self, seq: int, deadline: float) -> Observation | None:
-        while (left := deadline - time.monotonic()) > 0:
-            try:
-                sample = self._inbox.get(timeout=left)
-            except queue.Empty:
-                return None
-            try:
-                att = sample.attachment.to_bytes() if sample.attachment is not None else None
-                obs = decode(sample.payload.to_bytes(), att, Observation, self.bus.max_payload_bytes)
-                if obs.depth is None:
-                    raise ProtocolError("parts", "observation has no depth part, which the oracle estimator needs")
-            except ProtocolError as e:
-                self.stats.rejects += 1
-                log.warning("vehicle %s: rejected observation (%d so far): %s", self.vid, self.stats.rejects, e)
-                continue
-            if obs.cmd_seq == seq:
-                return obs
-        return None
+        self.link.close()
 
     # -- the loop ---------------------------------------------------------------------
     def run(self, max_steps: int | None = None, stop: threading.Event | None = None) -> FlightStats:
         """Flies until `max_steps` or `stop`. The next command goes out before this step's
         logging and status, so that bookkeeping overlaps the vehicle's move and render."""
         stop = stop or threading.Event()
-        self._publish(Action.observe, None)
-        obs = self._reply()
+        self.link.publish(Action.observe, None)
+        obs = self.link.reply()
         self.stats.episodes = 1
         phase, mask, crash_action, recover_steps = "fly", frozenset(), None, 0
         action = self.policy.act(obs.depth, mask)
-        self._publish(action, obs)
+        self.link.publish(action, obs)
         t_step = time.perf_counter_ns()
         w_obs = depth_values(obs.depth, self.s.reward)
         while True:
-            nxt = self._reply()
+            nxt = self.link.reply()
             w_nxt = depth_values(nxt.depth, self.s.reward)  # each frame's windows once
             r = reward_from_windows(w_obs, action, w_nxt, self.s.reward)
             self.stats.steps += 1
@@ -185,7 +109,7 @@ class Flight:
             if not done:
                 nxt_action = self.policy.act(nxt.depth, mask) if phase == "fly" else OPPOSITE[crash_action]
                 mask = frozenset() if phase == "fly" else mask
-                self._publish(nxt_action, nxt)
+                self.link.publish(nxt_action, nxt)
             self._log_step(step_phase, action, r, nxt)
             self._publish_status(phase, action, r, crashed)
             if self.on_step:
@@ -194,6 +118,7 @@ class Flight:
             self.stats.step_ns.append(now - t_step)
             t_step = now
             if done:
+                self.stats.rejects, self.stats.rtt_ns = self.link.rejects, self.link.rtt_ns
                 return self.stats
             obs, action, w_obs = nxt, nxt_action, w_nxt
 
@@ -210,8 +135,8 @@ class Flight:
 
     def _publish_status(self, phase: str, action: Action, r, crashed: bool) -> None:
         st = self.stats
-        put(self._status, SessionStatus(
+        put(self.link.status, SessionStatus(
             session=self.sid, vehicle=self.vid, phase=phase, step=st.steps, episode=st.episodes,
             reward=float(np.clip(r.value, -1, 1)), action=action, d_l=r.d_l, d_c=r.d_c, d_r=r.d_r,
             crashed=crashed, virtual_crashes=st.virtual_crashes, collisions=st.collisions,
-            distance_m=st.distance_m, rejects=st.rejects, depth_estimator="oracle"))
+            distance_m=st.distance_m, rejects=self.link.rejects, depth_estimator="oracle"))

@@ -1,0 +1,123 @@
+"""The server's side of one vehicle on the bus: presence, info, reset and lock-step I/O."""
+
+import logging
+import queue
+import threading
+import time
+
+import zenoh
+
+from protocol import Action, Command, Observation, Pose, ProtocolError, ResetRequest, VehicleInfo, decode, encode
+from protocol.bus import BusSettings, put
+
+log = logging.getLogger("navren.server")
+
+
+class FlightError(RuntimeError):
+    pass
+
+
+def wait_for_vehicle(session: zenoh.Session, bus: BusSettings, vehicle: str | None, timeout_s: float,
+                     stop: threading.Event | None = None) -> str:
+    """The id of `vehicle` (or of the first vehicle) once its liveliness token is seen."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and not (stop and stop.is_set()):
+        for reply in session.liveliness().get(bus.keys.alive_vehicle(vehicle or "*"), timeout=1.0):
+            if reply.ok is not None:
+                return bus.keys.vehicle_of(str(reply.ok.key_expr))
+        time.sleep(0.2)
+    if stop and stop.is_set():
+        raise FlightError("stopped while waiting for a vehicle")
+    raise FlightError(f"no vehicle {vehicle or '(any)'} alive on {bus.router} after {timeout_s:.0f} s")
+
+
+def query_info(session: zenoh.Session, bus: BusSettings, vehicle: str, timeout_s: float = 5.0) -> VehicleInfo:
+    for reply in session.get(bus.keys.info(vehicle), timeout=timeout_s):
+        if reply.ok is not None:
+            return decode(reply.ok.payload.to_bytes(), reply.ok.attachment.to_bytes(), VehicleInfo)
+        log.warning("info query for %s failed: %s", vehicle, reply.err.payload.to_string())
+    raise FlightError(f"vehicle {vehicle} did not answer its info query")
+
+
+def reset_vehicle(session: zenoh.Session, bus: BusSettings, vehicle: str, start: int | None = None,
+                  seed: int | None = None, timeout_s: float = 5.0) -> Pose:
+    """Puts a sim vehicle at an arena start (`sim/reset`, sim only)."""
+    payload, att = encode(ResetRequest(start=start, seed=seed))
+    for reply in session.get(bus.keys.sim_reset(vehicle), payload=payload, attachment=att, timeout=timeout_s):
+        if reply.ok is not None:
+            return decode(reply.ok.payload.to_bytes(), reply.ok.attachment.to_bytes(), Pose)
+        raise FlightError(f"vehicle {vehicle} refused the reset: {reply.err.payload.to_string()}")
+    raise FlightError(f"vehicle {vehicle} did not answer its reset query")
+
+
+class VehicleLink:
+    """Lock-step commands and observations for one vehicle, with retries and reject counts.
+
+    `publish(action)` sends the next command and returns at once, so that a caller can do
+    its bookkeeping while the vehicle moves; `reply()` then waits for the answer.
+    """
+
+    def __init__(self, session: zenoh.Session, bus: BusSettings, vehicle: str, sid: str,
+                 cmd_timeout_s: float = 2.0, cmd_retries: int = 3, need_depth: bool = True):
+        self.bus, self.vid, self.sid = bus, vehicle, sid
+        self.cmd_timeout_s, self.cmd_retries, self.need_depth = cmd_timeout_s, cmd_retries, need_depth
+        self.seq = 0
+        self.rejects = 0
+        self.rtt_ns: list[int] = []
+        self._inbox: queue.Queue = queue.Queue()
+        k = bus.keys
+        self._sub = session.declare_subscriber(k.obs(vehicle), lambda s: self._inbox.put(s))
+        self._cmd = session.declare_publisher(k.cmd(vehicle), congestion_control=zenoh.CongestionControl.BLOCK,
+                                              express=True)
+        self.status = session.declare_publisher(k.session_status(sid))
+        self._token = session.liveliness().declare_token(k.alive_server(sid))
+
+    def close(self) -> None:
+        for x in (self._token, self._sub, self._cmd, self.status):
+            x.undeclare()
+
+    def request(self, action: Action, last: Observation | None = None) -> Observation:
+        self.publish(action, last)
+        return self.reply()
+
+    def publish(self, action: Action, last: Observation | None) -> None:
+        self.seq += 1
+        self._pending = Command(vehicle=self.vid, seq=self.seq, action=action,
+                                obs_seq=last.seq if last else 0, obs_t_send_ns=last.t_send_ns if last else 0,
+                                t_send_ns=time.time_ns())
+        self._t_pending = time.perf_counter_ns()
+        put(self._cmd, self._pending)
+
+    def reply(self) -> Observation:
+        """The observation answering the pending command; resends it on a timeout."""
+        for attempt in range(self.cmd_retries + 1):
+            if attempt:
+                # The client answers a repeated seq with a fresh observation, without moving.
+                log.warning("vehicle %s: no observation for command %d, resending (%d)", self.vid, self.seq, attempt)
+                self._pending.t_send_ns = time.time_ns()
+                put(self._cmd, self._pending)
+            obs = self._await(self.seq, time.monotonic() + self.cmd_timeout_s)
+            if obs is not None:
+                self.rtt_ns.append(max(0, time.perf_counter_ns() - self._t_pending - obs.exec_ns))
+                return obs
+        raise FlightError(f"vehicle {self.vid} stopped answering (command {self.seq})")
+
+    def _await(self, seq: int, deadline: float) -> Observation | None:
+        while (left := deadline - time.monotonic()) > 0:
+            try:
+                sample = self._inbox.get(timeout=left)
+            except queue.Empty:
+                return None
+            try:
+                att = sample.attachment.to_bytes() if sample.attachment is not None else None
+                obs = decode(sample.payload.to_bytes(), att, Observation, self.bus.max_payload_bytes)
+                if self.need_depth and obs.depth is None:
+                    raise ProtocolError("parts", "observation has no depth part, which the oracle estimator needs")
+            except ProtocolError as e:
+                self.rejects += 1  # counted, logged, never stored
+                log.warning("vehicle %s: rejected observation (%d so far): %s", self.vid, self.rejects, e)
+                continue
+            if obs.cmd_seq == seq:
+                return obs
+        return None
+
