@@ -37,7 +37,7 @@ def run_inproc(env, steps: int, warmup: int, seed: int = 0) -> list[int]:
     times = []
     for i in range(warmup + steps):
         t0 = time.perf_counter_ns()
-        a = expert.act(info["depth"])
+        a = expert.act(None, info["depth"])
         _, _, terminated, truncated, info = env.step(INDEX[a])
         w_next = depth_values(info["depth"], RewardSettings())
         reward_from_windows(w, a, w_next)

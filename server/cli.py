@@ -109,6 +109,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=cmd_up)
 
+    from server.train import add_train_parser
+
+    add_train_parser(sub)
+
     p = sub.add_parser("bench", help="benchmarks (print a table, write JSON)")
     bsub = p.add_subparsers(dest="bench", required=True)
     b = bsub.add_parser("loop", help="scripted-expert loop in process vs over the bus")
@@ -119,6 +123,14 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--repeats", type=int, default=3, help="alternating in-process/bus runs")
     b.add_argument("--encoding", choices=["jpeg", "rgb8"], default="jpeg")
     b.set_defaults(func=cmd_bench)
+    from server.bench_learner import add_bench_learner_parser
+    from server.data_cli import add_data_parser
+
+    from server.bench_train import add_bench_train_parser
+
+    add_bench_learner_parser(bsub)
+    add_bench_train_parser(bsub)
+    add_data_parser(sub)
     return ap
 
 

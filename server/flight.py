@@ -73,7 +73,7 @@ class Flight:
         obs = self.link.reply()
         self.stats.episodes = 1
         phase, mask, crash_action, recover_steps = "fly", frozenset(), None, 0
-        action = self.policy.act(obs.depth, mask)
+        action = self.policy.act(obs.frame, obs.depth, mask)
         self.link.publish(action, obs)
         t_step = time.perf_counter_ns()
         w_obs = depth_values(obs.depth, self.s.reward)
@@ -107,7 +107,7 @@ class Flight:
                     self.stats.episodes += 1
             done = stop.is_set() or (max_steps is not None and self.stats.steps >= max_steps)
             if not done:
-                nxt_action = self.policy.act(nxt.depth, mask) if phase == "fly" else OPPOSITE[crash_action]
+                nxt_action = self.policy.act(nxt.frame, nxt.depth, mask) if phase == "fly" else OPPOSITE[crash_action]
                 mask = frozenset() if phase == "fly" else mask
                 self.link.publish(nxt_action, nxt)
             self._log_step(step_phase, action, r, nxt)

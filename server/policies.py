@@ -1,10 +1,15 @@
-"""Flight policies for server v0: `sl` (always forward) and a scripted depth `expert`."""
+"""Flight policies: `sl` (always forward), a scripted depth `expert`, and `navren` (greedy Q).
+
+A policy maps (RGB frame, metric depth, masked actions) to an action. The scripted ones
+use the depth map only; the learned one uses the camera frame only.
+"""
 
 import math
 
 import numpy as np
 
 from protocol import Action
+from protocol.messages import LEARNED_ACTIONS
 
 
 class StraightLine:
@@ -12,7 +17,7 @@ class StraightLine:
 
     name = "sl"
 
-    def act(self, depth: np.ndarray, mask: frozenset = frozenset()) -> Action:
+    def act(self, frame: np.ndarray | None, depth: np.ndarray, mask: frozenset = frozenset()) -> Action:
         for a in (Action.forward, Action.left, Action.right):
             if a not in mask:
                 return a
@@ -54,7 +59,7 @@ class ScriptedExpert:
         in_tube = (au * depth < self.half_w) & (av * depth < self.half_h)
         return float(depth[in_tube].min()) if in_tube.any() else math.inf
 
-    def act(self, depth: np.ndarray, mask: frozenset = frozenset()) -> Action:
+    def act(self, frame: np.ndarray | None, depth: np.ndarray, mask: frozenset = frozenset()) -> Action:
         if self.path_distance(depth) > self.clearance and Action.forward not in mask:
             self.turning = None
             return Action.forward
@@ -67,9 +72,28 @@ class ScriptedExpert:
         return self.turning
 
 
-def make_policy(name: str, hfov_deg: float, vfov_deg: float, cap_m: float = 10.0):
+class GreedyQ:
+    """NAVREN-RL's learned policy flown greedily: argmax over unmasked Q(s, a)."""
+
+    name = "navren"
+
+    def __init__(self, learner):
+        self.learner = learner
+
+    def act(self, frame: np.ndarray, depth: np.ndarray | None, mask: frozenset = frozenset()) -> Action:
+        masked = {LEARNED_ACTIONS.index(a) for a in mask if a in LEARNED_ACTIONS}
+        return LEARNED_ACTIONS[self.learner.greedy(frame, masked)]
+
+
+def make_policy(name: str, hfov_deg: float, vfov_deg: float, cap_m: float = 10.0, checkpoint: str | None = None):
     if name == "sl":
         return StraightLine()
     if name == "expert":
         return ScriptedExpert(hfov_deg, vfov_deg, cap_m=cap_m)
-    raise ValueError(f"unknown policy {name!r}; choose sl or expert")
+    if name == "navren":
+        if not checkpoint:
+            raise ValueError("the navren policy needs --checkpoint (a trained learner checkpoint)")
+        from server.agent.learner import Learner
+
+        return GreedyQ(Learner.load(checkpoint))
+    raise ValueError(f"unknown policy {name!r}; choose sl, expert or navren")

@@ -22,16 +22,16 @@ def column_of(x_m: float, z_m: float) -> int:
 def test_straight_line_always_forward_unless_masked():
     sl = StraightLine()
     d = np.full((H, W), 0.1, np.float32)  # even right at a wall
-    assert sl.act(d) == Action.forward
-    assert sl.act(d, frozenset({Action.forward})) == Action.left
-    assert sl.act(d, frozenset({Action.forward, Action.left})) == Action.right
+    assert sl.act(None, d) == Action.forward
+    assert sl.act(None, d, frozenset({Action.forward})) == Action.left
+    assert sl.act(None, d, frozenset({Action.forward, Action.left})) == Action.right
 
 
 def test_open_space_goes_forward_and_path_distance_is_the_nearest_point_in_the_tube():
     e = expert()
     d = np.full((H, W), 6.0, np.float32)
     assert e.path_distance(d) == pytest.approx(6.0)
-    assert e.act(d) == Action.forward
+    assert e.act(None, d) == Action.forward
     d[40:50, 75:85] = 2.0  # a post straight ahead, 2 m away
     assert e.path_distance(d) == pytest.approx(2.0)
 
@@ -41,36 +41,38 @@ def test_obstacle_outside_the_hull_tube_does_not_block():
     d = np.full((H, W), 6.0, np.float32)
     c = column_of(0.9, 0.5)  # 0.9 m to the right at 0.5 m: far outside a 0.32 m half-width
     d[:, c:] = 0.5
-    assert e.act(d) == Action.forward
+    assert e.act(None, d) == Action.forward
     c_in = column_of(0.2, 0.5)  # 0.2 m to the right: the hull would hit it
     d[:, c_in:] = 0.5
     assert e.path_distance(d) == pytest.approx(0.5)
-    assert e.act(d) == Action.left  # away from the obstacle, toward the open side
+    assert e.act(None, d) == Action.left  # away from the obstacle, toward the open side
 
 
 def test_turns_toward_more_space_with_hysteresis_until_clear():
     e = expert()
     blocked = np.full((H, W), 0.5, np.float32)
     blocked[:, :40] = 5.0  # more room on the left
-    assert e.act(blocked) == Action.left
+    assert e.act(None, blocked) == Action.left
     other = np.full((H, W), 0.5, np.float32)
     other[:, -40:] = 5.0  # now the right looks better, but it keeps turning left
-    assert e.act(other) == Action.left
-    assert e.act(np.full((H, W), 5.0, np.float32)) == Action.forward  # clear: hysteresis resets
-    assert e.act(other) == Action.right
+    assert e.act(None, other) == Action.left
+    assert e.act(None, np.full((H, W), 5.0, np.float32)) == Action.forward  # clear: hysteresis resets
+    assert e.act(None, other) == Action.right
 
 
 def test_mask_is_respected():
     e = expert()
     clear = np.full((H, W), 5.0, np.float32)
-    assert e.act(clear, frozenset({Action.forward})) in (Action.left, Action.right)
+    assert e.act(None, clear, frozenset({Action.forward})) in (Action.left, Action.right)
     blocked = np.full((H, W), 0.5, np.float32)
     blocked[:, :40] = 5.0
-    assert e.act(blocked, frozenset({Action.left})) == Action.right
+    assert e.act(None, blocked, frozenset({Action.left})) == Action.right
 
 
 def test_make_policy():
     assert make_policy("sl", HFOV, VFOV).name == "sl"
     assert make_policy("expert", HFOV, VFOV).name == "expert"
+    with pytest.raises(ValueError, match="needs --checkpoint"):
+        make_policy("navren", HFOV, VFOV)
     with pytest.raises(ValueError, match="unknown policy 'dqn'"):
         make_policy("dqn", HFOV, VFOV)

@@ -1,0 +1,314 @@
+"""Persistent replay memory D_replay = D_E ∪ online (§IV-D, Algorithm 2), kept in `<data_dir>/replay.sqlite`.
+
+Frames are stored once (`observations`: wire JPEG bytes + scaled d_l, d_c, d_r), `transitions` point at them.
+Expert rows are never evicted; online rows are capped at `online_capacity`, oldest first. WAL +
+synchronous=NORMAL, one transaction per call: what a call returned survives `kill -9` (an OS crash may lose
+the last commits, never corrupts). One lock guards the connection (actor writes, learner samples, threads)."""
+
+import json
+import math
+import os
+import sqlite3
+import threading
+import time
+from collections import OrderedDict, deque
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Self
+
+import numpy as np
+
+FORMAT, VERSION = "navren-expert-dataset", 1
+SCHEMA = """
+CREATE TABLE IF NOT EXISTS observations (
+    id INTEGER PRIMARY KEY AUTOINCREMENT, session TEXT NOT NULL, episode INTEGER NOT NULL,
+    step INTEGER NOT NULL, jpeg BLOB NOT NULL, d_l REAL NOT NULL, d_c REAL NOT NULL, d_r REAL NOT NULL);
+CREATE TABLE IF NOT EXISTS transitions (
+    id INTEGER PRIMARY KEY AUTOINCREMENT, session TEXT NOT NULL, origin TEXT NOT NULL,
+    s_id INTEGER NOT NULL REFERENCES observations(id), action INTEGER NOT NULL, reward REAL NOT NULL,
+    s2_id INTEGER NOT NULL REFERENCES observations(id), terminal INTEGER NOT NULL, expert INTEGER NOT NULL,
+    aggregated INTEGER NOT NULL, episode INTEGER NOT NULL, step INTEGER NOT NULL);
+CREATE INDEX IF NOT EXISTS transitions_expert ON transitions(expert, id);
+CREATE INDEX IF NOT EXISTS transitions_s ON transitions(s_id);
+CREATE INDEX IF NOT EXISTS transitions_s2 ON transitions(s2_id);
+CREATE TABLE IF NOT EXISTS sessions (session TEXT PRIMARY KEY, state TEXT NOT NULL, updated REAL NOT NULL);
+"""
+OBS_COLS = ("id", "session", "episode", "step", "jpeg", "d_l", "d_c", "d_r")
+TR_COLS = ("id", "session", "origin", "s_id", "action", "reward", "s2_id", "terminal", "expert",
+           "aggregated", "episode", "step")
+FRAME_CACHE = 1024
+CHUNK = 500  # ids per `IN (...)`, well under SQLite's variable limit
+
+
+@dataclass(frozen=True)
+class Transition:
+    s: int  # observation id
+    action: int  # 0 forward, 1 left, 2 right
+    reward: float
+    s2: int
+    terminal: bool
+    expert: bool
+    aggregated: bool
+
+
+def _in(db, sql: str, ids: list[int]):
+    """Rows of `sql` (holding one `IN ({})`) over ids, a chunk at a time."""
+    for c in (ids[i:i + CHUNK] for i in range(0, len(ids), CHUNK)):
+        yield from db.execute(sql.format(",".join("?" * len(c))), c)
+
+
+def _check_row(i: int, row) -> tuple:
+    if len(row) != 9:
+        raise ValueError(f"row {i}: expected 9 fields (s_id, action, reward, s2_id, ..., step), got {len(row)}")
+    s, a, r, s2, term, exp, agg, ep, st = row
+    if not all(isinstance(x, (int, np.integer)) and not isinstance(x, bool) and abs(x) < 2**63
+               for x in (s, s2, ep, st)):
+        raise ValueError(f"row {i}: s_id, s2_id, episode and step must be 64-bit integers")
+    if isinstance(a, bool) or not isinstance(a, (int, np.integer)) or int(a) not in (0, 1, 2):
+        raise ValueError(f"row {i}: action {a!r} is not in {{0, 1, 2}}")
+    if isinstance(r, bool) or not isinstance(r, (int, float, np.number)) or not -1.0 <= float(r) <= 1.0:
+        raise ValueError(f"row {i}: reward {r!r} is not a finite number in [-1, 1]")  # NaN fails too
+    return int(s), int(a), float(r), int(s2), int(bool(term)), int(bool(exp)), int(bool(agg)), int(ep), int(st)
+
+
+class ReplayStore:
+    def __init__(self, path: str | Path, online_capacity: int = 50_000):
+        self.path, self.online_capacity = Path(path), int(online_capacity)
+        self._lock = threading.RLock()
+        self._db = sqlite3.connect(self.path, timeout=10.0, isolation_level=None, check_same_thread=False)
+        self._db.executescript("PRAGMA journal_mode=WAL; PRAGMA synchronous=NORMAL; PRAGMA foreign_keys=ON;"
+                               + SCHEMA)
+        self._frames: OrderedDict[int, bytes] = OrderedDict()
+        self._expert: list[int] | None = None  # sample index: expert ids, online ids (a deque, oldest first)
+        self._online, self._version = deque(), None
+
+    @contextmanager
+    def _tx(self):
+        self._db.execute("BEGIN IMMEDIATE")
+        try:
+            yield self._db
+        except BaseException:
+            self._db.execute("ROLLBACK")
+            raise
+        self._db.execute("COMMIT")
+
+    def add_observation(self, session: str, jpeg: bytes, windows: tuple[float, float, float], episode: int, step: int
+                        ) -> int:
+        if not isinstance(jpeg, (bytes, bytearray, memoryview)) or len(jpeg) == 0:
+            raise ValueError("jpeg must be non-empty bytes")
+        w = tuple(float(x) for x in windows)
+        if len(w) != 3 or not all(math.isfinite(x) for x in w):
+            raise ValueError(f"windows must be 3 finite floats (d_l, d_c, d_r), got {windows!r}")
+        with self._lock, self._tx() as db:
+            return db.execute("INSERT INTO observations (session, episode, step, jpeg, d_l, d_c, d_r) VALUES "
+                              "(?,?,?,?,?,?,?)", (session, int(episode), int(step), bytes(jpeg), *w)).lastrowid
+
+    def add_transitions(self, session: str, rows: list[tuple[int, int, float, int, bool, bool, bool, int, int]]
+                        ) -> list[int]:
+        clean = [_check_row(i, r) for i, r in enumerate(rows)]
+        with self._lock:
+            with self._tx() as db:
+                want = sorted({x for r in clean for x in (r[0], r[3])})
+                found = {x for (x,) in _in(db, "SELECT id FROM observations WHERE id IN ({})", want)}
+                if missing := [x for x in want if x not in found]:
+                    raise ValueError(f"unknown observation id(s): {missing[:10]}")
+                ids = [db.execute("INSERT INTO transitions (session, origin, s_id, action, reward, s2_id, "
+                                  "terminal, expert, aggregated, episode, step) VALUES (?,?,?,?,?,?,?,?,?,?,?)",
+                                  (session, session, *r)).lastrowid for r in clean]
+            if self._expert is not None:
+                for r, i in zip(clean, ids):
+                    (self._expert if r[5] else self._online).append(i)
+            self.evict()
+            return ids
+
+    def sample(self, n: int, rng: np.random.Generator, expert_only: bool = False) -> list[Transition]:
+        """Uniform over D_E ∪ online (or over D_E alone, for pre-training)."""
+        with self._lock:
+            version = self._db.execute("PRAGMA data_version").fetchone()[0]  # changes on others' commits
+            if self._expert is None or version != self._version:
+                rows = self._db.execute("SELECT id, expert FROM transitions ORDER BY id").fetchall()
+                self._expert, self._version = [i for i, e in rows if e], version
+                self._online = deque(i for i, e in rows if not e)
+            expert, online = self._expert, ([] if expert_only else self._online)
+            if (total := len(expert) + len(online)) == 0:
+                raise ValueError("cannot sample: the replay store has no " + ("expert " if expert_only else "")
+                                 + "transitions")
+            picks = rng.choice(total, size=int(n), replace=int(n) > total)
+            ids = [expert[k] if k < len(expert) else online[k - len(expert)] for k in picks.tolist()]
+            uniq = sorted(set(ids))
+            got = {r[0]: Transition(*r[1:5], *map(bool, r[5:])) for r in _in(self._db, "SELECT id, s_id, action, "
+                   "reward, s2_id, terminal, expert, aggregated FROM transitions WHERE id IN ({})", uniq)}
+            if len(got) != len(uniq):  # index out of step with the file: rebuild and retry once
+                self._expert = None
+                return self.sample(n, rng)
+            return [got[i] for i in ids]
+
+    def frames(self, ids: list[int]) -> list[bytes]:
+        with self._lock:
+            ids = [int(i) for i in ids]
+            self._frames.update(_in(self._db, "SELECT id, jpeg FROM observations WHERE id IN ({})",
+                                    sorted({i for i in ids if i not in self._frames})))
+            if missing := [i for i in ids if i not in self._frames]:
+                raise KeyError(f"unknown observation id(s) {missing[:10]}")
+            out = [self._frames[i] for i in ids]
+            for i in ids:
+                self._frames.move_to_end(i)
+            while len(self._frames) > FRAME_CACHE:  # least recently used first
+                self._frames.popitem(last=False)
+            return out
+
+    def windows(self, obs_id: int) -> tuple[float, float, float]:
+        with self._lock:
+            row = self._db.execute("SELECT d_l, d_c, d_r FROM observations WHERE id=?", (int(obs_id),)).fetchone()
+        if row is None:
+            raise KeyError(f"unknown observation id {obs_id}")
+        return tuple(row)
+
+    def counts(self, session: str | None = None) -> dict:
+        where, args = ("WHERE session=?", (session,)) if session is not None else ("", ())
+        with self._lock:
+            t, e, a, eps = self._db.execute(
+                "SELECT COUNT(*), COALESCE(SUM(expert),0), COALESCE(SUM(aggregated),0), "
+                f"(SELECT COUNT(*) FROM (SELECT DISTINCT origin, expert, episode FROM transitions {where})) "
+                f"FROM transitions {where}", args * 2).fetchone()
+            obs = self._db.execute(f"SELECT COUNT(*) FROM observations {where}", args).fetchone()[0]
+        return {"transitions": t, "expert": e, "online": t - e, "aggregated": a, "episodes": eps, "observations": obs}
+
+    def data_points(self, session: str, expert: bool) -> int:
+        """Transitions the vehicle flew (not aggregated) in a session's expert or online part."""
+        with self._lock:
+            return self._db.execute("SELECT COUNT(*) FROM transitions WHERE session=? AND origin=? AND expert=? "
+                                    "AND aggregated=0", (session, session, int(expert))).fetchone()[0]
+
+    def last_step(self, session: str) -> tuple[int, int]:
+        """(step, episode) of the newest observation a session stored: where a resume goes on."""
+        with self._lock:
+            row = self._db.execute("SELECT COALESCE(MAX(step), 0), COALESCE(MAX(episode), 0) FROM observations "
+                                   "WHERE session=?", (session,)).fetchone()
+        return int(row[0]), int(row[1])
+
+    def evict(self) -> int:
+        """Drop the oldest online transitions beyond capacity, then the observations they alone held."""
+        with self._lock, self._tx() as db:
+            excess = db.execute("SELECT COUNT(*) FROM transitions WHERE expert=0").fetchone()[0] - self.online_capacity
+            if excess <= 0:
+                return 0
+            doomed = db.execute("SELECT id, s_id, s2_id FROM transitions WHERE expert=0 ORDER BY id LIMIT ?",
+                                (excess,)).fetchall()
+            list(_in(db, "DELETE FROM transitions WHERE id IN ({})", tids := [d[0] for d in doomed]))
+            # Candidates: frames of the dropped rows, and never-referenced frames older than the oldest online
+            # row's (the actor's pending s_t is newer than that: kept).
+            floor = (db.execute("SELECT MIN(s_id, s2_id) FROM transitions WHERE expert=0 ORDER BY id").fetchone()
+                     or (0,))[0]
+            orphan = ("NOT EXISTS (SELECT 1 FROM transitions t WHERE t.s_id=o.id) AND "
+                      "NOT EXISTS (SELECT 1 FROM transitions t WHERE t.s2_id=o.id)")
+            gone = {i for (i,) in db.execute(f"SELECT id FROM observations o WHERE id<? AND {orphan}", (floor,))}
+            gone |= {i for (i,) in _in(db, "SELECT id FROM observations o WHERE id IN ({}) AND " + orphan,
+                                       sorted({x for d in doomed for x in d[1:]}))}
+            list(_in(db, "DELETE FROM observations WHERE id IN ({})", sorted(gone)))
+            for i in gone:
+                self._frames.pop(i, None)
+        if self._expert is not None and any(not self._online or self._online.popleft() != t for t in tids):
+            self._expert = None  # sample index out of step with the file: rebuild it on the next sample
+        return len(tids) + len(gone)
+
+    def export_expert(self, path: str | Path, session: str | None = None) -> int:
+        tmp = Path(path).with_name(Path(path).name + ".tmp")
+        tmp.unlink(missing_ok=True)
+        where, args = ("AND session=?", (session,)) if session is not None else ("", ())
+        with self._lock:
+            self._db.execute("ATTACH DATABASE ? AS out", (str(tmp),))
+            try:
+                self._db.executescript(SCHEMA.replace("IF NOT EXISTS ", "IF NOT EXISTS out.")
+                                       + "CREATE TABLE out.meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);")
+                with self._tx() as db:
+                    db.execute("INSERT INTO out.observations SELECT * FROM observations WHERE id IN (SELECT s_id "
+                               f"FROM transitions WHERE expert=1 {where} UNION SELECT s2_id FROM transitions "
+                               f"WHERE expert=1 {where})", args * 2)
+                    db.execute(f"INSERT INTO out.transitions SELECT * FROM transitions WHERE expert=1 {where} "
+                               "ORDER BY id", args)
+                    n, n_obs = (db.execute(f"SELECT COUNT(*) FROM out.{t}").fetchone()[0]
+                                for t in ("transitions", "observations"))
+                    meta = {"format": FORMAT, "version": VERSION, "created": time.time(), "transitions": n,
+                            "observations": n_obs, "session": session or "*"}
+                    db.executemany("INSERT INTO out.meta VALUES (?,?)", [(k, str(v)) for k, v in meta.items()])
+            except BaseException:
+                self._db.execute("DETACH DATABASE out")
+                tmp.unlink(missing_ok=True)
+                raise
+            self._db.execute("DETACH DATABASE out")
+        os.replace(tmp, path)
+        return n
+
+    def import_expert(self, path: str | Path, session: str) -> int:
+        obs, trs = _read_dataset(Path(path))
+        with self._lock, self._tx() as db:
+            remap = {o[0]: db.execute("INSERT INTO observations (session, episode, step, jpeg, d_l, d_c, d_r) "
+                                      "VALUES (?,?,?,?,?,?,?)", (session, *o[2:])).lastrowid for o in obs}
+            db.executemany("INSERT INTO transitions (session, origin, s_id, action, reward, s2_id, terminal, expert, "
+                           "aggregated, episode, step) VALUES (?,?,?,?,?,?,?,1,?,?,?)",
+                           [(session, t[2], remap[t[3]], *t[4:6], remap[t[6]], t[7], *t[9:]) for t in trs])
+            self._expert = None
+        return len(trs)
+
+    def save_state(self, session: str, state: dict) -> None:
+        with self._lock, self._tx() as db:
+            db.execute("INSERT INTO sessions VALUES (?,?,?) ON CONFLICT(session) DO UPDATE SET "
+                       "state=excluded.state, updated=excluded.updated", (session, json.dumps(state), time.time()))
+
+    def load_state(self, session: str) -> dict | None:
+        with self._lock:
+            row = self._db.execute("SELECT state FROM sessions WHERE session=?", (session,)).fetchone()
+        return None if row is None else json.loads(row[0])
+
+    def sessions(self) -> list[str]:
+        with self._lock:
+            return [s for (s,) in self._db.execute(
+                "SELECT session FROM sessions UNION SELECT session FROM transitions "
+                "UNION SELECT session FROM observations ORDER BY 1")]
+
+    def close(self) -> None:
+        with self._lock:
+            self._db.close()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _read_dataset(path: Path) -> tuple[list, list]:
+    """Validate an exported expert dataset and read it whole (expert sets are small: D_E is ~10^3 rows)."""
+    if not path.is_file():
+        raise ValueError(f"{path}: no such file")
+    with open(path, "rb") as f:
+        if f.read(16) != b"SQLite format 3\x00":
+            raise ValueError(f"{path}: not a SQLite file")
+    src = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True)
+    try:
+        tables = {t for (t,) in src.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+        if "meta" not in tables:
+            raise ValueError(f"{path}: no meta table, not a {FORMAT} file")
+        meta = dict(src.execute("SELECT key, value FROM meta"))
+        if meta.get("format") != FORMAT:
+            raise ValueError(f"{path}: meta format is {meta.get('format')!r}, expected {FORMAT!r}")
+        if meta.get("version") != str(VERSION):
+            raise ValueError(f"{path}: unsupported format version {meta.get('version')!r}, expected {VERSION}")
+        for table, cols in (("observations", OBS_COLS), ("transitions", TR_COLS)):
+            have = [r[1] for r in src.execute(f"PRAGMA table_info({table})")] if table in tables else []
+            if missing := [c for c in cols if c not in have]:
+                raise ValueError(f"{path}: schema mismatch, table {table} lacks column(s) {missing}")
+        obs = src.execute(f"SELECT {', '.join(OBS_COLS)} FROM observations").fetchall()
+        trs = src.execute(f"SELECT {', '.join(TR_COLS)} FROM transitions ORDER BY id").fetchall()
+    except sqlite3.Error as e:
+        raise ValueError(f"{path}: unreadable dataset ({e})") from None
+    finally:
+        src.close()
+    known = {o[0] for o in obs}
+    for i, t in enumerate(trs):
+        _check_row(i, t[3:])
+        if t[3] not in known or t[6] not in known:
+            raise ValueError(f"{path}: transition {t[0]} references a missing observation")
+    return obs, trs

@@ -1,0 +1,69 @@
+"""`navren bench train`: the paper's hallway budget end to end, then greedy safe flight.
+
+Trains one session (700 expert + 2300 online data points by default) over the bus, times
+it, and flies the greedy policy from the 5 hallway starts beside the scripted expert and SL.
+"""
+
+import argparse
+import json
+import os
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+from server.evaluate import evaluate
+from server.procs import free_port
+
+
+def add_bench_train_parser(bsub) -> None:
+    b = bsub.add_parser("train", help="paper-budget training run, then greedy safe flight vs expert and SL")
+    b.add_argument("--json", required=True)
+    b.add_argument("--arena", default="hallway")
+    b.add_argument("--expert", type=int, default=700)
+    b.add_argument("--online", type=int, default=2300)
+    b.add_argument("--preset", choices=["cpu", "paper"], default="cpu")
+    b.add_argument("--data-dir", help="default: a fresh temporary folder")
+    b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--gamma", type=float)
+    b.add_argument("--lr", type=float)
+    b.set_defaults(func=bench_train)
+
+
+def bench_train(args) -> int:
+    from server.policies import GreedyQ, ScriptedExpert, StraightLine
+    from server.agent.learner import Learner
+    from server.train import run_train
+
+    data_dir = Path(args.data_dir or tempfile.mkdtemp(prefix="navren-bench-train-"))
+    targs = argparse.Namespace(arena=args.arena, expert=args.expert, online=args.online, pretrain=None,
+                               preset=args.preset, data_dir=str(data_dir), session="bench", resume=False,
+                               seed=args.seed, router=f"tcp/127.0.0.1:{free_port()}", prefix="benchtrain",
+                               attach=False, vehicle=None, checkpoint_every=500, no_progress=False,
+                               gamma=args.gamma, lr=args.lr)
+    t0 = time.perf_counter()
+    rc = run_train(targs)
+    wall = time.perf_counter() - t0
+    if rc:
+        return rc
+    learner = Learner.load(data_dir / "checkpoints" / "bench" / "learner")
+
+    def expert(env):
+        w = env.unwrapped.world
+        return ScriptedExpert(w.hfov_deg, w.vfov_deg)
+
+    results = {name: evaluate(args.arena, make, seed=1000 + args.seed)
+               for name, make in (("navren", lambda env: GreedyQ(learner)), ("expert", expert),
+                                  ("sl", lambda env: StraightLine()))}
+    out = {"wall_s": round(wall, 1), "arena": args.arena, "budget": {"expert": args.expert, "online": args.online},
+           "preset": args.preset, "safe_flight_m": {k: v["safe_flight_mean"] for k, v in results.items()},
+           "per_start_m": {k: [f["distance_m"] for f in v["per_start"]] for k, v in results.items()},
+           "end": {k: [f["end"] for f in v["per_start"]] for k, v in results.items()},
+           "data_dir": str(data_dir), "machine": f"{platform.machine()} {os.cpu_count()} cores"}
+    print(f"{'':10}{'safe flight m':>15}  per start")
+    for k in ("navren", "expert", "sl"):
+        print(f"{k:10}{out['safe_flight_m'][k]:>15.2f}  {out['per_start_m'][k]}")
+    print(f"training wall time {wall:.0f} s ({args.expert} expert + {args.online} online, preset {args.preset})")
+    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.json).write_text(json.dumps(out, indent=2))
+    return 0

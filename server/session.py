@@ -1,0 +1,324 @@
+"""A NAVREN-RL training session: Algorithm 2 as an explicit, persisted state machine.
+
+    expert ──(n_expert data points)──▶ pretrain ──(m updates on D_E)──▶ online ⇄ recover
+       └──────────────── stopped (from any state) ◀────────────────────────┘
+
+- expert: the scripted sim expert (or expert commands from the session API) flies;
+  every transition is stored as D_E.
+- pretrain: m mini-batch updates on D_E.
+- online: ε-greedy on Q (the paper's ε = probability of the greedy action, §IV-G); each
+  transition is stored, the learner thread keeps the update-to-data ratio.
+- recover: after a virtual crash, opposite actions until d_c ≥ d_recover, aggregating
+  the knowledge-based data points of §IV-D.b; the next episode masks the crash action.
+The state is saved with each checkpoint; `resume` continues from the last one, and
+every transition committed since is still in the replay store.
+"""
+
+import json
+import logging
+import queue
+import threading
+import time
+from pathlib import Path
+from typing import Literal
+
+import cv2
+import numpy as np
+import zenoh
+from pydantic import BaseModel, ConfigDict, Field
+
+from protocol import Action, Observation, SessionStatus, VehicleInfo
+from protocol.bus import BusSettings, put
+from protocol.messages import LEARNED_ACTIONS
+from server.agent.aggregation import aggregated_transitions
+from server.agent.learner import PRESETS, Learner
+from server.agent.replay import ReplayStore
+from server.agent.schedule import greedy_probability
+from server.agent.worker import LearnerWorker
+from server.link import VehicleLink
+from server.policies import ScriptedExpert
+from server.reward import RewardSettings, depth_values, reward_from_windows
+
+log = logging.getLogger("navren.session")
+
+OPPOSITE = {Action.forward: Action.backward, Action.left: Action.right, Action.right: Action.left}
+Phase = Literal["expert", "pretrain", "online", "recover", "stopped"]
+
+
+class SessionConfig(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    session: str = Field(default="train", pattern=r"^[A-Za-z0-9_.\-]{1,64}$")
+    preset: Literal["cpu", "paper"] = "cpu"
+    n_expert: int = Field(default=700, ge=0, description="expert data points (D_E)")
+    n_online: int = Field(default=2300, ge=0, description="online data points")
+    m_pretrain: int = Field(default=700, ge=0, description="pre-training updates on D_E (m)")
+    b_eps: int | None = Field(default=None, ge=1, description="ε annealing length b_ε; default n_online")
+    utd: float = Field(default=1.0, gt=0.0, description="updates per online data point (the paper: 1)")
+    d_recover: float = Field(default=0.04, gt=0.0, description="recover until d_c ≥ this (scaled)")
+    max_recover_steps: int = Field(default=8, ge=1)
+    checkpoint_every: int = Field(default=200, ge=1, description="data points between checkpoints")
+    expert_source: Literal["scripted", "teleop"] = "scripted"
+    reward: RewardSettings = Field(default_factory=RewardSettings)
+    turn_label: Literal["crash", "opposite"] = "crash"
+    online_capacity: int = Field(default=50_000, ge=100)
+    gamma: float | None = Field(default=None, ge=0.0, le=1.0, description="override the preset's discount")
+    lr: float | None = Field(default=None, gt=0.0, description="override the preset's learning rate")
+    double: bool | None = None  # ablation overrides of the preset
+    clip: bool | None = None
+    target_net: bool | None = None
+    seed: int = 0
+
+
+class SessionState(BaseModel):
+    phase: Phase = "expert"
+    episode: int = 1
+    steps: int = 0  # every command, recovery included
+    n_expert_done: int = 0
+    n_online_done: int = 0
+    resume_phase: Phase | None = None  # where a stopped session picks up again
+    crashes: int = 0
+    collisions: int = 0
+    rng: dict | None = None
+
+
+class TrainingSession:
+    def __init__(self, zsession: zenoh.Session, bus: BusSettings, cfg: SessionConfig, vehicle: str,
+                 info: VehicleInfo, data_dir: str | Path, resume: bool = False, on_step=None):
+        self.cfg, self.vid, self.info, self.on_step = cfg, vehicle, info, on_step
+        self.sid = cfg.session
+        self.dir = Path(data_dir)
+        (self.dir / "sessions" / self.sid).mkdir(parents=True, exist_ok=True)
+        self.ckpt = self.dir / "checkpoints" / self.sid / "learner"
+        self.ckpt.parent.mkdir(parents=True, exist_ok=True)
+        self.store = ReplayStore(self.dir / "replay.sqlite", cfg.online_capacity)
+        if not resume and self.store.load_state(self.sid) is not None:
+            raise ValueError(f"session {self.sid!r} already exists in {self.dir}: use --resume or another name")
+        self.learner = self._make_learner(resume)
+        self.state = self._load_state() if resume else SessionState()
+        self.worker = LearnerWorker(self.learner, self.store, seed=cfg.seed)
+        self.rng = np.random.default_rng(cfg.seed)
+        if self.state.rng:
+            self.rng.bit_generator.state = self.state.rng
+        self.expert = ScriptedExpert(info.hfov_deg, info.vfov_deg, cap_m=cfg.reward.depth_cap_m)
+        self.expert_commands: queue.Queue[Action] = queue.Queue()
+        self.link = VehicleLink(zsession, bus, vehicle, self.sid)
+        self.metrics = open(self.dir / "sessions" / self.sid / "metrics.jsonl", "a", buffering=1)
+        self.stop_event = threading.Event()
+        self._episode_return, self._episode_len, self._episode_dist = 0.0, 0, 0.0
+
+    # -- setup -------------------------------------------------------------------------
+    def _make_learner(self, resume: bool) -> Learner:
+        if resume and self.ckpt.with_suffix(".json").exists():
+            return Learner.load(self.ckpt)
+        over = {k: getattr(self.cfg, k) for k in ("gamma", "lr", "double", "clip", "target_net")
+                if getattr(self.cfg, k) is not None}
+        return Learner(PRESETS[self.cfg.preset].model_copy(update={**over, "seed": self.cfg.seed}))
+
+    def _load_state(self) -> SessionState:
+        raw = self.store.load_state(self.sid)
+        if raw is None:
+            raise ValueError(f"no session {self.sid!r} to resume in {self.dir}")
+        st = SessionState.model_validate(raw["state"])
+        # Data committed after the checkpoint is in the store: count it, lose nothing.
+        st.n_expert_done = self.store.data_points(self.sid, expert=True)
+        st.n_online_done = self.store.data_points(self.sid, expert=False)
+        if st.phase == "stopped":
+            st.phase = st.resume_phase or "online"
+        if st.phase == "recover":
+            st.phase = "online"
+        if st.phase == "pretrain" and self.learner.updates >= self.cfg.m_pretrain:
+            st.phase = "online"
+        step, episode = self.store.last_step(self.sid)
+        st.steps = max(st.steps, step)
+        st.episode = max(st.episode, episode) + 1  # the vehicle is wherever it is now: a new episode
+        return st
+
+    def submit_expert(self, action: Action | str) -> None:
+        """An expert command from the session API (teleop): recorded as D_E in the expert phase."""
+        a = Action(action)
+        if a not in LEARNED_ACTIONS:
+            raise ValueError(f"expert actions are {[x.value for x in LEARNED_ACTIONS]}, got {a.value}")
+        self.expert_commands.put(a)
+
+    # -- the loop -----------------------------------------------------------------------
+    def run(self) -> SessionState:
+        st, cfg = self.state, self.cfg
+        self.worker.start()
+        if st.phase == "online":  # resumed: catch up on data committed after the checkpoint
+            self.worker.allow(self._update_target())
+        log.info(json.dumps({"event": "session", "session": self.sid, "vehicle": self.vid, "phase": st.phase,
+                             "preset": cfg.preset, "depth_estimator": "oracle", "resume_at": st.n_online_done}))
+        try:
+            obs = self.link.request(Action.observe)
+            s_id, w_s = self._store_obs(obs), depth_values(obs.depth, cfg.reward)
+            mask: frozenset = frozenset()
+            while not self.stop_event.is_set():
+                if st.phase in ("expert", "pretrain") and st.n_expert_done >= cfg.n_expert:
+                    self._pretrain()
+                if st.phase == "online" and st.n_online_done >= cfg.n_online:
+                    self.worker.wait_until(self._update_target(), self.stop_event)  # the last updates
+                    break
+                if st.phase == "stopped":
+                    break
+                action, q, greedy = self._choose(obs, mask)
+                mask = frozenset()
+                nxt = self.link.request(action, obs)
+                st.steps += 1
+                w_n = depth_values(nxt.depth, cfg.reward)
+                r = reward_from_windows(w_s, action, w_n, cfg.reward)
+                expert = st.phase == "expert"
+                if nxt.collided:
+                    # The sim restarted the vehicle: this observation is from a start pose, so
+                    # there is no (s, a, s') to store. Evaluation-only knowledge ends the episode.
+                    st.collisions += 1
+                    self._end_episode()
+                    obs, w_s, s_id = nxt, w_n, self._store_obs(nxt)
+                    continue
+                s2_id = self._store_obs(nxt)
+                a_idx = LEARNED_ACTIONS.index(action)
+                self.store.add_transitions(self.sid, [(s_id, a_idx, r.value, s2_id, r.crashed, expert, False,
+                                                       st.episode, st.steps)])
+                self._count_data_point(expert)
+                self._log_step(action, r, q, greedy, nxt)
+                self._episode_return += r.value
+                if r.crashed:
+                    st.crashes += 1
+                    nxt, w_n, s2_id = self._recover(action, s2_id, nxt, w_n, expert)
+                    mask = frozenset({action})
+                    self._end_episode()
+                obs, w_s, s_id = nxt, w_n, s2_id
+                if (st.n_expert_done + st.n_online_done) % cfg.checkpoint_every == 0:
+                    self.checkpoint()
+        finally:
+            self.worker.stop()
+            st.resume_phase = "online" if st.phase == "recover" else st.phase
+            st.phase = "stopped"
+            self.checkpoint(final=True)
+            self.link.close()
+            self.metrics.close()
+        return st
+
+    def stop(self) -> None:
+        self.stop_event.set()
+
+    def _choose(self, obs: Observation, mask: frozenset):
+        st = self.state
+        if st.phase == "expert":
+            if self.cfg.expert_source == "teleop":
+                while not self.stop_event.is_set():
+                    try:
+                        return self.expert_commands.get(timeout=0.2), None, None
+                    except queue.Empty:
+                        continue
+                return Action.hover, None, None
+            return self.expert.act(obs.frame, obs.depth, mask), None, None
+        # Acting waits only while the learner is behind the update-to-data ratio (one
+        # update of slack, so the last update overlaps this step's acting).
+        self.worker.wait_until(self._update_target() - 1, self.stop_event)
+        p = greedy_probability(st.n_online_done + 1, self.cfg.b_eps or max(1, self.cfg.n_online))
+        masked = {LEARNED_ACTIONS.index(a) for a in mask if a in LEARNED_ACTIONS}
+        with self.worker.lock:
+            a, greedy, q = self.learner.act(obs.frame, p, self.rng, masked)
+        return LEARNED_ACTIONS[a], q, greedy
+
+    def _update_target(self) -> int:
+        return self.cfg.m_pretrain + int(round(self.cfg.utd * self.state.n_online_done))
+
+    def _count_data_point(self, expert: bool) -> None:
+        st = self.state
+        if expert:
+            st.n_expert_done += 1
+        else:
+            st.n_online_done += 1
+            self.worker.allow(self._update_target())
+
+    def _pretrain(self) -> None:
+        st = self.state
+        st.phase = "pretrain"
+        self._publish_status(None, None)
+        log.info(json.dumps({"event": "pretrain", "session": self.sid, "updates": self.cfg.m_pretrain,
+                             "expert": st.n_expert_done}))
+        if st.n_expert_done:
+            self.worker.expert_only = True
+            self.worker.allow(self.cfg.m_pretrain)
+            self.worker.wait_until(self.cfg.m_pretrain, self.stop_event)
+            self.worker.expert_only = False
+        st.phase = "online"
+        self.checkpoint()
+
+    def _recover(self, crash_action: Action, crash_id: int, obs: Observation, w, expert: bool):
+        """Opposite actions until d_c ≥ d_recover; stores the §IV-D.b aggregated data points."""
+        st, cfg = self.state, self.cfg
+        before, st.phase = st.phase, "recover"
+        states = []
+        for _ in range(cfg.max_recover_steps):
+            if w.scaled[1] >= cfg.d_recover or self.stop_event.is_set():
+                break
+            obs = self.link.request(OPPOSITE[crash_action], obs)
+            st.steps += 1
+            w = depth_values(obs.depth, cfg.reward)
+            states.append(self._store_obs(obs))
+            self._publish_status(OPPOSITE[crash_action], None)
+        else:
+            log.warning("session %s: recovery gave up after %d steps", self.sid, cfg.max_recover_steps)
+        rows = aggregated_transitions(LEARNED_ACTIONS.index(crash_action), crash_id, states,
+                                      cfg.reward.r_crash, cfg.turn_label)
+        self.store.add_transitions(self.sid, [(s, a, r, s2, True, expert, True, st.episode, st.steps)
+                                              for s, a, s2, r in rows])
+        st.phase = before
+        return obs, w, states[-1] if states else crash_id
+
+    def _end_episode(self) -> None:
+        st = self.state
+        self._write({"event": "episode", "episode": st.episode, "return": round(self._episode_return, 4),
+                     "length": self._episode_len, "distance_m": round(self._episode_dist, 3), "phase": st.phase})
+        st.episode += 1
+        self._episode_return, self._episode_len, self._episode_dist = 0.0, 0, 0.0
+
+    # -- persistence and reporting -----------------------------------------------------------
+    def _store_obs(self, obs: Observation) -> int:
+        ok, jpeg = cv2.imencode(".jpg", cv2.cvtColor(obs.frame, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 90])
+        w = depth_values(obs.depth, self.cfg.reward).scaled
+        self._last_pose = obs.pose
+        return self.store.add_observation(self.sid, jpeg.tobytes(), w, self.state.episode, self.state.steps)
+
+    def checkpoint(self, final: bool = False) -> None:
+        st = self.state
+        st.rng = self.rng.bit_generator.state
+        with self.worker.lock:
+            self.learner.save(self.ckpt)
+        self.store.save_state(self.sid, {"state": st.model_dump(), "config": self.cfg.model_dump(mode="json"),
+                                         "vehicle": self.vid, "arena": self.info.arena, "t": time.time()})
+        if final:
+            log.info(json.dumps({"event": "checkpoint", "session": self.sid, "final": True, "path": str(self.ckpt)}))
+
+    def _write(self, record: dict) -> None:
+        self.metrics.write(json.dumps({"t": round(time.time(), 3), **record}) + "\n")
+
+    def _log_step(self, action: Action, r, q, greedy, obs: Observation) -> None:
+        st = self.state
+        self._episode_len += 1
+        if obs.pose is not None and getattr(self, "_prev_pose", None) is not None:
+            self._episode_dist += float(np.hypot(obs.pose.x - self._prev_pose.x, obs.pose.y - self._prev_pose.y))
+        self._prev_pose = obs.pose
+        last = self.worker.last
+        rec = {"event": "step", "phase": st.phase, "step": st.steps, "episode": st.episode,
+               "expert_points": st.n_expert_done, "online_points": st.n_online_done, "action": action.value,
+               "greedy": greedy, "reward": round(r.value, 4), "d_c": round(r.d_c, 4), "crash": r.crashed,
+               "updates": self.learner.updates, "loss": last.get("loss"), "mean_max_q": last.get("mean_max_q")}
+        if st.phase == "online":
+            rec["p_greedy"] = greedy_probability(st.n_online_done, self.cfg.b_eps or max(1, self.cfg.n_online))
+        self._write(rec)
+        self._publish_status(action, r, q, rec.get("p_greedy"))
+        if self.on_step:
+            self.on_step(self)
+
+    def _publish_status(self, action, r, q=None, p_greedy=None) -> None:
+        st = self.state
+        put(self.link.status, SessionStatus(
+            session=self.sid, vehicle=self.vid, phase=st.phase, step=st.steps, episode=st.episode,
+            p_greedy=p_greedy, loss=self.worker.last.get("loss"), action=action,
+            reward=None if r is None else r.value, q_values=[] if q is None else [float(x) for x in q],
+            d_l=None if r is None else r.d_l, d_c=None if r is None else r.d_c, d_r=None if r is None else r.d_r,
+            crashed=bool(r and r.crashed), virtual_crashes=st.crashes, collisions=st.collisions,
+            rejects=self.link.rejects, depth_estimator="oracle"))

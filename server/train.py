@@ -1,0 +1,103 @@
+"""`navren train`: a headless NAVREN-RL training session on a sim vehicle.
+
+It starts a router and a sim client as processes (unless `--attach` to a running bus),
+then runs the session in this process, the server: progress bars, a JSONL metrics log,
+checkpoints, and PNG learning curves at the end.
+"""
+
+import json
+import signal
+import sys
+import threading
+from pathlib import Path
+
+from protocol.bus import BusSettings, open_session
+from server.procs import endpoint_port, spawn, stop_all, wait_port
+
+
+def add_train_parser(sub) -> None:
+    p = sub.add_parser("train", help="train NAVREN-RL on a sim vehicle (expert, pretrain, online)")
+    p.add_argument("--arena", default="hallway", help="arena name or JSON path (sim)")
+    p.add_argument("--expert", type=int, default=700, help="expert data points n_expert")
+    p.add_argument("--online", type=int, default=2300, help="online data points")
+    p.add_argument("--pretrain", type=int, help="pre-training updates m (default: n_expert)")
+    p.add_argument("--preset", choices=["cpu", "paper"], default="cpu")
+    p.add_argument("--data-dir", default="data", help="replay store, checkpoints and metrics")
+    p.add_argument("--session", default="train", help="session id")
+    p.add_argument("--resume", action="store_true", help="continue the session from its last checkpoint")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--gamma", type=float, help="discount (default: the preset's)")
+    p.add_argument("--lr", type=float, help="learning rate (default: the preset's)")
+    p.add_argument("--router", help="router endpoint (default tcp/127.0.0.1:7447)")
+    p.add_argument("--prefix", help="key prefix")
+    p.add_argument("--attach", action="store_true", help="use a running router and vehicle, start nothing")
+    p.add_argument("--vehicle", help="vehicle id (default: the first one alive)")
+    p.add_argument("--checkpoint-every", type=int, default=200)
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=run_train)
+
+
+def run_train(args) -> int:
+    from server.session import SessionConfig  # torch: imported only by the verbs that learn
+
+    over = {k: v for k, v in (("router", args.router), ("prefix", args.prefix)) if v}
+    bus = BusSettings(**over)
+    data_dir = Path(args.data_dir)
+    (data_dir / "logs").mkdir(parents=True, exist_ok=True)
+    cfg = SessionConfig(session=args.session, preset=args.preset, n_expert=args.expert, n_online=args.online,
+                        m_pretrain=args.expert if args.pretrain is None else args.pretrain, seed=args.seed,
+                        checkpoint_every=args.checkpoint_every, gamma=args.gamma, lr=args.lr)
+    procs = []
+    try:
+        if not args.attach:
+            host, port = endpoint_port(bus.router)
+            procs.append(spawn("server", "router", "--listen", bus.router, log_path=data_dir / "logs" / "router.log"))
+            wait_port(host, port, proc=procs[0])
+            procs.append(spawn("sim_client", "--arena", str(args.arena), "--router", bus.router, "--prefix", bus.prefix,
+                               "--seed", str(args.seed), log_path=data_dir / "logs" / "sim.log"))
+        return _train(bus, cfg, args, data_dir)
+    finally:
+        stop_all(procs)
+
+
+def _train(bus: BusSettings, cfg, args, data_dir: Path) -> int:
+    from tqdm import tqdm
+
+    from server.curves import plot_curves
+    from server.link import FlightError, query_info, wait_for_vehicle
+    from server.session import TrainingSession
+
+    with open_session(bus) as zs:
+        stop = threading.Event()
+        try:
+            vid = wait_for_vehicle(zs, bus, args.vehicle, 60.0, stop)
+            info = query_info(zs, bus, vid)
+            ts = TrainingSession(zs, bus, cfg, vid, info, data_dir, resume=args.resume)
+        except (FlightError, ValueError) as e:
+            print(f"navren train: {e}", file=sys.stderr)
+            return 2
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, lambda *_: ts.stop())
+        bars = {} if args.no_progress else {
+            "expert": tqdm(total=cfg.n_expert, desc="expert ", unit="pt", position=0, mininterval=0.5),
+            "online": tqdm(total=cfg.n_online, desc="online ", unit="pt", position=1, mininterval=0.5)}
+
+        def on_step(s: TrainingSession) -> None:
+            if bars:
+                bars["expert"].update(s.state.n_expert_done - bars["expert"].n)
+                bars["online"].update(s.state.n_online_done - bars["online"].n)
+                bars["online"].set_postfix_str(f"ep {s.state.episode} crashes {s.state.crashes} "
+                                               f"updates {s.learner.updates}")
+
+        ts.on_step = on_step
+        st = ts.run()
+        for b in bars.values():
+            b.close()
+    sdir = data_dir / "sessions" / cfg.session
+    png = plot_curves(sdir / "metrics.jsonl", sdir / "curves.png", f"{cfg.session} ({info.arena})")
+    summary = {"session": cfg.session, "arena": info.arena, "phase": st.phase, "expert": st.n_expert_done,
+               "online": st.n_online_done, "episodes": st.episode, "crashes": st.crashes,
+               "collisions": st.collisions, "updates": ts.learner.updates, "checkpoint": str(ts.ckpt),
+               "curves": str(png)}
+    print(json.dumps(summary))
+    return 0

@@ -1,0 +1,133 @@
+"""A real training session over the bus: aggregation in the store, crash mask, kill -9 and resume."""
+
+import json
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+
+from server.procs import stop_all
+
+from procs_util import start, wait_until
+
+PREFIX = "ttrain"
+ROOM = {  # a small room with a pillar: random flight crashes often
+    "name": "small_room", "flight_height": 0.8,
+    "walls": [{"from": a, "to": b, "height": 2.6} for a, b in
+              [[[0, 0], [4, 0]], [[4, 0], [4, 3]], [[4, 3], [0, 3]], [[0, 3], [0, 0]]]],
+    "objects": [{"kind": "box", "label": "pillar", "center": [2.6, 1.5, 1.3], "size": [0.4, 0.4, 2.6]}],
+    "starts": [{"xy": [1.0, 1.5], "yaw_deg": 0}, {"xy": [3.3, 0.7], "yaw_deg": 90}],
+}
+
+
+def sim_and_arena(router, tmp_path):
+    arena = tmp_path / "small_room.json"
+    arena.write_text(json.dumps(ROOM))
+    return start(tmp_path, "sim", "sim_client", "--arena", str(arena), "--router", router, "--prefix", PREFIX)
+
+
+def train_cmd(router, data_dir, *extra):
+    return [sys.executable, "-m", "server", "train", "--attach", "--router", router, "--prefix", PREFIX,
+            "--data-dir", str(data_dir), "--no-progress", "--checkpoint-every", "20", *extra]
+
+
+def metrics(data_dir):
+    lines = (data_dir / "sessions" / "train" / "metrics.jsonl").read_text().splitlines()
+    return [json.loads(x) for x in lines if x.strip()]
+
+
+def test_session_stores_the_papers_tuples_and_masks_the_crash_action(router, tmp_path):
+    sim = sim_and_arena(router, tmp_path)
+    data = tmp_path / "data"
+    try:
+        r = subprocess.run(train_cmd(router, data, "--expert", "20", "--online", "80", "--pretrain", "10"),
+                           capture_output=True, text=True, timeout=240)
+    finally:
+        stop_all([sim])
+    assert r.returncode == 0, r.stderr[-3000:]
+    summary = json.loads(r.stdout.strip().splitlines()[-1])
+    assert (summary["expert"], summary["online"], summary["phase"]) == (20, 80, "stopped")
+    assert summary["updates"] == 10 + 80  # m pre-training updates, then one per online data point
+    assert summary["crashes"] >= 1
+
+    db = sqlite3.connect(data / "replay.sqlite")
+    rows = db.execute("SELECT id, s_id, action, reward, s2_id, terminal, expert, aggregated FROM transitions "
+                      "ORDER BY id").fetchall()
+    flown = [r for r in rows if not r[7]]
+    assert sum(1 for r in flown if r[6]) == 20 and sum(1 for r in flown if not r[6]) == 80
+    crashes = [r for r in flown if r[5]]
+    assert crashes and all(r[3] == -1.0 for r in crashes)
+    for c in crashes:
+        after = [r for r in rows if r[0] > c[0]]
+        agg = []
+        for r in after:
+            if not r[7]:
+                break
+            agg.append(r)
+        crash_state = c[4]
+        # Always (s'_t, a_F, s'_t, r_crash), terminal.
+        assert agg[0][1:6] == (crash_state, 0, -1.0, crash_state, 1)
+        if c[2] == 0:
+            assert len(agg) == 1  # nothing more after a forward crash
+        else:
+            # Turn crash: per recovery state r_i, (r_i, a_t, r_{i-1}) and (r_i, F, r_i).
+            prev = crash_state
+            pairs = agg[1:]
+            assert len(pairs) % 2 == 0
+            for back, fwd in zip(pairs[::2], pairs[1::2]):
+                assert back[1:6] == (back[1], c[2], -1.0, prev, 1)
+                assert fwd[1:6] == (back[1], 0, -1.0, back[1], 1)
+                prev = back[1]
+
+    steps = [m for m in metrics(data) if m.get("event") == "step"]
+    for a, b in zip(steps, steps[1:]):
+        if a["crash"] and a["phase"] == "online" and b["phase"] == "online":
+            assert b["action"] != a["action"], "the first state of the next episode masks the crash action"
+    online = [m for m in steps if m["phase"] == "online"]
+    assert online[0]["p_greedy"] < online[-1]["p_greedy"] <= 0.9  # the paper's ε rises toward 0.9
+    assert (data / "sessions" / "train" / "curves.png").stat().st_size > 10_000
+
+
+def test_kill_9_mid_online_then_resume_loses_nothing(router, tmp_path):
+    sim = sim_and_arena(router, tmp_path)
+    data = tmp_path / "data"
+    try:
+        proc = subprocess.Popen(train_cmd(router, data, "--expert", "20", "--online", "120", "--pretrain", "10"),
+                                stdout=subprocess.DEVNULL, stderr=open(tmp_path / "train1.log", "wb"))
+        metrics_file = data / "sessions" / "train" / "metrics.jsonl"
+
+        def online_points():
+            if not metrics_file.exists():
+                return 0
+            pts = [m.get("online_points", 0) for m in metrics(data)[-5:] if m.get("event") == "step"]
+            return max(pts, default=0)
+
+        wait_until(lambda: online_points() >= 50 or proc.poll() is not None, 180, "50 online data points")
+        assert proc.poll() is None, (tmp_path / "train1.log").read_text()[-2000:]
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        db = sqlite3.connect(data / "replay.sqlite")
+        before = db.execute("SELECT id, s_id, action, reward, s2_id FROM transitions ORDER BY id").fetchall()
+        flown_before = db.execute("SELECT COUNT(*) FROM transitions WHERE aggregated=0 AND expert=0").fetchone()[0]
+        assert db.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+        db.close()
+        assert flown_before >= 50
+        last_step = max(m["step"] for m in metrics(data) if m.get("event") == "step")
+
+        r = subprocess.run(train_cmd(router, data, "--expert", "20", "--online", "120", "--pretrain", "10",
+                                     "--resume"), capture_output=True, text=True, timeout=240)
+    finally:
+        stop_all([sim])
+    assert r.returncode == 0, r.stderr[-3000:]
+    db = sqlite3.connect(data / "replay.sqlite")
+    after = db.execute("SELECT id, s_id, action, reward, s2_id FROM transitions ORDER BY id").fetchall()
+    assert after[:len(before)] == before  # every committed transition is still there
+    assert db.execute("SELECT COUNT(*) FROM transitions WHERE aggregated=0 AND expert=0").fetchone()[0] == 120
+    assert db.execute("SELECT COUNT(*) FROM transitions WHERE aggregated=0 AND expert=1").fetchone()[0] == 20
+    resumed = [m for m in metrics(data) if m.get("event") == "step"]
+    tail = resumed[[m["step"] for m in resumed].index(last_step) + 1:]
+    assert tail and tail[0]["step"] > last_step  # the step count continues
+    assert tail[0]["online_points"] == flown_before + 1
+    summary = json.loads(r.stdout.strip().splitlines()[-1])
+    assert summary["online"] == 120 and summary["phase"] == "stopped"
