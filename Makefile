@@ -12,8 +12,9 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
+# A real NAVREN-RL training session in the hallway: router, sim and server on loopback.
 run: setup
-	$(VENV)/bin/navren up
+	$(VENV)/bin/navren train --arena hallway --data-dir data --session hallway-$$(date +%Y%m%d-%H%M%S)
 
 test: setup
 	$(PY) -m pytest -q

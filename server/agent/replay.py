@@ -132,8 +132,8 @@ class ReplayStore:
                 self._online = deque(i for i, e in rows if not e)
             expert, online = self._expert, ([] if expert_only else self._online)
             if (total := len(expert) + len(online)) == 0:
-                raise ValueError("cannot sample: the replay store has no " + ("expert " if expert_only else "")
-                                 + "transitions")
+                raise ValueError("cannot sample: the replay store is empty"
+                                 + (" of expert transitions" if expert_only else ""))
             picks = rng.choice(total, size=int(n), replace=int(n) > total)
             ids = [expert[k] if k < len(expert) else online[k - len(expert)] for k in picks.tolist()]
             uniq = sorted(set(ids))

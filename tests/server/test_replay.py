@@ -415,3 +415,17 @@ def test_data_cli_errors_return_2(tmp_path, capsys):
     assert capsys.readouterr().err.startswith("navren data: ")
     with pytest.raises(SystemExit):
         navren(["data", "import", "--data-dir", str(tmp_path / "d"), str(junk)])  # --session is required
+
+
+def test_sample_expert_only_draws_from_d_e_alone(tmp_path):
+    s = ReplayStore(tmp_path / "r.sqlite")
+    o = [s.add_observation("x", b"\xff\xd8jpeg", (0.1, 0.2, 0.3), 1, i) for i in range(3)]
+    with pytest.raises(ValueError, match="empty of expert transitions"):
+        s.sample(2, np.random.default_rng(0), expert_only=True)
+    s.add_transitions("x", [(o[0], 0, 0.1, o[1], False, True, False, 1, 1),
+                            (o[1], 1, 0.2, o[2], False, False, False, 2, 2)])
+    picks = s.sample(50, np.random.default_rng(0), expert_only=True)
+    assert {t.expert for t in picks} == {True}
+    assert s.data_points("x", expert=True) == 1 and s.data_points("x", expert=False) == 1
+    assert s.last_step("x") == (2, 1)
+    s.close()
