@@ -36,7 +36,7 @@ def cmd_server(args) -> int:
     from server.flight import Flight, FlightError, query_info, wait_for_vehicle
     from server.settings import FlightSettings
 
-    over = {k: v for k, v in (("vehicle", args.vehicle), ("policy", args.policy)) if v}
+    over = {k: v for k, v in (("vehicle", args.vehicle), ("policy", args.policy), ("checkpoint", args.checkpoint)) if v}
     settings, bus = FlightSettings(**over), _bus(args)
     stop = _stop_event()
     log = logging.getLogger("navren.server")
@@ -45,6 +45,10 @@ def cmd_server(args) -> int:
             vid = wait_for_vehicle(session, bus, settings.vehicle, settings.vehicle_wait_s, stop)
             info = query_info(session, bus, vid)
             flight = Flight(session, bus, settings, vid, info)
+        except (FlightError, ValueError, FileNotFoundError) as e:
+            log.error("%s", e)
+            return 1
+        try:
             log.info("flying %s (%s, arena %s) with policy %s, depth estimator oracle",
                      vid, info.kind, info.arena, settings.policy)
             stats = flight.run(args.steps, stop)
@@ -92,7 +96,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("server", help="fly a vehicle over the bus (server v0)")
     bus_opts(p)
     p.add_argument("--vehicle", help="vehicle id (default: the first one alive)")
-    p.add_argument("--policy", choices=["expert", "sl"], help="flight policy (default expert)")
+    p.add_argument("--policy", choices=["expert", "sl", "navren"], help="flight policy (default expert)")
+    p.add_argument("--checkpoint", help="learner checkpoint (without suffix) for --policy navren")
     p.add_argument("--steps", type=int, help="stop after N steps")
     p.add_argument("--summary-json", help="write the final summary here")
     p.set_defaults(func=cmd_server)
@@ -103,7 +108,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("up", help="router, server and sim on loopback, the expert flying")
     p.add_argument("--arena", default="hallway", help="arena name or JSON path")
     p.add_argument("--steps", type=int, help="exit after N steps with a summary")
-    p.add_argument("--policy", choices=["expert", "sl"], default="expert")
+    p.add_argument("--policy", choices=["expert", "sl", "navren"], default="expert")
+    p.add_argument("--checkpoint", help="learner checkpoint for --policy navren (e.g. data/checkpoints/S/learner)")
     p.add_argument("--router", default=None, help="router endpoint (default tcp/127.0.0.1:7447)")
     p.add_argument("--log-dir", default=".navren/logs", help="where the processes' logs go")
     p.add_argument("--seed", type=int, default=0)

@@ -55,7 +55,8 @@ class Flight:
         self.session, self.bus, self.s, self.vid, self.info = session, bus, settings, vehicle, info
         if info.kind != "sim":
             raise FlightError(f"vehicle {vehicle} is a {info.kind}: server v0 needs the sim's oracle depth")
-        self.policy = make_policy(settings.policy, info.hfov_deg, info.vfov_deg, settings.reward.depth_cap_m)
+        self.policy = make_policy(settings.policy, info.hfov_deg, info.vfov_deg, settings.reward.depth_cap_m,
+                                  settings.checkpoint)
         self.sid = f"fly-{vehicle}"
         self.stats = FlightStats()
         self.on_step = on_step

@@ -11,7 +11,8 @@ from server.reward import RewardSettings
 class FlightSettings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="NAVREN_", env_nested_delimiter="__", extra="ignore")
     vehicle: str | None = Field(default=None, description="vehicle id to fly; None takes the first one alive")
-    policy: Literal["expert", "sl"] = "expert"
+    policy: Literal["expert", "sl", "navren"] = "expert"
+    checkpoint: str | None = Field(default=None, description="learner checkpoint for the navren policy")
     reward: RewardSettings = Field(default_factory=RewardSettings)
     # §IV-C: recover until the centre distance is at least d_recover (scaled units, like d_thresh).
     d_recover: float = Field(default=0.04, gt=0.0, le=0.75)

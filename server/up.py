@@ -29,6 +29,8 @@ def run_up(args) -> int:
                        "--summary-json", str(summary_path)]
         if args.steps:
             server_args += ["--steps", str(args.steps)]
+        if args.checkpoint:
+            server_args += ["--checkpoint", args.checkpoint]
         procs.append(spawn("server", *server_args, log_path=log_dir / "server.log"))
         procs.append(spawn("sim_client", "--arena", str(args.arena), "--router", bus.router, "--prefix", bus.prefix,
                            "--seed", str(args.seed), log_path=log_dir / "sim.log"))
