@@ -25,6 +25,7 @@ def add_bench_train_parser(bsub) -> None:
     b.add_argument("--preset", choices=["cpu", "paper"], default="cpu")
     b.add_argument("--data-dir", help="default: a fresh temporary folder")
     b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--pretrain", type=int, help="pre-training updates m (default: n_expert)")
     b.add_argument("--gamma", type=float)
     b.add_argument("--lr", type=float)
     b.set_defaults(func=bench_train)
@@ -36,7 +37,7 @@ def bench_train(args) -> int:
     from server.train import run_train
 
     data_dir = Path(args.data_dir or tempfile.mkdtemp(prefix="navren-bench-train-"))
-    targs = argparse.Namespace(arena=args.arena, expert=args.expert, online=args.online, pretrain=None,
+    targs = argparse.Namespace(arena=args.arena, expert=args.expert, online=args.online, pretrain=args.pretrain,
                                preset=args.preset, data_dir=str(data_dir), session="bench", resume=False,
                                seed=args.seed, router=f"tcp/127.0.0.1:{free_port()}", prefix="benchtrain",
                                attach=False, vehicle=None, checkpoint_every=500, no_progress=False,

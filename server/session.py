@@ -94,7 +94,9 @@ class TrainingSession:
         if not resume and self.store.load_state(self.sid) is not None:
             raise ValueError(f"session {self.sid!r} already exists in {self.dir}: use --resume or another name")
         self.learner = self._make_learner(resume)
-        self.state = self._load_state() if resume else SessionState()
+        # An expert set imported into this session (`navren data import`) counts as D_E.
+        self.state = (self._load_state() if resume
+                      else SessionState(n_expert_done=self.store.data_points(self.sid, expert=True)))
         self.worker = LearnerWorker(self.learner, self.store, seed=cfg.seed)
         self.rng = np.random.default_rng(cfg.seed)
         if self.state.rng:

@@ -176,10 +176,10 @@ class ReplayStore:
         return {"transitions": t, "expert": e, "online": t - e, "aggregated": a, "episodes": eps, "observations": obs}
 
     def data_points(self, session: str, expert: bool) -> int:
-        """Transitions the vehicle flew (not aggregated) in a session's expert or online part."""
+        """Flown (not aggregated) transitions in a session's expert or online part, imported ones included."""
         with self._lock:
-            return self._db.execute("SELECT COUNT(*) FROM transitions WHERE session=? AND origin=? AND expert=? "
-                                    "AND aggregated=0", (session, session, int(expert))).fetchone()[0]
+            return self._db.execute("SELECT COUNT(*) FROM transitions WHERE session=? AND expert=? AND aggregated=0",
+                                    (session, int(expert))).fetchone()[0]
 
     def last_step(self, session: str) -> tuple[int, int]:
         """(step, episode) of the newest observation a session stored: where a resume goes on."""
