@@ -41,20 +41,23 @@ def test_lock_step_crash_recovery_and_garbage(router, tmp_path):
             for s in subs:
                 s.undeclare()
 
-    # Commands and observations strictly in lock-step order: cmd k, then obs answering k.
-    cmds, last_cmd = 0, 0
+    # Lock-step: commands 1, 2, 3, ... and observations answering them in the same order, each
+    # command echoing the observation it answers (arrival order across the two keys is not
+    # ordered by the bus, so each stream is checked on its own and linked by the echo).
+    cmds = [decode(p, a, Command) for kind, p, a in events if kind == "cmd"]
+    obs = []
     for kind, payload, att in events:
-        if kind == "cmd":
-            cmd = decode(payload, att, Command)
-            assert cmd.seq == last_cmd + 1
-            last_cmd, cmds = cmd.seq, cmds + 1
-        else:
+        if kind == "obs":
             try:
-                obs = decode(payload, att, Observation)
+                obs.append(decode(payload, att, Observation))
             except Exception:
-                continue  # our own garbage
-            assert obs.cmd_seq == last_cmd, "an observation must answer the latest command"
-    assert cmds == 101  # one initial observe + 100 steps
+                pass  # our own garbage
+    assert [c.seq for c in cmds] == list(range(1, 102))  # one initial observe + 100 steps
+    assert [o.cmd_seq for o in obs] == list(range(1, 102))
+    answered = {o.cmd_seq: o for o in obs}
+    for c in cmds[1:]:
+        assert c.obs_seq == answered[c.seq - 1].seq, "each command answers the previous command's observation"
+        assert c.obs_t_send_ns == answered[c.seq - 1].t_send_ns
 
     steps = json_lines(tmp_path / "server.log", "step")
     assert [s["step"] for s in steps] == list(range(1, 101))
