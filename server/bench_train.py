@@ -27,6 +27,7 @@ def add_bench_train_parser(bsub) -> None:
     b.add_argument("--seed", type=int, default=0)
     b.add_argument("--pretrain", type=int, help="pre-training updates m (default: n_expert)")
     b.add_argument("--gamma", type=float)
+    b.add_argument("--depth", choices=["oracle", "learned"], default="oracle")
     b.add_argument("--lr", type=float)
     b.set_defaults(func=bench_train)
 
@@ -41,7 +42,7 @@ def bench_train(args) -> int:
                                preset=args.preset, data_dir=str(data_dir), session="bench", resume=False,
                                seed=args.seed, router=f"tcp/127.0.0.1:{free_port()}", prefix="benchtrain",
                                attach=False, vehicle=None, checkpoint_every=500, no_progress=False,
-                               gamma=args.gamma, lr=args.lr)
+                               gamma=args.gamma, lr=args.lr, depth=args.depth, depth_model=None)
     t0 = time.perf_counter()
     rc = run_train(targs)
     wall = time.perf_counter() - t0

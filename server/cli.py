@@ -36,7 +36,8 @@ def cmd_server(args) -> int:
     from server.flight import Flight, FlightError, query_info, wait_for_vehicle
     from server.settings import FlightSettings
 
-    over = {k: v for k, v in (("vehicle", args.vehicle), ("policy", args.policy), ("checkpoint", args.checkpoint)) if v}
+    over = {k: v for k, v in (("vehicle", args.vehicle), ("policy", args.policy), ("checkpoint", args.checkpoint),
+                              ("depth_estimator", args.depth), ("depth_model", args.depth_model)) if v}
     settings, bus = FlightSettings(**over), _bus(args)
     stop = _stop_event()
     log = logging.getLogger("navren.server")
@@ -49,13 +50,14 @@ def cmd_server(args) -> int:
             log.error("%s", e)
             return 1
         try:
-            log.info("flying %s (%s, arena %s) with policy %s, depth estimator oracle",
-                     vid, info.kind, info.arena, settings.policy)
+            log.info("flying %s (%s, arena %s) with policy %s, depth estimator %s%s", vid, info.kind, info.arena,
+                     settings.policy, flight.depth.name, " (camera-only)" if flight.depth.camera_only else "")
             stats = flight.run(args.steps, stop)
         except FlightError as e:
             log.error("%s", e)
             return 1
-        summary = {"vehicle": vid, "arena": info.arena, "policy": settings.policy, **stats.summary()}
+        summary = {"vehicle": vid, "arena": info.arena, "policy": settings.policy, "depth_estimator": flight.depth.name,
+                   **stats.summary()}
         log.info(json.dumps({"event": "summary", **summary}))
         if args.summary_json:
             Path(args.summary_json).write_text(json.dumps(summary, indent=2))
@@ -85,6 +87,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = ap.add_subparsers(dest="command", required=True)
 
+    def depth_opts(p):
+        p.add_argument("--depth", choices=["oracle", "learned", "file"], help="depth estimator for the reward")
+        p.add_argument("--depth-model", help="depth checkpoint (learned) or TorchScript file (file)")
+
     def bus_opts(p):
         p.add_argument("--router", help="Zenoh router endpoint (default NAVREN_ROUTER or tcp/127.0.0.1:7447)")
         p.add_argument("--prefix", help="key expression prefix (default NAVREN_PREFIX or navren)")
@@ -98,6 +104,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--vehicle", help="vehicle id (default: the first one alive)")
     p.add_argument("--policy", choices=["expert", "sl", "navren"], help="flight policy (default expert)")
     p.add_argument("--checkpoint", help="learner checkpoint (without suffix) for --policy navren")
+    depth_opts(p)
     p.add_argument("--steps", type=int, help="stop after N steps")
     p.add_argument("--summary-json", help="write the final summary here")
     p.set_defaults(func=cmd_server)
@@ -110,6 +117,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=int, help="exit after N steps with a summary")
     p.add_argument("--policy", choices=["expert", "sl", "navren"], default="expert")
     p.add_argument("--checkpoint", help="learner checkpoint for --policy navren (e.g. data/checkpoints/S/learner)")
+    depth_opts(p)
     p.add_argument("--router", default=None, help="router endpoint (default tcp/127.0.0.1:7447)")
     p.add_argument("--log-dir", default=".navren/logs", help="where the processes' logs go")
     p.add_argument("--seed", type=int, default=0)

@@ -20,6 +20,7 @@ import zenoh
 from protocol import Action, Observation, SessionStatus, VehicleInfo
 from protocol.bus import BusSettings, put
 from server.link import FlightError, VehicleLink, query_info, wait_for_vehicle  # noqa: F401 (re-exported)
+from server.depth.estimator import make_estimator
 from server.policies import make_policy
 from server.reward import depth_values, reward_from_windows
 from server.settings import FlightSettings
@@ -53,14 +54,16 @@ class Flight:
     def __init__(self, session: zenoh.Session, bus: BusSettings, settings: FlightSettings, vehicle: str,
                  info: VehicleInfo, on_step=None):
         self.session, self.bus, self.s, self.vid, self.info = session, bus, settings, vehicle, info
-        if info.kind != "sim":
-            raise FlightError(f"vehicle {vehicle} is a {info.kind}: server v0 needs the sim's oracle depth")
+        self.depth = make_estimator(settings.depth_estimator, settings.depth_model)
+        if self.depth.name == "oracle" and info.kind != "sim":
+            raise FlightError(f"vehicle {vehicle} is a {info.kind}: the oracle depth estimator needs a sim")
         self.policy = make_policy(settings.policy, info.hfov_deg, info.vfov_deg, settings.reward.depth_cap_m,
                                   settings.checkpoint)
         self.sid = f"fly-{vehicle}"
         self.stats = FlightStats()
         self.on_step = on_step
-        self.link = VehicleLink(session, bus, vehicle, self.sid, settings.cmd_timeout_s, settings.cmd_retries)
+        self.link = VehicleLink(session, bus, vehicle, self.sid, settings.cmd_timeout_s, settings.cmd_retries,
+                                need_depth=self.depth.name == "oracle")
 
     def close(self) -> None:
         self.link.close()
@@ -71,7 +74,7 @@ class Flight:
         logging and status, so that bookkeeping overlaps the vehicle's move and render."""
         stop = stop or threading.Event()
         self.link.publish(Action.observe, None)
-        obs = self.link.reply()
+        obs = self._estimated(self.link.reply())
         self.stats.episodes = 1
         phase, mask, crash_action, recover_steps = "fly", frozenset(), None, 0
         action = self.policy.act(obs.frame, obs.depth, mask)
@@ -79,7 +82,7 @@ class Flight:
         t_step = time.perf_counter_ns()
         w_obs = depth_values(obs.depth, self.s.reward)
         while True:
-            nxt = self.link.reply()
+            nxt = self._estimated(self.link.reply())
             w_nxt = depth_values(nxt.depth, self.s.reward)  # each frame's windows once
             r = reward_from_windows(w_obs, action, w_nxt, self.s.reward)
             self.stats.steps += 1
@@ -123,6 +126,11 @@ class Flight:
                 return self.stats
             obs, action, w_obs = nxt, nxt_action, w_nxt
 
+    def _estimated(self, obs: Observation) -> Observation:
+        # From here on `obs.depth` is the selected estimator's output (for oracle, the sim's).
+        obs.depth = self.depth.estimate(obs.frame, obs.depth)
+        return obs
+
     def _account_distance(self, a: Observation, b: Observation) -> None:
         # Ground-truth pose is evaluation-only: used for the flown-distance statistic only.
         if a.pose and b.pose:
@@ -140,4 +148,4 @@ class Flight:
             session=self.sid, vehicle=self.vid, phase=phase, step=st.steps, episode=st.episodes,
             reward=float(np.clip(r.value, -1, 1)), action=action, d_l=r.d_l, d_c=r.d_c, d_r=r.d_r,
             crashed=crashed, virtual_crashes=st.virtual_crashes, collisions=st.collisions,
-            distance_m=st.distance_m, rejects=self.link.rejects, depth_estimator="oracle"))
+            distance_m=st.distance_m, rejects=self.link.rejects, depth_estimator=self.depth.name))

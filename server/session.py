@@ -35,6 +35,7 @@ from server.agent.learner import PRESETS, Learner
 from server.agent.replay import ReplayStore
 from server.agent.schedule import greedy_probability
 from server.agent.worker import LearnerWorker
+from server.depth.estimator import make_estimator
 from server.link import VehicleLink
 from server.policies import ScriptedExpert
 from server.reward import RewardSettings, depth_values, reward_from_windows
@@ -60,6 +61,8 @@ class SessionConfig(BaseModel):
     expert_source: Literal["scripted", "teleop"] = "scripted"
     reward: RewardSettings = Field(default_factory=RewardSettings)
     turn_label: Literal["crash", "opposite"] = "crash"
+    depth_estimator: Literal["oracle", "learned", "file"] = "oracle"
+    depth_model: str | None = None
     online_capacity: int = Field(default=50_000, ge=100)
     gamma: float | None = Field(default=None, ge=0.0, le=1.0, description="override the preset's discount")
     lr: float | None = Field(default=None, gt=0.0, description="override the preset's learning rate")
@@ -103,7 +106,8 @@ class TrainingSession:
             self.rng.bit_generator.state = self.state.rng
         self.expert = ScriptedExpert(info.hfov_deg, info.vfov_deg, cap_m=cfg.reward.depth_cap_m)
         self.expert_commands: queue.Queue[Action] = queue.Queue()
-        self.link = VehicleLink(zsession, bus, vehicle, self.sid)
+        self.depth = make_estimator(cfg.depth_estimator, cfg.depth_model)
+        self.link = VehicleLink(zsession, bus, vehicle, self.sid, need_depth=self.depth.name == "oracle")
         self.metrics = open(self.dir / "sessions" / self.sid / "metrics.jsonl", "a", buffering=1)
         self.stop_event = threading.Event()
         self._episode_return, self._episode_len, self._episode_dist = 0.0, 0, 0.0
@@ -149,9 +153,10 @@ class TrainingSession:
         if st.phase == "online":  # resumed: catch up on data committed after the checkpoint
             self.worker.allow(self._update_target())
         log.info(json.dumps({"event": "session", "session": self.sid, "vehicle": self.vid, "phase": st.phase,
-                             "preset": cfg.preset, "depth_estimator": "oracle", "resume_at": st.n_online_done}))
+                             "preset": cfg.preset, "depth_estimator": self.depth.name,
+                             "camera_only": self.depth.camera_only, "resume_at": st.n_online_done}))
         try:
-            obs = self.link.request(Action.observe)
+            obs = self._request(Action.observe)
             s_id, w_s = self._store_obs(obs), depth_values(obs.depth, cfg.reward)
             mask: frozenset = frozenset()
             while not self.stop_event.is_set():
@@ -164,7 +169,7 @@ class TrainingSession:
                     break
                 action, q, greedy = self._choose(obs, mask)
                 mask = frozenset()
-                nxt = self.link.request(action, obs)
+                nxt = self._request(action, obs)
                 st.steps += 1
                 w_n = depth_values(nxt.depth, cfg.reward)
                 r = reward_from_windows(w_s, action, w_n, cfg.reward)
@@ -202,6 +207,12 @@ class TrainingSession:
 
     def stop(self) -> None:
         self.stop_event.set()
+
+    def _request(self, action: Action, last: Observation | None = None) -> Observation:
+        obs = self.link.request(action, last)
+        # From here on `obs.depth` is the selected estimator's output (for oracle, the sim's).
+        obs.depth = self.depth.estimate(obs.frame, obs.depth)
+        return obs
 
     def _choose(self, obs: Observation, mask: frozenset):
         st = self.state
@@ -256,7 +267,7 @@ class TrainingSession:
         for _ in range(cfg.max_recover_steps):
             if w.scaled[1] >= cfg.d_recover or self.stop_event.is_set():
                 break
-            obs = self.link.request(OPPOSITE[crash_action], obs)
+            obs = self._request(OPPOSITE[crash_action], obs)
             st.steps += 1
             w = depth_values(obs.depth, cfg.reward)
             states.append(self._store_obs(obs))
@@ -323,4 +334,4 @@ class TrainingSession:
             reward=None if r is None else r.value, q_values=[] if q is None else [float(x) for x in q],
             d_l=None if r is None else r.d_l, d_c=None if r is None else r.d_c, d_r=None if r is None else r.d_r,
             crashed=bool(r and r.crashed), virtual_crashes=st.crashes, collisions=st.collisions,
-            rejects=self.link.rejects, depth_estimator="oracle"))
+            rejects=self.link.rejects, depth_estimator=self.depth.name))

@@ -26,6 +26,9 @@ def add_train_parser(sub) -> None:
     p.add_argument("--session", default="train", help="session id")
     p.add_argument("--resume", action="store_true", help="continue the session from its last checkpoint")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--depth", choices=["oracle", "learned", "file"], default="oracle",
+                   help="depth estimator for the reward")
+    p.add_argument("--depth-model", help="depth checkpoint (learned) or TorchScript file (file)")
     p.add_argument("--gamma", type=float, help="discount (default: the preset's)")
     p.add_argument("--lr", type=float, help="learning rate (default: the preset's)")
     p.add_argument("--router", help="router endpoint (default tcp/127.0.0.1:7447)")
@@ -46,7 +49,8 @@ def run_train(args) -> int:
     (data_dir / "logs").mkdir(parents=True, exist_ok=True)
     cfg = SessionConfig(session=args.session, preset=args.preset, n_expert=args.expert, n_online=args.online,
                         m_pretrain=args.expert if args.pretrain is None else args.pretrain, seed=args.seed,
-                        checkpoint_every=args.checkpoint_every, gamma=args.gamma, lr=args.lr)
+                        checkpoint_every=args.checkpoint_every, gamma=args.gamma, lr=args.lr,
+                        depth_estimator=args.depth, depth_model=args.depth_model)
     procs = []
     try:
         if not args.attach:

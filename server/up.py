@@ -31,6 +31,10 @@ def run_up(args) -> int:
             server_args += ["--steps", str(args.steps)]
         if args.checkpoint:
             server_args += ["--checkpoint", args.checkpoint]
+        if args.depth:
+            server_args += ["--depth", args.depth]
+        if args.depth_model:
+            server_args += ["--depth-model", args.depth_model]
         procs.append(spawn("server", *server_args, log_path=log_dir / "server.log"))
         procs.append(spawn("sim_client", "--arena", str(args.arena), "--router", bus.router, "--prefix", bus.prefix,
                            "--seed", str(args.seed), log_path=log_dir / "sim.log"))
@@ -50,7 +54,8 @@ def run_up(args) -> int:
         raise
     if summary_path.exists():
         s = json.loads(summary_path.read_text())
-        print(f"summary: {s['steps']} steps in {s['arena']} with the {s['policy']} policy: "
+        print(f"summary: {s['steps']} steps in {s['arena']} with the {s['policy']} policy "
+              f"on {s['depth_estimator']} depth: "
               f"distance flown {s['distance_m']:.1f} m, virtual crashes {s['virtual_crashes']}, "
               f"collisions {s['collisions']}, episodes {s['episodes']}, rejected messages {s['rejects']}")
         print(json.dumps(s))
