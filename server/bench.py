@@ -52,7 +52,8 @@ def run_inproc(env, steps: int, warmup: int, seed: int = 0) -> list[int]:
 
 def run_bus(session, bus: BusSettings, vid: str, info, steps: int, warmup: int, seed: int = 0):
     reset_vehicle(session, bus, vid, start=0, seed=seed)
-    flight = Flight(session, bus, FlightSettings(policy="expert"), vid, info)
+    # Oracle depth, as in process: the benchmark measures the bus, not the estimator.
+    flight = Flight(session, bus, FlightSettings(policy="expert", depth_estimator="oracle"), vid, info)
     try:
         stats = flight.run(warmup + steps)
     finally:

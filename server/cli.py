@@ -142,8 +142,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     from server.bench_train import add_bench_train_parser
 
+    from server.depth.cli import add_depth_parser
+
     add_bench_learner_parser(bsub)
     add_bench_train_parser(bsub)
+    add_depth_parser(sub, bsub)
     add_data_parser(sub)
     return ap
 

@@ -26,7 +26,7 @@ def test_lock_step_crash_recovery_and_garbage(router, tmp_path):
                     "--no-noise", "--start", "0")
         summary = tmp_path / "summary.json"
         server = start(tmp_path, "server", "server", "server", "--router", router, "--prefix", PREFIX,
-                       "--policy", "sl", "--steps", "100", "--summary-json", str(summary))
+                       "--policy", "sl", "--depth", "oracle", "--steps", "100", "--summary-json", str(summary))
         try:
             events = []
             wait_until(lambda: any(e[0] == "obs" for e in _drain(seen, events)) or False, 30, "first observation")
@@ -99,7 +99,7 @@ def test_collision_with_invisible_glass_restarts_the_vehicle(router, tmp_path):
                 "--no-noise")
     summary = tmp_path / "summary.json"
     server = start(tmp_path, "server", "server", "server", "--router", router, "--prefix", PREFIX,
-                   "--policy", "sl", "--steps", "12", "--summary-json", str(summary))
+                   "--policy", "sl", "--depth", "oracle", "--steps", "12", "--summary-json", str(summary))
     try:
         assert server.wait(60) == 0, (tmp_path / "server.log").read_text()[-3000:]
     finally:

@@ -5,7 +5,6 @@ import signal
 import sqlite3
 import subprocess
 import sys
-import time
 
 from server.procs import stop_all
 
@@ -29,7 +28,7 @@ def sim_and_arena(router, tmp_path):
 
 def train_cmd(router, data_dir, *extra):
     return [sys.executable, "-m", "server", "train", "--attach", "--router", router, "--prefix", PREFIX,
-            "--data-dir", str(data_dir), "--no-progress", "--checkpoint-every", "20", *extra]
+            "--data-dir", str(data_dir), "--no-progress", "--checkpoint-every", "20", "--depth", "oracle", *extra]
 
 
 def metrics(data_dir):

@@ -1,0 +1,1 @@
+"""Monocular metric depth: the estimators, our own DepthNet, its metrics and training."""

@@ -1,0 +1,258 @@
+"""Train DepthNet on sim renders (field notes §C.4).
+
+Loss (per mini-batch, over the valid pixels min_depth < gt < max_depth):
+    SILog = 10 * sqrt(mean(d^2) - lambda * mean(d)^2),  d = log(pred) - log(gt),  lambda = 0.5
+    loss  = SILog + 0.1 * mean(|pred - gt|)   (metres)
+SILog is BTS's scale-invariant log loss. With lambda = 1 it is blind to a global scale (a
+constant offset in log depth costs nothing), which would lose the metric scale the reward needs;
+with lambda = 0.5 a scale error s = mean(d) still costs (1 - lambda) * s^2 (Eigen et al.'s choice),
+and the L1 term in metres anchors the scale further.
+
+Optimiser AdamW with a one-cycle cosine LR (10 % warm-up to `lr`, then cosine down). Light
+augmentation on the training split only: horizontal flip of rgb and depth together (p = 0.5),
+colour jitter on rgb (brightness, contrast, saturation, each x U[0.8, 1.2]).
+
+Deterministic for a seed: the net's init, the shuffles and the augmentation draws come from
+seeded generators, the thread count is fixed for the run and torch's deterministic algorithms
+are on (CPU); two runs with the same data, seed and thread count give identical losses.
+
+Validation split: the LAST ceil(val_fraction * N) frames, contiguous, so frames of one scene or
+shard stay on one side when the generator writes them in order (a random split would put near
+duplicates on both sides and flatter the numbers).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from server.depth.metrics import MetricAccumulator
+from server.depth.model import (
+    DepthNet,
+    DepthNetConfig,
+    n_params,
+    predict,
+    save_checkpoint,
+)
+
+SILOG_LAMBDA = 0.5
+SILOG_SCALE = 10.0
+L1_WEIGHT = 0.1
+MIN_DEPTH = 0.1  # metres; gt at or below is treated as invalid (0 = no return)
+JITTER = 0.2  # colour jitter factors in [1 - JITTER, 1 + JITTER]
+LOSS_DOC = f"{SILOG_SCALE:g}*SILog(lambda={SILOG_LAMBDA}) + {L1_WEIGHT}*L1(m) over valid pixels"
+
+
+def depth_loss(pred: torch.Tensor, gt: torch.Tensor, valid: torch.Tensor,
+               lam: float = SILOG_LAMBDA, l1_weight: float = L1_WEIGHT) -> torch.Tensor:
+    """Scale-aware SILog (lambda < 1) + L1 in metres over the valid pixels; 0 if none is valid."""
+    if not bool(valid.any()):
+        return pred.sum() * 0.0
+    p, g = pred[valid], gt[valid]
+    d = torch.log(p.clamp_min(1e-4)) - torch.log(g)
+    silog = SILOG_SCALE * torch.sqrt((d * d).mean() - lam * d.mean() ** 2 + 1e-8)
+    return silog + l1_weight * (p - g).abs().mean()
+
+
+def _augment(x: torch.Tensor, d: torch.Tensor, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+    """x: RGB [B, 3, H, W] in [0, 1], d: [B, H, W]. Joint h-flip, colour jitter on x only."""
+    b = x.shape[0]
+    flip = torch.rand(b, generator=gen) < 0.5
+    x = torch.where(flip.view(b, 1, 1, 1), x.flip(-1), x)
+    d = torch.where(flip.view(b, 1, 1), d.flip(-1), d)
+    f = 1.0 + JITTER * (2.0 * torch.rand(3, b, generator=gen) - 1.0)
+    x = x * f[0].view(b, 1, 1, 1)  # brightness
+    m = x.mean(dim=(1, 2, 3), keepdim=True)
+    x = (x - m) * f[1].view(b, 1, 1, 1) + m  # contrast
+    gray = (0.299 * x[:, 0:1] + 0.587 * x[:, 1:2] + 0.114 * x[:, 2:3])
+    x = (x - gray) * f[2].view(b, 1, 1, 1) + gray  # saturation
+    return x.clamp_(0.0, 1.0), d
+
+
+def _batch(rgb: np.ndarray, depth: np.ndarray, idx: np.ndarray, cfg: DepthNetConfig, gen: torch.Generator | None):
+    x = torch.from_numpy(rgb[idx]).permute(0, 3, 1, 2).float().div_(255.0)
+    d = torch.from_numpy(np.asarray(depth[idx], dtype=np.float32))
+    if gen is not None:
+        x, d = _augment(x, d, gen)
+    mean = torch.tensor(cfg.mean).view(1, 3, 1, 1)
+    std = torch.tensor(cfg.std).view(1, 3, 1, 1)
+    return (x - mean) / std, d
+
+
+def evaluate(net: DepthNet, rgb: np.ndarray, depth_m: np.ndarray, min_depth: float = MIN_DEPTH,
+             max_depth: float | None = None, chunk: int = 64) -> dict:
+    """Pooled AbsRel / RMSE / delta1 of `net` on frames rgb [N,H,W,3] uint8 vs depth_m [N,H,W]."""
+    acc = MetricAccumulator(min_depth, max_depth or net.cfg.max_depth)
+    for i in range(0, len(rgb), chunk):
+        acc.update(predict(net, rgb[i:i + chunk], batch_size=chunk), depth_m[i:i + chunk])
+    return acc.result()
+
+
+def plot_curve(step_losses: list[float], history: list[dict], path: str | Path, steps_per_epoch: int) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4))
+    ax[0].plot(np.arange(1, len(step_losses) + 1), step_losses, lw=0.7, alpha=0.6, label="step")
+    ep = [h["epoch"] for h in history]
+    ax[0].plot([e * steps_per_epoch for e in ep], [h["train_loss"] for h in history], "o-", label="epoch mean")
+    ax[0].set(title=f"train loss ({LOSS_DOC})", xlabel="step", yscale="log")
+    ax[0].legend()
+    val = [(h["epoch"], h["val"]["abs_rel"], h["val"]["delta1"]) for h in history
+           if h.get("val") and h["val"]["n"] > 0]
+    if val:
+        ax[1].plot([v[0] for v in val], [v[1] for v in val], "o-", color="C3", label="AbsRel")
+        ax[1].set(title="validation", xlabel="epoch", ylabel="AbsRel")
+        t = ax[1].twinx()
+        t.plot([v[0] for v in val], [v[2] for v in val], "s--", color="C2", label="delta1")
+        t.set_ylabel("delta1")
+        t.set_ylim(0, 1)
+    else:
+        ax[1].set(title="validation (no val split)")
+    for a in ax:
+        a.grid(alpha=0.3)
+    fig.tight_layout()
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(p, dpi=90)
+    plt.close(fig)
+    return p
+
+
+def train_depth(rgb: np.ndarray, depth_m: np.ndarray, *, epochs: int, batch: int = 32, lr: float = 2e-3,
+                seed: int = 0, val_fraction: float = 0.1, out: str | Path | None = None,
+                curve_png: str | Path | None = None, progress: bool = True,
+                log: Callable[[str], None] | None = None, command: str = "", dataset: dict | None = None,
+                cfg: DepthNetConfig | None = None, threads: int | None = None, weight_decay: float = 1e-4,
+                min_depth: float = MIN_DEPTH, augment: bool = True) -> dict:
+    """Train a fresh DepthNet on rgb uint8 [N,H,W,3] and depth_m float metres [N,H,W].
+
+    Keeps the epoch with the lowest validation AbsRel (the last epoch when there is no val split)
+    and saves it with save_checkpoint at `out` (path without suffix) whenever it improves, then
+    once more at the end with the whole history in its meta. `dataset` (e.g. the shard manifest's
+    seed and n) and `command` go into the checkpoint meta. Returns a JSON-able dict:
+    metrics (the saved epoch's val metrics), last_metrics, best_epoch, epoch_losses,
+    step_losses, history, params, checkpoint, curve_png, n_train, n_val, seconds.
+    """
+    rgb = np.asarray(rgb)
+    depth_m = np.asarray(depth_m)
+    if rgb.dtype != np.uint8 or rgb.ndim != 4 or rgb.shape[-1] != 3:
+        raise ValueError(f"rgb must be uint8 [N,H,W,3], got {rgb.dtype} {rgb.shape}")
+    if not np.issubdtype(depth_m.dtype, np.floating):
+        raise ValueError(f"depth_m must be float metres, got {depth_m.dtype} (shards store depth_mm: divide by 1000)")
+    if depth_m.shape != rgb.shape[:3]:
+        raise ValueError(f"depth_m {depth_m.shape} does not match rgb {rgb.shape[:3]}")
+    if epochs < 1 or batch < 1 or not lr > 0 or not 0 <= val_fraction < 1:
+        raise ValueError("need epochs >= 1, batch >= 1, lr > 0 and 0 <= val_fraction < 1")
+    n = len(rgb)
+    n_val = min(n - 2, math.ceil(val_fraction * n)) if val_fraction > 0 else 0
+    n_train = n - n_val
+    if n_train < 2:
+        raise ValueError(f"need at least 2 training frames, got {n} frames with val_fraction {val_fraction}")
+    cfg = cfg or DepthNetConfig()
+    steps_per_epoch = n_train // batch if n_train >= batch else 1  # drop the ragged last batch (BN)
+    eff_batch = min(batch, n_train)
+    emit = log or (lambda s: None)
+
+    prev_threads = torch.get_num_threads()
+    threads = int(threads or prev_threads)
+    prev_det = torch.are_deterministic_algorithms_enabled()
+    prev_det_warn = torch.is_deterministic_algorithms_warn_only_enabled()
+    t0 = time.time()
+    torch.set_num_threads(threads)
+    torch.use_deterministic_algorithms(True)
+    try:
+        with torch.random.fork_rng(devices=[]):  # leave the caller's global RNG as it was
+            torch.manual_seed(seed)
+            net = DepthNet(cfg)
+            gen = torch.Generator().manual_seed(seed + 1)  # shuffles
+            aug_gen = torch.Generator().manual_seed(seed + 2) if augment else None
+            opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=weight_decay)
+            sched = torch.optim.lr_scheduler.OneCycleLR(
+                opt, max_lr=lr, total_steps=epochs * steps_per_epoch, pct_start=0.1,
+                anneal_strategy="cos", cycle_momentum=False)
+            params = n_params(net)
+            meta_train = {"epochs": epochs, "batch": eff_batch, "lr": lr, "seed": seed, "val_fraction": val_fraction,
+                          "weight_decay": weight_decay, "threads": threads, "optimizer": "AdamW",
+                          "schedule": "OneCycleLR(cos, pct_start=0.1)", "loss": LOSS_DOC, "min_depth": min_depth,
+                          "augment": "hflip(rgb+depth), colour jitter 0.2 (rgb)" if augment else "none",
+                          "n_train": n_train, "n_val": n_val, "frame_hw": list(rgb.shape[1:3]),
+                          "val_split": "last n_val frames", "torch": torch.__version__}
+            emit(f"depth: {params} params, {n_train} train / {n_val} val frames {rgb.shape[1]}x{rgb.shape[2]}, "
+                 f"{epochs} epochs x {steps_per_epoch} steps of {eff_batch}, {threads} threads")
+
+            step_losses: list[float] = []
+            history: list[dict] = []
+            best: dict | None = None
+            best_state = None
+            ckpt = None
+            rgb_tr, d_tr = rgb[:n_train], depth_m[:n_train]
+            rgb_val, d_val = rgb[n_train:], depth_m[n_train:]
+
+            def meta(final: bool) -> dict:
+                return {"command": command, "dataset": dataset or {}, "train": meta_train, "params": params,
+                        "best_epoch": best["epoch"] if best else None,
+                        "metrics": best["val"] if best else None, "history": history,
+                        "complete": final, "seconds": round(time.time() - t0, 1)}
+
+            for epoch in range(1, epochs + 1):
+                net.train()
+                perm = torch.randperm(n_train, generator=gen).numpy()
+                losses = []
+                bar = tqdm(range(steps_per_epoch), desc=f"depth epoch {epoch}/{epochs}", disable=not progress,
+                           leave=False, unit="step")
+                for s in bar:
+                    idx = np.sort(perm[s * eff_batch:(s + 1) * eff_batch])
+                    x, d = _batch(rgb_tr, d_tr, idx, cfg, aug_gen)
+                    valid = torch.isfinite(d) & (d > min_depth) & (d < cfg.max_depth)
+                    pred = net(x)[:, 0]
+                    loss = depth_loss(pred, d, valid)
+                    if not torch.isfinite(loss):
+                        raise FloatingPointError(f"depth loss is {loss.item()} at epoch {epoch} step {s}")
+                    opt.zero_grad(set_to_none=True)
+                    loss.backward()
+                    opt.step()
+                    sched.step()
+                    losses.append(float(loss.item()))
+                    bar.set_postfix(loss=f"{losses[-1]:.3f}")
+                bar.close()
+                step_losses += losses
+                rec = {"epoch": epoch, "train_loss": float(np.mean(losses)), "lr_end": sched.get_last_lr()[0]}
+                if n_val:
+                    rec["val"] = evaluate(net, rgb_val, d_val, min_depth, cfg.max_depth)
+                history.append(rec)
+                v = rec.get("val")
+                score = v["abs_rel"] if v and v["n"] > 0 else -epoch  # no val: keep the last epoch
+                if best is None or score < best["score"]:
+                    best = {"epoch": epoch, "score": score, "val": v}
+                    best_state = {k: t.detach().clone() for k, t in net.state_dict().items()}
+                    if out is not None:
+                        ckpt = save_checkpoint(net, cfg, out, meta(final=False))
+                msg = f"depth epoch {epoch}/{epochs}: train loss {rec['train_loss']:.4f}"
+                if v:
+                    msg += f", val AbsRel {v['abs_rel']:.4f} RMSE {v['rmse']:.3f} m delta1 {v['delta1']:.3f}"
+                emit(msg + (" *" if best["epoch"] == epoch else ""))
+                if curve_png is not None:
+                    plot_curve(step_losses, history, curve_png, steps_per_epoch)
+
+            if out is not None and best_state is not None:
+                last_state = {k: t.detach().clone() for k, t in net.state_dict().items()}
+                net.load_state_dict(best_state)
+                ckpt = save_checkpoint(net, cfg, out, meta(final=True))
+                net.load_state_dict(last_state)
+    finally:
+        torch.set_num_threads(prev_threads)
+        torch.use_deterministic_algorithms(prev_det, warn_only=prev_det_warn)
+    return {"metrics": best["val"] if best else None, "last_metrics": history[-1].get("val"),
+            "best_epoch": best["epoch"] if best else None, "epoch_losses": [h["train_loss"] for h in history],
+            "step_losses": step_losses, "history": history, "params": params,
+            "checkpoint": str(ckpt) if ckpt else None, "curve_png": str(curve_png) if curve_png else None,
+            "n_train": n_train, "n_val": n_val, "seconds": round(time.time() - t0, 1)}

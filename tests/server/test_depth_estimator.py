@@ -1,0 +1,78 @@
+"""Every estimator honours the contract: RGB uint8 HxWx3 in, finite float32 metres HxW out."""
+
+import numpy as np
+import pytest
+import torch
+
+from server.depth.estimator import NAMES, WEIGHTS, make_estimator
+
+FRAME = np.random.default_rng(0).integers(0, 256, (90, 160, 3), dtype=np.uint8)
+ORACLE = np.full((90, 160), 2.5, np.float32)
+
+
+class Constant(torch.nn.Module):
+    def forward(self, x):
+        return torch.full((1, 1, x.shape[2] // 2, x.shape[3] // 2), 3.0)
+
+
+class WrongShape(torch.nn.Module):
+    def forward(self, x):
+        return torch.zeros(2, 3, 4, 5)
+
+
+def estimators(tmp_path):
+    ts = tmp_path / "const.pt"
+    torch.jit.script(Constant()).save(str(ts))
+    return [make_estimator("oracle"), make_estimator("learned"), make_estimator("file", str(ts))]
+
+
+def test_names_and_camera_only(tmp_path):
+    ests = estimators(tmp_path)
+    assert [e.name for e in ests] == list(NAMES)
+    assert [e.camera_only for e in ests] == [False, True, True]
+
+
+@pytest.mark.parametrize("shape", [(90, 160, 3), (48, 64, 3)])
+def test_contract_for_every_estimator(tmp_path, shape):
+    frame = np.ascontiguousarray(FRAME[:shape[0], :shape[1]])
+    for est in estimators(tmp_path):
+        d = est.estimate(frame, np.full(shape[:2], 2.5, np.float32))
+        assert d.dtype == np.float32 and d.shape == shape[:2] and est.resolution(frame.shape) == shape[:2]
+        assert np.isfinite(d).all() and (d > 0).all()
+
+
+def test_wrong_frames_are_refused_by_every_estimator(tmp_path):
+    for est in estimators(tmp_path):
+        for bad in (FRAME.astype(np.float32), FRAME[:, :, :2], FRAME[:, :, 0]):
+            with pytest.raises(ValueError, match="RGB uint8 HxWx3"):
+                est.estimate(bad, ORACLE)
+
+
+def test_oracle_needs_the_depth_part():
+    with pytest.raises(ValueError, match="needs the sim's depth part"):
+        make_estimator("oracle").estimate(FRAME, None)
+    with pytest.raises(ValueError, match="oracle depth is"):
+        make_estimator("oracle").estimate(FRAME, ORACLE[:10])
+
+
+def test_the_shipped_checkpoint_loads_and_gives_finite_depth():
+    assert WEIGHTS.with_suffix(".safetensors").stat().st_size <= 5 * 1024 * 1024
+    d = make_estimator("learned").estimate(FRAME)
+    assert np.isfinite(d).all() and 0 < d.min() and d.max() <= 20.0
+
+
+def test_file_estimator_errors_name_the_problem(tmp_path):
+    with pytest.raises(ValueError, match="does not exist"):
+        make_estimator("file", str(tmp_path / "nope.pt"))
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(b"not a model")
+    with pytest.raises(ValueError, match="not a TorchScript model"):
+        make_estimator("file", str(junk))
+    wrong = tmp_path / "wrong.pt"
+    torch.jit.script(WrongShape()).save(str(wrong))
+    with pytest.raises(ValueError, match="expected"):
+        make_estimator("file", str(wrong)).estimate(FRAME)
+    with pytest.raises(ValueError, match="needs a model path"):
+        make_estimator("file")
+    with pytest.raises(ValueError, match="unknown depth estimator"):
+        make_estimator("lidar")
