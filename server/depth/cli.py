@@ -17,7 +17,7 @@ import numpy as np
 from protocol.depth_shards import read_manifest, read_shards
 
 REPRODUCE = ("navren depth dataset --out data/depth-train --n 6000 --seed 1 && "
-             "navren depth train --data data/depth-train --epochs 5 --seed 0 --out server/depth/weights/depthnet")
+             "navren depth train --data data/depth-train --epochs 14 --seed 0 --out server/depth/weights/depthnet")
 
 
 def add_depth_parser(sub, bsub) -> None:
@@ -33,7 +33,7 @@ def add_depth_parser(sub, bsub) -> None:
     t = dsub.add_parser("train", help="train the depth network (safetensors + JSON, loss curve PNG)")
     t.add_argument("--data", required=True, nargs="+", help="dataset folder(s)")
     t.add_argument("--out", default="server/depth/weights/depthnet", help="checkpoint path without suffix")
-    t.add_argument("--epochs", type=int, default=5)
+    t.add_argument("--epochs", type=int, default=14)
     t.add_argument("--batch", type=int, default=32)
     t.add_argument("--lr", type=float, default=2e-3)
     t.add_argument("--seed", type=int, default=0)
