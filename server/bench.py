@@ -5,13 +5,9 @@
     acting as the server. Runs alternate a/b/a/b so that machine noise hits both alike.
 """
 
-import json
 import logging
-import os
-import platform
 import sys
 import time
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -24,6 +20,7 @@ from server.policies import ScriptedExpert
 from server.procs import free_port, spawn, stop_all, wait_port
 from server.reward import RewardSettings, depth_values, reward_from_windows
 from server.settings import FlightSettings
+from server.benchio import machine, write_json
 
 ENV_ID = "sim_client:navren/Arena-v0"
 INDEX = {Action.forward: 0, Action.left: 1, Action.right: 2}
@@ -109,11 +106,10 @@ def bench_loop(args) -> int:
         "arena": args.arena,
         "steps": args.steps,
         "repeats": args.repeats,
-        "machine": f"{platform.machine()} {os.cpu_count()} cores, {platform.processor() or platform.platform()}",
+        "machine": machine(),
     }
     _print_table(result)
-    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.json).write_text(json.dumps(result, indent=2))
+    write_json(args.json, result)
     return 0
 
 

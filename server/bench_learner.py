@@ -8,13 +8,11 @@ warm-up updates are not timed. Runs on CUDA when available.
 
 from __future__ import annotations
 
-import json
 import os
-import platform
 import time
-from pathlib import Path
 
 import numpy as np
+from server.benchio import machine, write_json
 
 BATCH = 32
 FRAME_HW = (90, 160)  # the sim's camera
@@ -73,11 +71,10 @@ def bench_learner(args) -> int:
         "threads": torch.get_num_threads(),
         "frame": f"{FRAME_HW[1]}x{FRAME_HW[0]} rgb8",
         "torch": torch.__version__,
-        "machine": f"{platform.machine()} {os.cpu_count()} cores, {platform.processor() or platform.platform()}",
+        "machine": machine(),
     }
     _print_table(result)
-    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.json).write_text(json.dumps(result, indent=2))
+    write_json(args.json, result)
     return 0
 
 

@@ -5,15 +5,13 @@ it, and flies the greedy policy from the 5 hallway starts beside the scripted ex
 """
 
 import argparse
-import json
-import os
-import platform
 import tempfile
 import time
 from pathlib import Path
 
 from server.evaluate import evaluate
 from server.procs import free_port
+from server.benchio import machine, write_json
 
 
 def add_bench_train_parser(bsub) -> None:
@@ -61,11 +59,10 @@ def bench_train(args) -> int:
            "preset": args.preset, "safe_flight_m": {k: v["safe_flight_mean"] for k, v in results.items()},
            "per_start_m": {k: [f["distance_m"] for f in v["per_start"]] for k, v in results.items()},
            "end": {k: [f["end"] for f in v["per_start"]] for k, v in results.items()},
-           "data_dir": str(data_dir), "machine": f"{platform.machine()} {os.cpu_count()} cores"}
+           "data_dir": str(data_dir), "machine": machine()}
     print(f"{'':10}{'safe flight m':>15}  per start")
     for k in ("navren", "expert", "sl"):
         print(f"{k:10}{out['safe_flight_m'][k]:>15.2f}  {out['per_start_m'][k]}")
     print(f"training wall time {wall:.0f} s ({args.expert} expert + {args.online} online, preset {args.preset})")
-    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.json).write_text(json.dumps(out, indent=2))
+    write_json(args.json, out)
     return 0

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from protocol.depth_shards import read_manifest, read_shards
+from server.benchio import write_json
 
 REPRODUCE = ("navren depth dataset --out data/depth-train --n 6000 --seed 1 && "
              "navren depth train --data data/depth-train --epochs 14 --seed 0 --out server/depth/weights/depthnet")
@@ -124,7 +125,7 @@ def cmd_eval(args) -> int:
         print(f"navren depth eval: {e}", file=sys.stderr)
         return 2
     _table(r)
-    Path(args.json).write_text(json.dumps(r, indent=2))
+    write_json(args.json, r)
     return 0
 
 
@@ -148,8 +149,7 @@ def cmd_bench(args) -> int:
                                    "dc_correlation", "crash_states", "frames")}}
     print(f"ms per frame (160x90, 2 threads): {ms:.2f}")
     _table(r)
-    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.json).write_text(json.dumps(result, indent=2))
+    write_json(args.json, result)
     return 0
 
 
