@@ -111,6 +111,7 @@ class TrainingSession:
         self.metrics = open(self.dir / "sessions" / self.sid / "metrics.jsonl", "a", buffering=1)
         self.stop_event = threading.Event()
         self._episode_return, self._episode_len, self._episode_dist = 0.0, 0, 0.0
+        self._prev_pose = None
 
     # -- setup -------------------------------------------------------------------------
     def _make_learner(self, resume: bool) -> Learner:
@@ -178,7 +179,7 @@ class TrainingSession:
                     # The sim restarted the vehicle: this observation is from a start pose, so
                     # there is no (s, a, s') to store. Evaluation-only knowledge ends the episode.
                     st.collisions += 1
-                    self._end_episode()
+                    self._end_episode(nxt)
                     obs, w_s, s_id = nxt, w_n, self._store_obs(nxt)
                     continue
                 s2_id = self._store_obs(nxt)
@@ -192,7 +193,7 @@ class TrainingSession:
                     st.crashes += 1
                     nxt, w_n, s2_id = self._recover(action, s2_id, nxt, w_n, expert)
                     mask = frozenset({action})
-                    self._end_episode()
+                    self._end_episode(nxt)
                 obs, w_s, s_id = nxt, w_n, s2_id
                 if (st.n_expert_done + st.n_online_done) % cfg.checkpoint_every == 0:
                     self.checkpoint()
@@ -281,18 +282,19 @@ class TrainingSession:
         st.phase = before
         return obs, w, states[-1] if states else crash_id
 
-    def _end_episode(self) -> None:
+    def _end_episode(self, start: Observation) -> None:
+        """Closes the episode; the next one starts at `start` (a recovered or restarted pose)."""
         st = self.state
         self._write({"event": "episode", "episode": st.episode, "return": round(self._episode_return, 4),
                      "length": self._episode_len, "distance_m": round(self._episode_dist, 3), "phase": st.phase})
         st.episode += 1
         self._episode_return, self._episode_len, self._episode_dist = 0.0, 0, 0.0
+        self._prev_pose = start.pose  # a jump to a restart pose is not distance flown
 
     # -- persistence and reporting -----------------------------------------------------------
     def _store_obs(self, obs: Observation) -> int:
         ok, jpeg = cv2.imencode(".jpg", cv2.cvtColor(obs.frame, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 90])
         w = depth_values(obs.depth, self.cfg.reward).scaled
-        self._last_pose = obs.pose
         return self.store.add_observation(self.sid, jpeg.tobytes(), w, self.state.episode, self.state.steps)
 
     def checkpoint(self, final: bool = False) -> None:
@@ -311,7 +313,7 @@ class TrainingSession:
     def _log_step(self, action: Action, r, q, greedy, obs: Observation) -> None:
         st = self.state
         self._episode_len += 1
-        if obs.pose is not None and getattr(self, "_prev_pose", None) is not None:
+        if obs.pose is not None and self._prev_pose is not None:
             self._episode_dist += float(np.hypot(obs.pose.x - self._prev_pose.x, obs.pose.y - self._prev_pose.y))
         self._prev_pose = obs.pose
         last = self.worker.last
