@@ -17,6 +17,14 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
 
+class Texture(_Strict):
+    """A world-scale surface texture: the body's colour blended into color2 by the pattern."""
+    pattern: Literal["plaster", "tiles", "planks", "checker", "stripes", "fabric"]
+    tile_m: float = Field(gt=0.02, le=20.0)  # the size of one texture tile in metres
+    color2: RGB | None = None  # default: the body's colour, darker
+    seed: int = Field(default=0, ge=0)
+
+
 class Wall(_Strict):
     from_: XY = Field(alias="from")
     to: XY
@@ -24,6 +32,7 @@ class Wall(_Strict):
     thickness: float = Field(default=0.12, gt=0.0, le=2.0)
     glass: bool = False  # collides but is not rendered
     color: RGB | None = None
+    texture: Texture | None = None
 
 
 class BoxObject(_Strict):
@@ -33,6 +42,7 @@ class BoxObject(_Strict):
     size: Annotated[list[Annotated[float, Field(gt=0.0)]], Field(min_length=3, max_length=3)]
     yaw_deg: float = 0.0
     color: RGB | None = None
+    texture: Texture | None = None
 
 
 class CylinderObject(_Strict):
@@ -42,6 +52,7 @@ class CylinderObject(_Strict):
     radius: float = Field(gt=0.0)
     height: float = Field(gt=0.0)
     color: RGB | None = None
+    texture: Texture | None = None
 
 
 class Start(_Strict):
@@ -57,6 +68,8 @@ class Arena(_Strict):
     objects: list[Annotated[BoxObject | CylinderObject, Field(discriminator="kind")]] = Field(default_factory=list)
     starts: list[Start] = Field(min_length=1)
     floor_color: RGB | None = None
+    floor_texture: Texture | None = None
+    ceiling_color: RGB | None = None
 
 
 class ArenaError(ValueError):

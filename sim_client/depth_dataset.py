@@ -13,7 +13,6 @@ import argparse
 import json
 import math
 import sys
-import tempfile
 from pathlib import Path
 
 import cv2
@@ -23,7 +22,8 @@ from tqdm import tqdm
 
 from protocol.depth_shards import FORMAT, VERSION, save_npz
 from sim_client.arena import Arena, ArenaError, load_arena
-from sim_client.world import AR_DRONE_DIAG_FOV_DEG, SimSettings, World, camera_fov
+from sim_client.materials import PATTERNS
+from sim_client.world import AR_DRONE_DIAG_FOV_DEG, CAMERA_X, HULL, SimSettings, World, camera_fov
 
 MAX_DEPTH_M = 20.0
 # TinyRenderer's defaults (checked: passing these explicitly renders byte-identically). Light
@@ -34,7 +34,8 @@ RANGES = {  # the randomisation, recorded in the manifest
     "wall_height_m": [2.2, 3.5], "corridor_width_m": [1.2, 3.5], "room_side_m": [4.0, 14.0],
     "camera_height_m": [0.7, 1.0], "pitch_deg": [-3.0, 3.0], "diag_fov_deg": [89.0, 95.0],
     "min_center_depth_m": 0.15, "light_ambient": [0.45, 0.85], "light_diffuse": [0.2, 0.6],
-    "light_specular": [0.0, 0.3], "light_color": [0.7, 1.0], "shadow_p": 0.3, "textured_body_p": [0.0, 0.8],
+    "light_specular": [0.0, 0.3], "light_color": [0.7, 1.0], "shadow_p": 0.3, "textured_p": [0.3, 1.0],
+    "tile_m": [0.2, 1.2], "flight_yaw_p": 0.35, "approach_p": 0.25, "approach_m": [0.15, 0.9],
     "noise_sigma": [0.0, 6.0], "blur_p": 0.25, "jpeg_quality": [40, 95], "gain": [0.75, 1.25],
     "channel_gain": [0.9, 1.1], "offset": [-15, 15], "depth_clip_m": [0.0, MAX_DEPTH_M]}
 
@@ -43,6 +44,16 @@ RANGES = {  # the randomisation, recorded in the manifest
 def _color(rng) -> list[float]:
     v, sat = rng.uniform(0.3, 1.0), rng.uniform(0.0, 0.7) ** 2
     return [round(float(c), 3) for c in np.clip(v * (1 - sat + sat * rng.uniform(0, 1, 3)), 0, 1)]
+
+
+def _texture_spec(rng, color, patterns=PATTERNS) -> dict | None:
+    """A world-scale texture for a surface of this colour (sim_client/materials.py)."""
+    c2 = [round(float(c), 3) for c in np.clip(np.asarray(color) * rng.uniform(0.55, 0.9), 0, 1)]
+    if rng.random() < 0.2:
+        c2 = _color(rng)
+    tile = math.exp(rng.uniform(math.log(RANGES["tile_m"][0]), math.log(RANGES["tile_m"][1])))
+    return {"pattern": str(rng.choice(patterns)), "tile_m": round(tile, 3), "color2": c2,
+            "seed": int(rng.integers(1000))}
 
 
 def _ring(pts):  # closed polygon -> edges
@@ -117,11 +128,16 @@ def random_arena(rng: np.random.Generator) -> Arena:
     kind, outer, inner, rects = _layout(rng)
     wall_h, thick = rng.uniform(*RANGES["wall_height_m"]), rng.uniform(0.08, 0.25)
     glass_p = rng.choice([0.0, 0.35], p=[0.65, 0.35])
-    walls = []
+    walls, textured = [], rng.uniform(*RANGES["textured_p"])
+
+    def skin(d: dict) -> dict:
+        if rng.random() < textured:
+            d["texture"] = _texture_spec(rng, d["color"])
+        return d
 
     def wall(a, b, glass=False):
-        walls.append({"from": [float(a[0]), float(a[1])], "to": [float(b[0]), float(b[1])], "height": wall_h,
-                      "thickness": thick, "glass": bool(glass), "color": _color(rng)})
+        walls.append(skin({"from": [float(a[0]), float(a[1])], "to": [float(b[0]), float(b[1])], "height": wall_h,
+                           "thickness": thick, "glass": bool(glass), "color": _color(rng)}))
 
     for edges, pocket in ((outer, True), (inner, False)):
         for a, b in edges:
@@ -151,10 +167,14 @@ def random_arena(rng: np.random.Generator) -> Arena:
     density = rng.uniform(0.03, 0.25)
     for r in rects:
         for _ in range(int(rng.poisson(density * (r[2] - r[0]) * (r[3] - r[1])))):
-            objects += _furniture(rng, r, wall_h)
+            objects += [skin(o) for o in _furniture(rng, r, wall_h)]
     starts = [{"xy": [(r[0] + r[2]) / 2, (r[1] + r[3]) / 2], "yaw_deg": 0.0} for r in rects]
+    floor = _color(rng)
+    floor_tex = _texture_spec(rng, floor, ("tiles", "planks", "fabric", "checker", "plaster")) \
+        if rng.random() < textured else None
     return Arena.model_validate({"name": f"random-{kind}", "flight_height": round(float(rng.uniform(0.5, 1.3)), 3),
-                                 "walls": walls, "objects": objects[:60], "starts": starts, "floor_color": _color(rng)})
+                                 "walls": walls, "objects": objects[:60], "starts": starts, "floor_color": floor,
+                                 "floor_texture": floor_tex, "ceiling_color": _color(rng)})
 
 
 def free_cells(arena: Arena, cell: float = 0.1) -> np.ndarray:
@@ -204,42 +224,6 @@ def _random_light(rng) -> dict:
                 lightSpecularCoeff=float(rng.uniform(*RANGES["light_specular"])))
 
 
-def _texture(rng, size: float, px: int = 128) -> np.ndarray:
-    """A procedural RGB texture (checker, stripes, noise, gradient); pattern scale follows the body's size."""
-    cycles = int(np.clip(round(size / rng.uniform(0.15, 1.0)), 2, 32))
-    u, v = np.meshgrid(np.linspace(0, 1, px, endpoint=False), np.linspace(0, 1, px, endpoint=False))
-    kind = rng.integers(4)
-    if kind == 0:
-        t = ((np.floor(u * cycles) + np.floor(v * cycles)) % 2).astype(np.float32)
-    elif kind == 1:
-        ang = rng.uniform(0, math.pi)
-        t = (np.sin(2 * math.pi * cycles * (u * math.cos(ang) + v * math.sin(ang))) > rng.uniform(-0.5, 0.5)) * 1.0
-    elif kind == 2:
-        t = sum(cv2.resize(rng.random((k, k)).astype(np.float32), (px, px), interpolation=cv2.INTER_CUBIC) / (2 ** i)
-                for i, k in enumerate((max(2, cycles // 2), cycles, 2 * cycles, 4 * cycles)))
-        t = (t - t.min()) / max(float(np.ptp(t)), 1e-6)
-    else:
-        ang = rng.uniform(0, 2 * math.pi)
-        t = (u * math.cos(ang) + v * math.sin(ang)) % 1.0
-    c0, c1 = rng.uniform(0.35, 1.0, 3), rng.uniform(0.35, 1.0, 3)
-    img = c0 + np.asarray(t, np.float32)[..., None] * (c1 - c0)
-    return (np.clip(img, 0, 1) * 255).astype(np.uint8)
-
-
-def _apply_textures(world: World, rng, tmp: Path, tag: str) -> int:
-    """Textures a random subset of the rendered bodies (visual alpha > 0, so never glass or the hull)."""
-    prob, count = rng.uniform(*RANGES["textured_body_p"]), 0
-    for body in range(world.pb.getNumBodies()):
-        vis = world.pb.getVisualShapeData(body)
-        if not vis or vis[0][7][3] <= 0 or rng.random() >= prob:
-            continue
-        path = tmp / f"{tag}-{body}.png"
-        cv2.imwrite(str(path), cv2.cvtColor(_texture(rng, max(vis[0][3])), cv2.COLOR_RGB2BGR))
-        world.pb.changeVisualShape(body, -1, textureUniqueId=world.pb.loadTexture(str(path)))
-        count += 1
-    return count
-
-
 def sensor_effects(rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """Colour/brightness jitter, sometimes blur, Gaussian noise and a JPEG re-encode (RGB only)."""
     gain = rng.uniform(*RANGES["gain"]) * rng.uniform(*RANGES["channel_gain"], 3)
@@ -253,17 +237,41 @@ def sensor_effects(rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return cv2.cvtColor(cv2.imdecode(buf, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
 
 
+def _ahead_m(world: World, x: float, y: float, yaw: float, reach: float = MAX_DEPTH_M) -> float:
+    """Level distance from the camera to the first body straight ahead (the ray starts past the nose)."""
+    c, sn = math.cos(yaw), math.sin(yaw)
+    nose = HULL[0] / 2 + 0.01
+    start = [x + c * nose, y + sn * nose, world.z]
+    hit = world.pb.rayTest(start, [start[0] + c * reach, start[1] + sn * reach, world.z])[0]
+    return (nose - CAMERA_X) + (hit[2] if hit[0] >= 0 else 1.0) * reach
+
+
+def _pose(world: World, cells: np.ndarray, rng) -> tuple[float, float, float]:
+    """A random free cell; the yaw looks along free space (flight-like), at a random body from close
+    up (approach: the states a virtual crash is about) or anywhere (RANGES flight_yaw_p, approach_p)."""
+    x, y = cells[rng.integers(len(cells))] + rng.uniform(-0.05, 0.05, 2)
+    mode = rng.random()
+    if mode < RANGES["flight_yaw_p"]:
+        yaws = rng.uniform(-math.pi, math.pi) + np.arange(8) * math.pi / 4
+        return float(x), float(y), float(max(yaws, key=lambda a: _ahead_m(world, x, y, a)))
+    yaw = rng.uniform(-math.pi, math.pi)
+    if mode < RANGES["flight_yaw_p"] + RANGES["approach_p"]:
+        gap = _ahead_m(world, x, y, yaw) - rng.uniform(*RANGES["approach_m"])
+        if gap > 0:
+            x, y = x + math.cos(yaw) * gap, y + math.sin(yaw) * gap
+    return float(x), float(y), float(yaw)
+
+
 def _sample(world: World, cells: np.ndarray, rng, z, pitch=0.0, fov=None, light=None, tries=500):
-    """Renders at a random free pose: the hull clear of everything, the centre depth ≥ 0.15 m."""
+    """Renders at a random free pose (`_pose`): the hull clear of everything, the centre depth ≥ 0.15 m."""
     world.z = z
     if not len(cells):
         raise RuntimeError(f"arena {world.arena.name!r} has no free space reachable from its starts")
     for _ in range(tries):
-        x, y = cells[rng.integers(len(cells))] + rng.uniform(-0.05, 0.05, 2)
-        yaw = rng.uniform(-math.pi, math.pi)
+        x, y, yaw = _pose(world, cells, rng)
         if world.in_contact(x, y, yaw):
             continue
-        world.x, world.y, world.yaw = float(x), float(y), float(yaw)
+        world.x, world.y, world.yaw = x, y, yaw
         rgb, depth = render_view(world, pitch, fov, light)
         if depth[depth.shape[0] // 2, depth.shape[1] // 2] >= RANGES["min_center_depth_m"]:
             cam = [x, y, z, math.degrees(yaw), pitch, fov or world.s.diag_fov_deg]
@@ -274,26 +282,19 @@ def _sample(world: World, cells: np.ndarray, rng, z, pitch=0.0, fov=None, light=
 def _iter_random(n, seed, width, height, scenes_every):
     kids = np.random.SeedSequence(seed).spawn(math.ceil(n / scenes_every))
     settings = SimSettings(width=width, height=height)
-    with tempfile.TemporaryDirectory(prefix="navren-tex-") as tmp:
-        for i, kid in enumerate(kids):
-            rng = np.random.default_rng(kid)
-            arena = random_arena(rng)
-            world = World(arena, settings, seed=int(rng.integers(2**31)))
-            try:
-                top = max(w.height for w in arena.walls)
-                for body in range(world.pb.getNumBodies()):  # the ceiling: the one body above the walls
-                    if world.pb.getBasePositionAndOrientation(body)[0][2] > top:
-                        world.pb.changeVisualShape(body, -1, rgbaColor=[*_color(rng), 1.0])
-                if rng.random() < 0.75:
-                    _apply_textures(world, rng, Path(tmp), f"s{i}")
-                cells = free_cells(arena)
-                for _ in range(min(scenes_every, n - i * scenes_every)):
-                    z, pitch = rng.uniform(*RANGES["camera_height_m"]), rng.uniform(*RANGES["pitch_deg"])
-                    fov = rng.uniform(*RANGES["diag_fov_deg"])
-                    rgb, depth, cam = _sample(world, cells, rng, z, pitch, fov, _random_light(rng))
-                    yield sensor_effects(rgb, rng), depth, cam
-            finally:
-                world.close()
+    for i, kid in enumerate(kids):
+        rng = np.random.default_rng(kid)
+        arena = random_arena(rng)
+        world = World(arena, settings, seed=int(rng.integers(2**31)))
+        try:
+            cells = free_cells(arena)
+            for _ in range(min(scenes_every, n - i * scenes_every)):
+                z, pitch = rng.uniform(*RANGES["camera_height_m"]), rng.uniform(*RANGES["pitch_deg"])
+                fov = rng.uniform(*RANGES["diag_fov_deg"])
+                rgb, depth, cam = _sample(world, cells, rng, z, pitch, fov, _random_light(rng))
+                yield sensor_effects(rgb, rng), depth, cam
+        finally:
+            world.close()
 
 
 def _iter_arena(arena, n, seed, width, height):

@@ -6,7 +6,9 @@ first contact (refined by bisection), which sets `collided`.
 """
 
 import math
+import tempfile
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pybullet as p
@@ -15,6 +17,7 @@ from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from sim_client.arena import Arena, BoxObject
+from sim_client.materials import box_mesh, cylinder_mesh, texture_key, tile_image, write_tile
 
 HULL = (0.52, 0.45, 0.12)  # AR.Drone 2.0 with indoor hull, metres (length, width, height)
 AR_DRONE_DIAG_FOV_DEG = 92.0
@@ -65,6 +68,8 @@ class World:
         self.pb = BulletClient(connection_mode=p.DIRECT)
         self.pb.setGravity(0, 0, 0)
         self._visuals: list[tuple[int, tuple]] = []  # (body, default rgba) of rendered bodies
+        self._textures: dict[str, int] = {}
+        self._tex_dir: tempfile.TemporaryDirectory | None = None
         self.obstacles: list[int] = []
         self._build()
         self.x, self.y, self.yaw = 0.0, 0.0, 0.0
@@ -74,22 +79,43 @@ class World:
             fov=self.vfov_deg, aspect=self.s.width / self.s.height, nearVal=self.s.near_m, farVal=self.s.far_m)
 
     # -- building ------------------------------------------------------------------
-    def _body(self, shape, half_or_dims, pos, yaw, rgba, visible=True) -> int:
+    def _body(self, shape, half_or_dims, pos, yaw, rgba, visible=True, texture=None) -> int:
         pb = self.pb
         # A body without a visual shape is drawn from its collision shape, so an invisible
         # body gets a fully transparent one instead (TinyRenderer skips alpha 0).
         vis_rgba = rgba if visible else (*rgba[:3], 0.0)
         if shape == p.GEOM_BOX:
             col = pb.createCollisionShape(p.GEOM_BOX, halfExtents=half_or_dims)
-            vis = pb.createVisualShape(p.GEOM_BOX, halfExtents=half_or_dims, rgbaColor=vis_rgba)
         else:
             r, h = half_or_dims
             col = pb.createCollisionShape(p.GEOM_CYLINDER, radius=r, height=h)
+        if visible and texture is not None:
+            mesh = (box_mesh(half_or_dims, texture.tile_m) if shape == p.GEOM_BOX
+                    else cylinder_mesh(*half_or_dims, texture.tile_m))
+            v, n, uv, idx = mesh
+            vis = pb.createVisualShape(p.GEOM_MESH, vertices=v, normals=n, uvs=uv, indices=idx,
+                                       rgbaColor=[1, 1, 1, 1])
+        elif shape == p.GEOM_BOX:
+            vis = pb.createVisualShape(p.GEOM_BOX, halfExtents=half_or_dims, rgbaColor=vis_rgba)
+        else:
             vis = pb.createVisualShape(p.GEOM_CYLINDER, radius=r, length=h, rgbaColor=vis_rgba)
         body = pb.createMultiBody(0, col, vis, basePosition=pos, baseOrientation=_quat(yaw))
+        if visible and texture is not None:
+            pb.changeVisualShape(body, -1, textureUniqueId=self._texture(texture, rgba))
         if visible:
-            self._visuals.append((body, tuple(rgba)))
+            self._visuals.append((body, (1.0, 1.0, 1.0, 1.0) if texture is not None else tuple(rgba)))
         return body
+
+    def _texture(self, texture, rgba) -> int:
+        """The pybullet texture id of a tile, loaded once per (pattern, colours, seed)."""
+        key = texture_key(texture.pattern, rgba[:3], texture.color2, texture.seed)
+        if key not in self._textures:
+            if self._tex_dir is None:
+                self._tex_dir = tempfile.TemporaryDirectory(prefix="navren-tex-")
+            path = Path(self._tex_dir.name) / f"{key}.png"
+            write_tile(path, tile_image(texture.pattern, rgba[:3], texture.color2, texture.seed))
+            self._textures[key] = self.pb.loadTexture(str(path))
+        return self._textures[key]
 
     def _build(self):
         a, pb = self.arena, self.pb
@@ -100,8 +126,9 @@ class World:
         mid, half = (lo + hi) / 2, (hi - lo) / 2
         top = max([w.height for w in a.walls], default=3.0)
         floor = tuple(a.floor_color or (0.55, 0.5, 0.45)) + (1.0,)
-        self._body(p.GEOM_BOX, [half[0], half[1], 0.05], [mid[0], mid[1], -0.05], 0.0, floor)
-        self._body(p.GEOM_BOX, [half[0], half[1], 0.05], [mid[0], mid[1], top + 0.05], 0.0, (0.93, 0.93, 0.9, 1.0))
+        self._body(p.GEOM_BOX, [half[0], half[1], 0.05], [mid[0], mid[1], -0.05], 0.0, floor, texture=a.floor_texture)
+        ceiling = tuple(a.ceiling_color or (0.93, 0.93, 0.9)) + (1.0,)
+        self._body(p.GEOM_BOX, [half[0], half[1], 0.05], [mid[0], mid[1], top + 0.05], 0.0, ceiling)
         for w in a.walls:
             (x0, y0), (x1, y1) = w.from_, w.to
             length = math.hypot(x1 - x0, y1 - y0)
@@ -109,15 +136,16 @@ class World:
             # Extend by half the thickness so that corners close.
             half_ext = [length / 2 + w.thickness / 2, w.thickness / 2, w.height / 2]
             body = self._body(p.GEOM_BOX, half_ext, [(x0 + x1) / 2, (y0 + y1) / 2, w.height / 2],
-                              math.atan2(y1 - y0, x1 - x0), rgba, visible=not w.glass)
+                              math.atan2(y1 - y0, x1 - x0), rgba, visible=not w.glass, texture=w.texture)
             self.obstacles.append(body)
         for o in a.objects:
             if isinstance(o, BoxObject):
                 rgba = tuple(o.color or (0.35, 0.3, 0.3)) + (1.0,)
-                body = self._body(p.GEOM_BOX, [s / 2 for s in o.size], o.center, math.radians(o.yaw_deg), rgba)
+                body = self._body(p.GEOM_BOX, [s / 2 for s in o.size], o.center, math.radians(o.yaw_deg), rgba,
+                                  texture=o.texture)
             else:
                 rgba = tuple(o.color or (0.3, 0.35, 0.4)) + (1.0,)
-                body = self._body(p.GEOM_CYLINDER, (o.radius, o.height), o.center, 0.0, rgba)
+                body = self._body(p.GEOM_CYLINDER, (o.radius, o.height), o.center, 0.0, rgba, texture=o.texture)
             self.obstacles.append(body)
         # The hull is dynamic (mass 1, never stepped) so that contact queries against the
         # static world work; its visual shape is transparent, so it never occludes the camera.
@@ -224,3 +252,6 @@ class World:
             self.pb.disconnect()
         except p.error:
             pass
+        if self._tex_dir is not None:
+            self._tex_dir.cleanup()
+            self._tex_dir = None

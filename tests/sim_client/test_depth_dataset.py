@@ -138,17 +138,26 @@ def test_pitch_looks_up_and_down():
         w.close()
 
 
-def test_textures_change_colour_not_depth(tmp_path):
-    w = World(load_arena("sc_room"))
+def test_random_arenas_carry_world_scale_textures():
+    arenas = [dd.random_arena(np.random.default_rng(k)) for k in range(12)]
+    tex = [w.texture for a in arenas for w in a.walls if w.texture] + [a.floor_texture for a in arenas if a.floor_texture]
+    assert len(tex) > 20 and len({t.pattern for t in tex}) >= 4
+    assert all(dd.RANGES["tile_m"][0] <= t.tile_m <= dd.RANGES["tile_m"][1] for t in tex)
+
+
+def test_approach_poses_face_a_body_from_close_up():
+    w = World(load_arena("hallway"))
     try:
-        w.reset(start=0)
-        rgb0, d0 = dd.render_view(w)
         rng = np.random.default_rng(0)
-        n = 0
-        while n == 0:  # a texture probability of ~0 may texture nothing
-            n = dd._apply_textures(w, rng, tmp_path, "t")
-        rgb1, d1 = dd.render_view(w)
-        assert np.array_equal(d0, d1) and np.abs(rgb1.astype(int) - rgb0).mean() > 2
+        cells = dd.free_cells(w.arena)
+        old = dict(dd.RANGES)
+        dd.RANGES.update(flight_yaw_p=0.0, approach_p=1.0)
+        try:
+            near = [dd._ahead_m(w, *dd._pose(w, cells, rng)) for _ in range(30)]
+        finally:
+            dd.RANGES.clear(), dd.RANGES.update(old)
+        lo, hi = dd.RANGES["approach_m"]
+        assert np.mean([lo - 0.01 <= d <= hi + 0.01 for d in near]) > 0.8  # the rest had no room to move
     finally:
         w.close()
 
