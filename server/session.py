@@ -42,6 +42,7 @@ from server.reward import RewardSettings, depth_values, reward_from_windows
 
 log = logging.getLogger("navren.session")
 
+TELEOP_ACTIONS = (*LEARNED_ACTIONS, Action.hover, Action.takeoff, Action.land, Action.emergency)
 OPPOSITE = {Action.forward: Action.backward, Action.left: Action.right, Action.right: Action.left}
 Phase = Literal["expert", "pretrain", "online", "recover", "stopped"]
 
@@ -106,6 +107,12 @@ class TrainingSession:
             self.rng.bit_generator.state = self.state.rng
         self.expert = ScriptedExpert(info.hfov_deg, info.vfov_deg, cap_m=cfg.reward.depth_cap_m)
         self.expert_commands: queue.Queue[Action] = queue.Queue()
+        # Hooks for a live view (the panel): each SessionStatus and metrics record as it happens.
+        self.on_status = None  # callable(session, SessionStatus)
+        self.on_record = None  # callable(session, dict)
+        self.last_obs: Observation | None = None  # newest observation, depth = the estimator's
+        self.recording = True  # teleop: learned moves are stored as D_E only while on
+        self._new_episode = threading.Event()
         self.depth = make_estimator(cfg.depth_estimator, cfg.depth_model)
         self.link = VehicleLink(zsession, bus, vehicle, self.sid, need_depth=self.depth.name == "oracle")
         self.metrics = open(self.dir / "sessions" / self.sid / "metrics.jsonl", "a", buffering=1)
@@ -141,11 +148,21 @@ class TrainingSession:
         return st
 
     def submit_expert(self, action: Action | str) -> None:
-        """An expert command from the session API (teleop): recorded as D_E in the expert phase."""
+        """An expert command from the session API (teleop).
+
+        forward/left/right are recorded as D_E in the expert phase (while `recording`);
+        hover/takeoff/land/emergency are executed in any phase and never stored. Outside
+        the expert phase land and emergency end the session: the agent cannot fly a
+        landed vehicle.
+        """
         a = Action(action)
-        if a not in LEARNED_ACTIONS:
-            raise ValueError(f"expert actions are {[x.value for x in LEARNED_ACTIONS]}, got {a.value}")
+        if a not in TELEOP_ACTIONS:
+            raise ValueError(f"teleop actions are {[x.value for x in TELEOP_ACTIONS]}, got {a.value}")
         self.expert_commands.put(a)
+
+    def new_episode(self) -> None:
+        """Teleop: close the current episode before the next command."""
+        self._new_episode.set()
 
     # -- the loop -----------------------------------------------------------------------
     def run(self) -> SessionState:
@@ -182,6 +199,13 @@ class TrainingSession:
                     self._end_episode(nxt)
                     obs, w_s, s_id = nxt, w_n, self._store_obs(nxt)
                     continue
+                if action not in LEARNED_ACTIONS or (expert and not self.recording):
+                    # A teleop control, or teleop with recording off: the vehicle acted, nothing is stored.
+                    self._publish_status(action, r)
+                    if action in (Action.land, Action.emergency) and not self._teleop_expert():
+                        break
+                    obs, w_s, s_id = nxt, w_n, self._store_obs(nxt)
+                    continue
                 s2_id = self._store_obs(nxt)
                 a_idx = LEARNED_ACTIONS.index(action)
                 self.store.add_transitions(self.sid, [(s_id, a_idx, r.value, s2_id, r.crashed, expert, False,
@@ -213,18 +237,31 @@ class TrainingSession:
         obs = self.link.request(action, last)
         # From here on `obs.depth` is the selected estimator's output (for oracle, the sim's).
         obs.depth = self.depth.estimate(obs.frame, obs.depth)
+        self.last_obs = obs
         return obs
+
+    def _teleop_expert(self) -> bool:
+        return self.state.phase == "expert" and self.cfg.expert_source == "teleop"
 
     def _choose(self, obs: Observation, mask: frozenset):
         st = self.state
+        while not self.stop_event.is_set():
+            if self._new_episode.is_set():
+                self._new_episode.clear()
+                self._end_episode(obs)
+            teleop = self._teleop_expert()
+            try:  # the teleop expert is waited for; in other phases a pending control goes first
+                a = self.expert_commands.get(timeout=0.2) if teleop else self.expert_commands.get_nowait()
+            except queue.Empty:
+                if teleop:
+                    continue
+                break
+            if a not in LEARNED_ACTIONS or teleop:
+                return a, None, None
+            log.info("session %s: teleop %s ignored in the %s phase", self.sid, a.value, st.phase)
+        if self.stop_event.is_set():
+            return Action.hover, None, None
         if st.phase == "expert":
-            if self.cfg.expert_source == "teleop":
-                while not self.stop_event.is_set():
-                    try:
-                        return self.expert_commands.get(timeout=0.2), None, None
-                    except queue.Empty:
-                        continue
-                return Action.hover, None, None
             return self.expert.act(obs.frame, obs.depth, mask), None, None
         # Acting waits only while the learner is behind the update-to-data ratio (one
         # update of slack, so the last update overlaps this step's acting).
@@ -309,6 +346,8 @@ class TrainingSession:
 
     def _write(self, record: dict) -> None:
         self.metrics.write(json.dumps({"t": round(time.time(), 3), **record}) + "\n")
+        if self.on_record:
+            self.on_record(self, record)
 
     def _log_step(self, action: Action, r, q, greedy, obs: Observation) -> None:
         st = self.state
@@ -330,10 +369,14 @@ class TrainingSession:
 
     def _publish_status(self, action, r, q=None, p_greedy=None) -> None:
         st = self.state
-        put(self.link.status, SessionStatus(
+        status = SessionStatus(
             session=self.sid, vehicle=self.vid, phase=st.phase, step=st.steps, episode=st.episode,
             p_greedy=p_greedy, loss=self.worker.last.get("loss"), action=action,
             reward=None if r is None else r.value, q_values=[] if q is None else [float(x) for x in q],
             d_l=None if r is None else r.d_l, d_c=None if r is None else r.d_c, d_r=None if r is None else r.d_r,
             crashed=bool(r and r.crashed), virtual_crashes=st.crashes, collisions=st.collisions,
-            rejects=self.link.rejects, depth_estimator=self.depth.name))
+            distance_m=self._episode_dist,
+            rejects=self.link.rejects, depth_estimator=self.depth.name)
+        put(self.link.status, status)
+        if self.on_status:
+            self.on_status(self, status)
