@@ -70,6 +70,17 @@ def exec_sim(argv: list[str]) -> None:
     os.execv(sys.executable, [sys.executable, "-m", "sim_client", *argv])
 
 
+# Drone verbs and the client module each one runs; their options are the module's own.
+DRONE_VERBS = {("drone",): "drone_client", ("drone-emulator",): "drone_client.emulator",
+               ("bench", "drone"): "drone_client.bench"}
+
+
+def exec_drone(argv: list[str]) -> None:
+    for verb, module in DRONE_VERBS.items():
+        if tuple(argv[:len(verb)]) == verb:
+            os.execv(sys.executable, [sys.executable, "-m", module, *argv[len(verb):]])
+
+
 def cmd_up(args) -> int:
     from server.up import run_up
 
@@ -111,6 +122,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     # Its options are the sim client's own (navren sim --help lists them); main() hands them over.
     sub.add_parser("sim", help="run a sim vehicle (python -m sim_client)", add_help=False)
+    sub.add_parser("drone", help="run an AR.Drone 2.0 vehicle (python -m drone_client --host ADDR)", add_help=False)
+    sub.add_parser("drone-emulator", help="run an AR.Drone 2.0 emulator (python -m drone_client.emulator)",
+                   add_help=False)
 
     p = sub.add_parser("up", help="router, server and sim on loopback, the expert flying")
     p.add_argument("--arena", default="hallway", help="arena name or JSON path")
@@ -137,6 +151,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--repeats", type=int, default=3, help="alternating in-process/bus runs")
     b.add_argument("--encoding", choices=["jpeg", "rgb8"], default="jpeg")
     b.set_defaults(func=cmd_bench)
+    bsub.add_parser("drone", help="drone client vs emulator: frame latency, decode rate, link-loss landing",
+                    add_help=False)
     from server.bench_learner import add_bench_learner_parser
     from server.data_cli import add_data_parser
 
@@ -155,6 +171,7 @@ def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["sim"]:
         exec_sim(argv[1:])
+    exec_drone(argv)
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
                         format="%(asctime)s %(name)s %(levelname)s %(message)s", stream=sys.stderr)

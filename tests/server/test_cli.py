@@ -32,3 +32,16 @@ def test_navren_sim_hands_its_options_to_the_sim_client():
     assert "unknown arena 'no_such_arena'" in r.stderr and "hallway" in r.stderr
     r = subprocess.run([sys.executable, "-m", "server", "sim", "--help"], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and "--arena" in r.stdout and "--no-noise" in r.stdout
+
+
+@pytest.mark.parametrize("verb,option", [(["drone"], "--host"), (["drone-emulator"], "--stamp"),
+                                         (["bench", "drone", "--json", "x.json"], "--frames")])
+def test_navren_drone_verbs_run_the_drone_client_modules(verb, option):
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "server", *verb, "--help"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and option in r.stdout
+    r = subprocess.run([sys.executable, "-m", "server", *verb, "--no-such-option"], capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 2 and "unrecognized arguments: --no-such-option" in r.stderr
