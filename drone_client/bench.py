@@ -48,17 +48,26 @@ def _spawn(log_dir: Path, name: str, *args: str) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", *args], stdout=out, stderr=subprocess.STDOUT)
 
 
-def decode_rate(frames: int = 150) -> float:
-    cam, enc = RoomCamera(), PaVEEncoder()
+# A real capture, where the checkout has the shared fixtures beside it: the emulator's
+# flat-shaded room compresses far better than a camera does, so it flatters the decoder.
+REAL_CAPTURE = Path(__file__).resolve().parents[2] / "shared" / "fixtures" / "ardrone" / "pave.bin"
+
+
+def decode_rate(stream: bytes, repeats: int) -> float:
+    """Frames per second of decode + RGB conversion, from the stream's first key frame."""
     reader = PaVEReader()
-    for i in range(frames):
-        for p in enc.encode(cam.render(2.0 + 0.01 * i, 3.0, 1.0, 2.0 * i), i * 33):
-            reader.feed(p)
+    reader.feed(stream)
     packets = list(reader.frames())
-    dec = H264Decoder()
-    t0 = time.perf_counter()
-    n = sum(1 for h, p in packets for pic in dec.decode(h, p) if to_rgb(pic, h) is not None)
+    n, t0 = 0, time.perf_counter()
+    for _ in range(repeats):
+        dec = H264Decoder()
+        n += sum(1 for h, p in packets for pic in dec.decode(h, p) if to_rgb(pic, h) is not None)
     return n / (time.perf_counter() - t0)
+
+
+def emulator_stream(frames: int = 150) -> bytes:
+    cam, enc = RoomCamera(), PaVEEncoder()
+    return b"".join(p for i in range(frames) for p in enc.encode(cam.render(2.0 + 0.01 * i, 3.0, 1.0, 2.0 * i), i))
 
 
 class Server:
@@ -109,7 +118,8 @@ def run(args) -> dict:
     log_dir = Path(args.log_dir)
     log_dir.mkdir(parents=True, exist_ok=True)
     print("decoding ...", file=sys.stderr, flush=True)
-    fps = decode_rate()
+    fps_emu = decode_rate(emulator_stream(), 3)
+    fps_real = decode_rate(REAL_CAPTURE.read_bytes(), 20) if REAL_CAPTURE.is_file() else None
     rport = _free_port()
     bus = BusSettings(router=f"tcp/127.0.0.1:{rport}", prefix="bench-drone")
     nav_p, vid_p, at_p = _free_port(socket.SOCK_DGRAM), _free_port(), _free_port(socket.SOCK_DGRAM)
@@ -171,7 +181,9 @@ def run(args) -> dict:
         "frame_latency_p99_ms": round(float(np.percentile(lat, 99)), 2),
         "frame_latency_max_ms": round(float(lat.max()), 2),
         "capture_to_arrival_p50_ms": round(float(np.percentile(arrivals, 50)), 2),
-        "decode_fps": round(fps, 1),
+        "decode_fps": round(fps_real or fps_emu, 1),
+        "decode_source": "real capture pave.bin" if fps_real else "emulator stream",
+        "decode_fps_emulator_stream": round(fps_emu, 1),
         "frames_measured": int(lat.size),
         "stamp_misreads": misreads,
         "server_loss_to_landing_s": None if server_loss is None else round(server_loss, 3),
@@ -192,7 +204,7 @@ def main(argv=None) -> int:
     r = run(args)
     print(f"{'frame latency p50':<28}{r['frame_latency_p50_ms']:>10.1f} ms   (goal <= 50)")
     print(f"{'frame latency p99':<28}{r['frame_latency_p99_ms']:>10.1f} ms")
-    print(f"{'decode (H.264 + RGB)':<28}{r['decode_fps']:>10.1f} fps")
+    print(f"{'decode (H.264 + RGB)':<28}{r['decode_fps']:>10.1f} fps   ({r['decode_source']})")
     print(f"{'server lost -> landing':<28}{r['server_loss_to_landing_s']!s:>10} s")
     print(f"{'client lost -> landing':<28}{r['client_loss_to_landing_s']!s:>10} s   (com watchdog 2 s)")
     print(f"{r['frames_measured']} frames, {r['stamp_misreads']} unreadable stamps; {r['machine']}")

@@ -153,6 +153,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.set_defaults(func=cmd_bench)
     bsub.add_parser("drone", help="drone client vs emulator: frame latency, decode rate, link-loss landing",
                     add_help=False)
+    from server.panel.cli import add_panel_parsers
+
+    add_panel_parsers(sub, bsub)
     from server.bench_learner import add_bench_learner_parser
     from server.data_cli import add_data_parser
 
