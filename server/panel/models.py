@@ -1,0 +1,40 @@
+"""Request bodies of the panel API: only `vehicle` is required, the rest has defaults."""
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+ID = r"^[A-Za-z0-9_.\-]{1,64}$"
+# The paper's data budgets per arena (DESIGN §7): expert, online.
+BUDGETS = {"hallway": (700, 2300), "sc_room": (600, 1400)}
+
+
+class CreateSession(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    vehicle: str = Field(pattern=ID, description="a live vehicle id (GET /vehicles)")
+    session: str | None = Field(default=None, pattern=ID, description="session id; default <vehicle>-<n>")
+    arena: str | None = Field(default=None, description="sim only: must be the arena the vehicle flies")
+    preset: Literal["cpu", "paper"] = "cpu"
+    n_expert: int | None = Field(default=None, ge=0, le=1_000_000, description="default: the arena's budget")
+    n_online: int | None = Field(default=None, ge=0, le=10_000_000, description="default: the arena's budget")
+    m_pretrain: int | None = Field(default=None, ge=0, le=10_000_000, description="default: n_expert")
+    expert_source: Literal["scripted", "teleop"] = "scripted"
+    depth_estimator: Literal["oracle", "learned", "file"] = "oracle"
+    depth_model: str | None = Field(default=None, max_length=4096)
+    checkpoint_every: int = Field(default=200, ge=1, le=1_000_000)
+    seed: int = Field(default=0, ge=0, le=2**32 - 1)
+    resume: bool = Field(default=False, description="adopt a session that already has data in the store")
+
+    @model_validator(mode="after")
+    def _depth_model(self):
+        if self.depth_estimator == "file" and not self.depth_model:
+            raise ValueError("depth_estimator 'file' needs depth_model (a TorchScript or ONNX file)")
+        return self
+
+
+class TeleopCommand(BaseModel):
+    """One WebSocket message: {"cmd": "forward"} or {"cmd": "record", "on": false}."""
+
+    model_config = ConfigDict(extra="forbid")
+    cmd: Literal["forward", "left", "right", "hover", "takeoff", "land", "emergency", "record", "episode"]
+    on: bool | None = Field(default=None, description="record: on/off; omitted toggles")

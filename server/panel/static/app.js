@@ -1,0 +1,329 @@
+// NAVREN panel page: plain JS, no build step. Talks only to /api/v1 of the panel that served it.
+"use strict";
+const API = "/api/v1";
+const $ = (id) => document.getElementById(id);
+const S = { vehicle: null, session: null, events: null, ws: null, arena: null, traj: [], crashes: [],
+            episodes: [], q: [], pose: null, loadingFrame: false, recording: true };
+window.navrenLatencies = [];  // ms from a step on the server to its event here (bench panel reads it)
+
+function token() { return localStorage.getItem("navren-token") || ""; }
+function say(text, ok) { const m = $("message"); m.textContent = text; m.className = ok ? "ok" : ""; }
+const fmt = (x, d = 3) => (x === null || x === undefined) ? "–" : (typeof x === "number" ? x.toFixed(d) : x);
+
+async function call(method, path, body) {
+  const headers = { "Content-Type": "application/json" };
+  if (token()) headers.Authorization = "Bearer " + token();
+  const r = await fetch(API + path, { method, headers, body: body ? JSON.stringify(body) : undefined });
+  if (r.status === 204) return null;
+  const data = await r.json().catch(() => ({}));
+  if (!r.ok) throw new Error(`${r.status}: ${data.detail || r.statusText}`);
+  return data;
+}
+
+// -- vehicles and sessions ------------------------------------------------------------
+async function refresh() {
+  try {
+    const h = await call("GET", "/health");
+    $("health").textContent = `bus ${h.router} · ${h.vehicles} vehicle(s) · ${h.sessions} session(s)`;
+    $("token-box").hidden = !h.token_required;
+    renderVehicles(await call("GET", "/vehicles"));
+    renderSessions(await call("GET", "/sessions"));
+  } catch (e) { $("health").textContent = "panel unreachable: " + e.message; }
+}
+
+function renderVehicles(list) {
+  const ul = $("vehicles");
+  ul.innerHTML = "";
+  if (!list.length) { ul.innerHTML = '<li class="dim">none alive</li>'; return; }
+  if (!S.vehicle || !list.some((v) => v.id === S.vehicle)) selectVehicle(list[0].id);
+  for (const v of list) {
+    const li = document.createElement("li");
+    const i = v.info || {}, t = v.telemetry || {};
+    li.textContent = `${v.id} · ${i.kind || "?"} ${i.arena || ""} · ${t.battery_pct !== undefined ? t.battery_pct.toFixed(0) + "%" : ""} ${t.state || ""}`;
+    li.dataset.id = v.id;
+    li.className = v.id === S.vehicle ? "sel" : "";
+    li.onclick = () => { selectVehicle(v.id); refresh(); };
+    ul.appendChild(li);
+  }
+}
+
+async function selectVehicle(id) {
+  if (S.vehicle === id) return;
+  S.vehicle = id;
+  S.arena = null;
+  try { S.arena = await call("GET", `/vehicles/${id}/arena`); } catch (e) { S.arena = null; }
+  drawTrajectory();
+}
+
+function renderSessions(list) {
+  const sel = $("sessions");
+  const ids = list.map((s) => s.id).join(",");
+  if (sel.dataset.ids !== ids) {
+    sel.innerHTML = "";
+    for (const s of list) sel.add(new Option(s.id, s.id));
+    sel.dataset.ids = ids;
+  }
+  if (S.session && !list.some((s) => s.id === S.session)) selectSession(null);
+  if (!S.session && list.length) selectSession(list[list.length - 1].id);
+  sel.value = S.session || "";
+  const cur = list.find((s) => s.id === S.session);
+  if (cur) showState(cur);
+}
+
+function showState(s) {
+  $("session-state").textContent = `${s.id}: ${s.state}${s.phase ? " · " + s.phase : ""} · ${s.vehicle} · ` +
+    `${s.config.expert_source} expert${s.error ? " · " + s.error : ""}`;
+  $("session-state").dataset.state = s.state;
+  $("estimator").textContent = s.depth_estimator;
+}
+
+async function selectSession(id) {
+  if (S.session === id) return;
+  if (S.events) S.events.close();
+  if (S.ws) { S.ws.onclose = null; S.ws.close(); }
+  Object.assign(S, { session: id, events: null, ws: null, traj: [], crashes: [], episodes: [], q: [], pose: null });
+  $("sessions").value = id || "";
+  if (!id) return drawAll();
+  const [eps, tr] = await Promise.all([call("GET", `/sessions/${id}/episodes`), call("GET", `/sessions/${id}/trajectory`)]);
+  S.episodes = eps;
+  S.traj = tr.points;
+  S.events = new EventSource(`${API}/sessions/${id}/events`);
+  S.events.addEventListener("status", (m) => onStatus(JSON.parse(m.data)));
+  S.events.addEventListener("episode", (m) => { S.episodes.push(JSON.parse(m.data)); drawCharts(); });
+  S.events.addEventListener("crash", (m) => onCrash(JSON.parse(m.data)));
+  S.events.addEventListener("state", (m) => showState(JSON.parse(m.data)));
+  drawAll();
+}
+
+$("sessions").onchange = (e) => selectSession(e.target.value);
+
+$("create-form").onsubmit = async (e) => {
+  e.preventDefault();
+  if (!S.vehicle) return say("no vehicle alive to fly");
+  const body = { vehicle: S.vehicle };
+  for (const [k, v] of new FormData(e.target)) if (v !== "") body[k] = $("create-form")[k].type === "number" ? Number(v) : v;
+  try {
+    const s = await call("POST", "/sessions", body);
+    say(`created ${s.id}`, true);
+    await refresh();
+    await selectSession(s.id);
+  } catch (err) { say(err.message); }
+};
+
+for (const [btn, verb] of [["start-btn", "start"], ["stop-btn", "stop"]]) {
+  $(btn).onclick = async () => {
+    if (!S.session) return say("no session selected");
+    try { showState(await call("POST", `/sessions/${S.session}/${verb}`)); say(`${verb}: ${S.session}`, true); }
+    catch (err) { say(err.message); }
+  };
+}
+
+$("delete-btn").onclick = async () => {
+  if (!S.session || !confirm(`delete session ${S.session}? (its data stay in the store)`)) return;
+  try { await call("DELETE", `/sessions/${S.session}`); say("deleted", true); selectSession(null); refresh(); }
+  catch (err) { say(err.message); }
+};
+
+// -- live status ----------------------------------------------------------------------
+function onStatus(ev) {
+  window.navrenLatencies.push(performance.timeOrigin + performance.now() - ev.t_ns / 1e6);
+  if (window.navrenLatencies.length > 10000) window.navrenLatencies.shift();
+  $("phase").textContent = ev.phase;
+  $("step").textContent = ev.step;
+  $("episode").textContent = ev.episode;
+  $("epsilon").textContent = fmt(ev.epsilon);
+  $("reward").textContent = fmt(ev.reward);
+  $("loss").textContent = fmt(ev.loss, 4);
+  for (const k of ["d_l", "d_c", "d_r"]) $(k).textContent = fmt(ev[k]);
+  $("action").textContent = ev.action || "–";
+  $("expert").textContent = `${ev.expert_points}/${ev.n_expert}`;
+  $("online").textContent = `${ev.online_points}/${ev.n_online}`;
+  $("crashes").textContent = `${ev.virtual_crashes} / ${ev.collisions}`;
+  $("battery").textContent = ev.battery_pct === null ? "–" : ev.battery_pct.toFixed(0) + "%";
+  $("estimator").textContent = ev.depth_estimator;
+  S.recording = ev.recording;
+  $("record-btn").classList.toggle("active", ev.recording);
+  if (ev.q_values.length) S.q = ev.q_values;
+  if (ev.pose) {
+    if (S.pose && ev.collisions > (S.pose.collisions || 0)) S.traj.push(null);
+    S.traj.push([ev.pose.x, ev.pose.y]);
+    S.pose = { ...ev.pose, collisions: ev.collisions };
+  }
+  loadImages(ev);
+  drawOverlay(ev.windows);
+  drawQ();
+  drawTrajectory();
+}
+
+function onCrash(ev) {
+  if (ev.pose) S.crashes.push([ev.pose.x, ev.pose.y]);
+  else if (S.pose) S.crashes.push([S.pose.x, S.pose.y]);
+  say(`${ev.kind} crash at step ${ev.step}`);
+}
+
+function loadImages(ev) {
+  if (S.loadingFrame) return;  // never queue frames behind a slow one: skip to the newest
+  S.loadingFrame = true;
+  const base = `${API}/sessions/${S.session}`, n = ev.frame_seq;
+  const f = new Image(), d = new Image();
+  let left = 2;
+  const done = () => { if (--left === 0) S.loadingFrame = false; };
+  f.onload = () => { $("frame").src = f.src; done(); };
+  d.onload = () => { $("depth").src = d.src; done(); };
+  f.onerror = d.onerror = done;
+  f.src = `${base}/frame.jpg?seq=${n}`;
+  d.src = `${base}/depth.png?seq=${n}`;
+}
+
+// -- drawing --------------------------------------------------------------------------
+function drawOverlay(win) {
+  const c = $("overlay"), g = c.getContext("2d");
+  c.width = 320; c.height = 180;
+  g.clearRect(0, 0, c.width, c.height);
+  if (!win) return;
+  const colors = { left: "#00c8ff", centre: "#00ff00", right: "#ffa000" };
+  for (const [k, [x0, y0, x1, y1]] of Object.entries(win)) {
+    g.strokeStyle = colors[k]; g.lineWidth = 2;
+    g.strokeRect(x0 * c.width + 1, y0 * c.height + 1, (x1 - x0) * c.width - 2, (y1 - y0) * c.height - 2);
+  }
+}
+
+function drawQ() {
+  const c = $("qbars"), g = c.getContext("2d");
+  g.clearRect(0, 0, c.width, c.height);
+  g.fillStyle = "#8fa3b8"; g.font = "11px sans-serif";
+  g.fillText("Q-values", 4, 12);
+  if (!S.q.length) return;
+  const lo = Math.min(0, ...S.q), hi = Math.max(0.01, ...S.q), best = S.q.indexOf(Math.max(...S.q));
+  const names = ["forward", "left", "right"], bw = (c.width - 20) / S.q.length, zero = 80 - 60 * (0 - lo) / (hi - lo);
+  S.q.forEach((q, i) => {
+    const y = 80 - 60 * (q - lo) / (hi - lo);
+    g.fillStyle = i === best ? "#5fd35f" : "#4f79a8";
+    g.fillRect(10 + i * bw + 6, Math.min(y, zero), bw - 12, Math.abs(zero - y) || 1);
+    g.fillStyle = "#dde3ea";
+    g.fillText(`${names[i] || i} ${q.toFixed(3)}`, 10 + i * bw + 6, 90);
+  });
+}
+
+function drawLine(id, label, values, color) {
+  const c = $(id), g = c.getContext("2d");
+  g.clearRect(0, 0, c.width, c.height);
+  g.fillStyle = "#8fa3b8"; g.font = "11px sans-serif";
+  const v = values.filter((x) => x !== null && x !== undefined);
+  g.fillText(`${label} per episode${v.length ? " · last " + v[v.length - 1].toFixed(3) : ""}`, 4, 12);
+  if (v.length < 1) return;
+  const lo = Math.min(...v), hi = Math.max(...v), span = hi - lo || 1, w = c.width - 12, h = c.height - 24;
+  g.strokeStyle = g.fillStyle = color; g.lineWidth = 1.5; g.beginPath();
+  values.forEach((x, i) => {
+    if (x === null || x === undefined) return;
+    const px = 6 + (values.length > 1 ? i * w / (values.length - 1) : w / 2), py = 18 + h - h * (x - lo) / span;
+    i ? g.lineTo(px, py) : g.moveTo(px, py);
+    g.fillRect(px - 1.5, py - 1.5, 3, 3);
+  });
+  g.stroke();
+  g.fillStyle = "#8fa3b8";
+  g.fillText(hi.toFixed(2), c.width - 40, 24); g.fillText(lo.toFixed(2), c.width - 40, c.height - 4);
+}
+
+function drawCharts() {
+  drawLine("chart-reward", "return", S.episodes.map((e) => e.return), "#5fd35f");
+  drawLine("chart-loss", "loss", S.episodes.map((e) => e.loss), "#ffa000");
+  drawLine("chart-distance", "distance m", S.episodes.map((e) => e.distance_m), "#00c8ff");
+}
+
+function drawTrajectory() {
+  const c = $("trajectory"), g = c.getContext("2d");
+  g.clearRect(0, 0, c.width, c.height);
+  const a = S.arena, pts = S.traj.filter(Boolean);
+  const xs = pts.map((p) => p[0]), ys = pts.map((p) => p[1]);
+  if (a) for (const w of a.walls || []) { xs.push(w.from[0], w.to[0]); ys.push(w.from[1], w.to[1]); }
+  g.fillStyle = "#8fa3b8"; g.font = "11px sans-serif";
+  g.fillText(`trajectory${a ? " · " + a.name : " (no floor plan)"}`, 4, 12);
+  if (!xs.length) return;
+  const x0 = Math.min(...xs) - 0.5, y0 = Math.min(...ys) - 0.5, sx = Math.max(...xs) + 0.5 - x0, sy = Math.max(...ys) + 0.5 - y0;
+  const k = Math.min((c.width - 10) / sx, (c.height - 22) / sy);
+  const P = (x, y) => [5 + (x - x0) * k, c.height - 5 - (y - y0) * k];  // y up, as on the floor plan
+  if (a) drawArena(g, a, P, k);
+  g.strokeStyle = "#ffd166"; g.lineWidth = 1.5; g.beginPath();
+  let pen = false;
+  for (const p of S.traj) {
+    if (!p) { pen = false; continue; }
+    const [px, py] = P(p[0], p[1]);
+    pen ? g.lineTo(px, py) : g.moveTo(px, py);
+    pen = true;
+  }
+  g.stroke();
+  g.fillStyle = "#ff4d4d";
+  for (const [x, y] of S.crashes) { const [px, py] = P(x, y); g.fillRect(px - 3, py - 3, 6, 6); }
+  if (S.pose) {
+    const [px, py] = P(S.pose.x, S.pose.y), r = S.pose.yaw_deg * Math.PI / 180;
+    g.strokeStyle = "#ffffff"; g.lineWidth = 2; g.beginPath(); g.moveTo(px, py);
+    g.lineTo(px + 12 * Math.cos(r), py - 12 * Math.sin(r)); g.stroke();
+  }
+}
+
+function drawArena(g, a, P, k) {
+  for (const w of a.walls || []) {
+    g.strokeStyle = w.glass ? "#6fb3ff" : "#9aa5b1"; g.lineWidth = w.glass ? 2 : 3;
+    g.setLineDash(w.glass ? [5, 3] : []);
+    g.beginPath(); g.moveTo(...P(...w.from)); g.lineTo(...P(...w.to)); g.stroke();
+  }
+  g.setLineDash([]);
+  g.fillStyle = "#4a5563";
+  for (const o of a.objects || []) {
+    if (o.kind === "cylinder") {
+      const [px, py] = P(o.center[0], o.center[1]);
+      g.beginPath(); g.arc(px, py, o.radius * k, 0, 2 * Math.PI); g.fill();
+      continue;
+    }
+    const r = (o.yaw_deg || 0) * Math.PI / 180, hx = o.size[0] / 2, hy = o.size[1] / 2;
+    g.beginPath();
+    [[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]].forEach(([x, y], i) => {
+      const q = P(o.center[0] + Math.cos(r) * x - Math.sin(r) * y, o.center[1] + Math.sin(r) * x + Math.cos(r) * y);
+      i ? g.lineTo(...q) : g.moveTo(...q);
+    });
+    g.fill();
+  }
+  g.fillStyle = "#ff6b6b";
+  for (const s of a.starts || []) { const [px, py] = P(...s.xy); g.beginPath(); g.arc(px, py, 3, 0, 2 * Math.PI); g.fill(); }
+}
+
+function drawAll() { drawCharts(); drawQ(); drawTrajectory(); drawOverlay(null); }
+
+// -- teleop ---------------------------------------------------------------------------
+function teleopSocket() {
+  if (S.ws && S.ws.readyState <= 1) return S.ws;
+  const proto = location.protocol === "https:" ? "wss" : "ws";
+  const q = token() ? "?token=" + encodeURIComponent(token()) : "";
+  S.ws = new WebSocket(`${proto}://${location.host}${API}/sessions/${S.session}/teleop${q}`);
+  S.ws.onmessage = (m) => {
+    const msg = JSON.parse(m.data);
+    if (msg.type === "error") say(msg.error);
+    if (msg.type === "ack") $("teleop-state").textContent = `sent ${msg.cmd} · phase ${msg.phase} · recording ${msg.recording ? "on" : "off"}`;
+  };
+  return S.ws;
+}
+
+function teleop(cmd) {
+  if (!S.session) return say("no session selected");
+  if (cmd === "emergency" && !confirm("Emergency: cut the motors?")) return;
+  const msg = cmd === "record" ? { cmd, on: !S.recording } : { cmd };
+  const ws = teleopSocket();
+  if (ws.readyState === 1) ws.send(JSON.stringify(msg));
+  else ws.addEventListener("open", () => ws.send(JSON.stringify(msg)), { once: true });
+}
+
+document.querySelectorAll(".pad button").forEach((b) => { b.onclick = () => teleop(b.dataset.cmd); });
+const KEYS = { ArrowUp: "forward", w: "forward", ArrowLeft: "left", a: "left", ArrowRight: "right", d: "right",
+               " ": "hover", t: "takeoff", l: "land", e: "emergency", r: "record", n: "episode" };
+document.addEventListener("keydown", (e) => {
+  if (["INPUT", "SELECT", "TEXTAREA"].includes(document.activeElement.tagName) || e.ctrlKey || e.metaKey) return;
+  const cmd = KEYS[e.key];
+  if (cmd) { e.preventDefault(); teleop(cmd); }
+});
+
+$("token").value = token();
+$("token").onchange = (e) => { localStorage.setItem("navren-token", e.target.value); refresh(); };
+refresh();
+setInterval(refresh, 2000);
+drawAll();
