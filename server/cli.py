@@ -135,6 +135,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--router", default=None, help="router endpoint (default tcp/127.0.0.1:7447)")
     p.add_argument("--log-dir", default=".navren/logs", help="where the processes' logs go")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--panel-host", help="also serve the control panel, bound here (default 127.0.0.1)")
+    p.add_argument("--panel-port", type=int, help="also serve the control panel on this port")
     p.set_defaults(func=cmd_up)
 
     from server.train import add_train_parser

@@ -40,6 +40,8 @@ def run_up(args) -> int:
                            "--seed", str(args.seed), log_path=log_dir / "sim.log"))
         print(f"navren up: router {bus.router}, server and sim (arena {args.arena}); logs in {log_dir}/",
               file=sys.stderr)
+        if args.panel_port or args.panel_host:
+            procs.append(_panel(args, bus, log_dir))
         _watch(bus, procs, args.steps, log_dir)
         server_rc = _finish(procs)
     except EarlyExit as e:
@@ -66,7 +68,16 @@ class EarlyExit(RuntimeError):
     pass
 
 
-NAMES = ("router", "server", "sim")
+NAMES = ("router", "server", "sim", "panel")
+
+
+def _panel(args, bus: BusSettings, log_dir: Path):
+    """The control panel beside the rest; an exposed one prints its token into panel.log."""
+    host, port = args.panel_host or "127.0.0.1", args.panel_port or 8000
+    proc = spawn("server", "panel", "--router", bus.router, "--prefix", bus.prefix, "--host", host, "--port", str(port),
+                 log_path=log_dir / "panel.log")
+    print(f"navren up: panel on http://{host}:{port}/ (log {log_dir / 'panel.log'})", file=sys.stderr)
+    return proc
 
 
 def _watch(bus: BusSettings, procs, steps: int | None, log_dir: Path) -> None:
