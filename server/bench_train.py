@@ -4,13 +4,11 @@ Trains one session (700 expert + 2300 online data points by default) over the bu
 it, and flies the greedy policy from the 5 hallway starts beside the scripted expert and SL.
 """
 
-import argparse
 import tempfile
 import time
 from pathlib import Path
 
 from server.evaluate import evaluate
-from server.procs import free_port
 from server.benchio import machine, write_json
 
 
@@ -33,28 +31,23 @@ def add_bench_train_parser(bsub) -> None:
 def bench_train(args) -> int:
     from server.policies import GreedyQ, ScriptedExpert, StraightLine
     from server.agent.learner import Learner
-    from server.train import run_train
+    from server.train import train_session
 
     data_dir = Path(args.data_dir or tempfile.mkdtemp(prefix="navren-bench-train-"))
-    targs = argparse.Namespace(arena=args.arena, expert=args.expert, online=args.online, pretrain=args.pretrain,
-                               preset=args.preset, data_dir=str(data_dir), session="bench", resume=False,
-                               seed=args.seed, router=f"tcp/127.0.0.1:{free_port()}", prefix="benchtrain",
-                               attach=False, vehicle=None, checkpoint_every=500, no_progress=False,
-                               gamma=args.gamma, lr=args.lr, depth=args.depth, depth_model=None)
     t0 = time.perf_counter()
-    rc = run_train(targs)
+    rc = train_session(args.arena, data_dir, "bench", args.seed, args.expert, args.online, args.depth,
+                       pretrain=args.pretrain, preset=args.preset, gamma=args.gamma, lr=args.lr)
     wall = time.perf_counter() - t0
     if rc:
         return rc
     learner = Learner.load(data_dir / "checkpoints" / "bench" / "learner")
 
-    def expert(env):
-        w = env.unwrapped.world
-        return ScriptedExpert(w.hfov_deg, w.vfov_deg)
+    def expert(link):
+        return ScriptedExpert(link.hfov_deg, link.vfov_deg)
 
     results = {name: evaluate(args.arena, make, seed=1000 + args.seed)
-               for name, make in (("navren", lambda env: GreedyQ(learner)), ("expert", expert),
-                                  ("sl", lambda env: StraightLine()))}
+               for name, make in (("navren", lambda link: GreedyQ(learner)), ("expert", expert),
+                                  ("sl", lambda link: StraightLine()))}
     out = {"wall_s": round(wall, 1), "arena": args.arena, "budget": {"expert": args.expert, "online": args.online},
            "preset": args.preset, "safe_flight_m": {k: v["safe_flight_mean"] for k, v in results.items()},
            "per_start_m": {k: [f["distance_m"] for f in v["per_start"]] for k, v in results.items()},

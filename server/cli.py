@@ -169,6 +169,11 @@ def build_parser() -> argparse.ArgumentParser:
     add_bench_train_parser(bsub)
     add_depth_parser(sub, bsub)
     add_data_parser(sub)
+    from server.eval_cli import add_eval_parser
+    from server.report import add_report_parser
+
+    add_eval_parser(sub)
+    add_report_parser(sub)
     return ap
 
 

@@ -50,7 +50,8 @@ def run_train(args) -> int:
     cfg = SessionConfig(session=args.session, preset=args.preset, n_expert=args.expert, n_online=args.online,
                         m_pretrain=args.expert if args.pretrain is None else args.pretrain, seed=args.seed,
                         checkpoint_every=args.checkpoint_every, gamma=args.gamma, lr=args.lr,
-                        depth_estimator=args.depth, depth_model=args.depth_model)
+                        depth_estimator=args.depth, depth_model=args.depth_model,
+                        double=getattr(args, "double", None), clip=getattr(args, "clip", None))
     procs = []
     try:
         if not args.attach:
@@ -62,6 +63,25 @@ def run_train(args) -> int:
         return _train(bus, cfg, args, data_dir)
     finally:
         stop_all(procs)
+
+
+def train_session(arena: str, data_dir: str | Path, session: str, seed: int = 0, expert: int = 700,
+                  online: int = 2300, depth: str = "oracle", progress: bool = True, **over) -> int:
+    """One headless session on its own router and sim (a free loopback port); the checkpoint
+    lands in data_dir/checkpoints/<session>/learner. `over`: pretrain, preset, gamma, lr, double, clip."""
+    import argparse
+
+    from server.procs import free_port
+
+    args = argparse.Namespace(arena=arena, expert=expert, online=online, pretrain=over.pop("pretrain", None),
+                              preset=over.pop("preset", "cpu"), data_dir=str(data_dir), session=session,
+                              resume=False, seed=seed, router=f"tcp/127.0.0.1:{free_port()}", prefix=f"t{seed}",
+                              attach=False, vehicle=None, checkpoint_every=500, no_progress=not progress,
+                              depth=depth, depth_model=over.pop("depth_model", None), gamma=over.pop("gamma", None),
+                              lr=over.pop("lr", None), double=over.pop("double", None), clip=over.pop("clip", None))
+    if over:
+        raise ValueError(f"unknown training options {sorted(over)}")
+    return run_train(args)
 
 
 def _train(bus: BusSettings, cfg, args, data_dir: Path) -> int:

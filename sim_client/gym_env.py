@@ -19,7 +19,7 @@ class NavrenArenaEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 5}
 
     def __init__(self, arena: str = "hallway", settings: SimSettings | dict | None = None,
-                 max_steps: int = 1000, render_mode: str | None = None):
+                 max_steps: int = 1000, render_mode: str | None = None, side_cameras_deg: float = 0.0):
         if isinstance(settings, dict):
             settings = SimSettings(**settings)
         self.world = World(load_arena(arena), settings)
@@ -27,6 +27,8 @@ class NavrenArenaEnv(gym.Env):
         self.observation_space = gym.spaces.Box(0, 255, shape=(s.height, s.width, 3), dtype=np.uint8)
         self.action_space = gym.spaces.Discrete(len(ACTIONS))
         self.max_steps = max_steps
+        # > 0: info["side_frames"] holds (left, right) frames from cameras yawed by ± this (LRS data).
+        self.side_cameras_deg = float(side_cameras_deg)
         self.render_mode = render_mode
         self._steps = 0
         self._rgb: np.ndarray | None = None
@@ -35,6 +37,9 @@ class NavrenArenaEnv(gym.Env):
         self._rgb, depth = self.world.render()
         info = {"depth": depth, "collided": collided, "pose": self.world.pose(),
                 "distance_m": self.world.distance_m, "steps": self._steps}
+        if self.side_cameras_deg:
+            info["side_frames"] = (self.world.render(self.side_cameras_deg)[0],
+                                   self.world.render(-self.side_cameras_deg)[0])
         return self._rgb, info
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):

@@ -227,14 +227,18 @@ class World:
         return MoveResult(hit is not None, moved)
 
     # -- camera ----------------------------------------------------------------------
-    def camera_pose(self):
+    def camera_pose(self, yaw_offset_deg: float = 0.0):
         c, sn = math.cos(self.yaw), math.sin(self.yaw)
         eye = [self.x + c * CAMERA_X, self.y + sn * CAMERA_X, self.z]
-        return eye, [c, sn, 0.0]
+        a = self.yaw + math.radians(yaw_offset_deg)
+        return eye, [math.cos(a), math.sin(a), 0.0]
 
-    def render(self) -> tuple[np.ndarray, np.ndarray]:
-        """RGB uint8 H×W×3 and planar depth float32 H×W in metres (camera z, as a depth sensor)."""
-        eye, fwd = self.camera_pose()
+    def render(self, yaw_offset_deg: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """RGB uint8 H×W×3 and planar depth float32 H×W in metres (camera z, as a depth sensor).
+
+        `yaw_offset_deg` turns the camera (not the hull) left (+) or right (-): the LRS
+        baseline's side cameras."""
+        eye, fwd = self.camera_pose(yaw_offset_deg)
         target = [eye[0] + fwd[0], eye[1] + fwd[1], eye[2]]
         view = self.pb.computeViewMatrix(eye, target, [0, 0, 1])
         w, h = self.s.width, self.s.height

@@ -177,3 +177,22 @@ def test_arena_from_json_path(tmp_path, envs):
     assert n == 7 and info["pose"][0] + 0.26 == pytest.approx(3.94, abs=0.01)
     assert info["distance_m"] == pytest.approx(3.94 - 0.26 - 2.0, abs=0.01)
     assert math.isclose(info["pose"][1], 2.0)
+
+
+def test_side_cameras_look_left_and_right(envs, tmp_path):
+    # One long wall 1 m to the left (+y) of a drone facing +x: the centre camera sees it only at
+    # its left edge, the left camera (yawed +60°) straight ahead at 1 / sin 60° m.
+    arena = {"name": "wall", "flight_height": 1.0, "starts": [{"xy": [0, 0], "yaw_deg": 0}],
+             "walls": [{"from": [-20, 1.06], "to": [20, 1.06], "height": 3.0}]}
+    path = tmp_path / "wall.json"
+    path.write_text(json.dumps(arena))
+    env = envs(arena=str(path), side_cameras_deg=60.0)
+    _, info = env.reset(seed=0)
+    left, right = info["side_frames"]
+    assert left.shape == right.shape == (90, 160, 3)
+    w = env.unwrapped.world
+    cam = w.camera_pose()[0]
+    d_left = w.render(60.0)[1][45, 80]
+    assert d_left == pytest.approx((1.0 - cam[1]) / math.sin(math.radians(60)), rel=0.02)
+    assert w.render(-60.0)[1][45, 80] > 10 and info["depth"][45, 80] > 10  # nothing ahead or to the right
+    assert np.array_equal(left, w.render(60.0)[0]) and not np.array_equal(left, right)

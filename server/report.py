@@ -1,0 +1,197 @@
+"""`navren report [--quick]`: the paper's evaluation (§V, DESIGN §7) reproduced in our arenas.
+
+For each arena and training seed it trains every method on the paper's data budget, flies each
+greedy policy from the arena's starts (the same placements and noise seeds for all methods) and
+writes reports/REPORT.md (Table II analogue), reports/results.json, Fig. 4 (convergence with and
+without DDQN and clipping) and Fig. 5 (trajectories on the floor plan, one panel per method).
+
+NAVREN-RL learns from the learned depth estimator (camera-only, as in the paper); the row
+`navren-oracle` learns from the sim's true depth, for reference.
+"""
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from tqdm import tqdm
+
+from server.benchio import machine, write_json
+
+BUDGETS = {"hallway": (700, 2300), "sc_room": (600, 1400)}  # (expert, online) data points, the paper's
+QUICK_BUDGET = (24, 40)
+METHODS = ["sl", "lrs", "ss", "sb3-dqn", "navren", "navren-oracle"]
+LABELS = {"sl": "SL", "lrs": "LRS", "ss": "SS", "sb3-dqn": "SB3 DQN", "navren": "NAVREN-RL",
+          "navren-oracle": "NAVREN-RL (oracle depth)", "expert": "scripted expert"}
+PAPER = {"hallway": {"sl": 16.1, "lrs": 32.6, "ss": 65.0, "navren": 71.9},
+         "sc_room": {"sl": 1.3, "lrs": 2.2, "ss": 5.0, "navren": 5.8}}  # Table II safe flight (m)
+ABLATIONS = {"DDQN + clip": (True, True), "DDQN, no clip": (True, False), "DQN + clip": (False, True),
+             "DQN, no clip": (False, False)}
+EVAL_SEED = 1000  # every method flies the same placements and noise
+
+
+def add_report_parser(sub) -> None:
+    p = sub.add_parser("report", help="train and evaluate every method: REPORT.md, results.json, Fig. 4 and 5")
+    p.add_argument("--quick", action="store_true", help="a small smoke version (tiny budgets, 1 seed)")
+    p.add_argument("--out", default="reports", help="output folder")
+    p.add_argument("--seeds", type=int, help="training seeds per method (default 3, quick 1)")
+    p.add_argument("--arena", action="append", choices=sorted(BUDGETS), help="default: both")
+    p.add_argument("--method", action="append", choices=METHODS, help="default: all")
+    p.add_argument("--max-steps", type=int, help="evaluation step cap (default 1000, quick 60)")
+    p.add_argument("--no-ablation", action="store_true", help="skip the Fig. 4 ablation runs")
+    p.set_defaults(func=cmd_report)
+
+
+def _sb3_available() -> bool:
+    try:
+        import stable_baselines3  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _commit() -> str:
+    try:
+        rev = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True,
+                               text=True).stdout.strip()
+        return rev + ("+dirty" if dirty else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+class Runner:
+    """Trains one method for one (arena, seed) and evaluates it; records wall times."""
+
+    def __init__(self, work: Path, quick: bool, max_steps: int, log):
+        self.work, self.quick, self.max_steps, self.log = work, quick, max_steps, log
+        self.epochs = 2 if quick else 8
+
+    def _eval(self, arena, method, checkpoint=None) -> dict:
+        from server.eval_cli import run_eval
+
+        return run_eval(arena, method, checkpoint, seeds=1, seed=EVAL_SEED, max_steps=self.max_steps, progress=False)
+
+    def _navren(self, arena, d, seed, ne, no, depth, double=True, clip=True) -> Path:
+        from server.train import train_session
+
+        sid = f"navren-{depth}" + ("" if (double, clip) == (True, True) else f"-d{int(double)}c{int(clip)}")
+        pretrain = ne if not self.quick else 8
+        rc = train_session(arena, d, sid, seed, ne, no, depth, progress=False, pretrain=pretrain, double=double,
+                           clip=clip)
+        if rc:
+            raise RuntimeError(f"training {sid} in {arena} (seed {seed}) failed with exit code {rc}")
+        return d / "sessions" / sid / "metrics.jsonl"
+
+    def run(self, method: str, arena: str, seed: int, budget: tuple[int, int]) -> dict:
+        ne, no = budget
+        d = self.work / arena / f"seed{seed}"
+        d.mkdir(parents=True, exist_ok=True)
+        t0 = time.perf_counter()
+        if method == "sl":
+            ckpt = None
+        elif method == "lrs":
+            from server.baselines.lrs import train_lrs
+
+            ckpt = str(d / "lrs")
+            train_lrs(arena, ne, ckpt, epochs=self.epochs, seed=seed, progress=False)
+        elif method == "ss":
+            from server.baselines.ss import train_ss
+
+            ckpt = str(d / "ss")
+            train_ss(arena, ne + no, ckpt, epochs=self.epochs, seed=seed, progress=False)
+        elif method == "sb3-dqn":
+            from server.baselines.sb3_dqn import train_sb3
+
+            ckpt = str(d / "sb3-dqn")
+            train_sb3(arena, ne + no, ckpt, seed=seed, progress=False)
+            ckpt += ".zip"
+        else:
+            depth = "oracle" if method == "navren-oracle" else "learned"
+            self._navren(arena, d, seed, ne, no, depth)
+            ckpt = str(d / "checkpoints" / f"navren-{depth}" / "learner")
+        t_train = time.perf_counter() - t0
+        r = self._eval(arena, "navren" if method.startswith("navren") else method, ckpt)
+        r.update(method=method, train_seed=seed, train_s=round(t_train, 1),
+                 eval_s=round(time.perf_counter() - t0 - t_train, 1))
+        self.log(f"{arena} seed {seed} {method}: safe flight {r['safe_flight_mean']:.2f} m "
+                 f"(train {t_train:.0f} s, eval {r['eval_s']:.0f} s)")
+        return r
+
+
+def run_report(out: Path, quick: bool = False, seeds: int | None = None, arenas=None, methods=None,
+               max_steps: int | None = None, ablation: bool = True, progress: bool = True) -> dict:
+    from server.report_figures import plot_convergence, plot_trajectories, write_markdown
+
+    seeds = seeds or (1 if quick else 3)
+    arenas = arenas or list(BUDGETS)
+    requested = methods or METHODS
+    skipped = ["sb3-dqn"] if "sb3-dqn" in requested and not _sb3_available() else []
+    methods = [m for m in requested if m not in skipped]
+    max_steps = max_steps or (30 if quick else 1000)
+    out.mkdir(parents=True, exist_ok=True)
+    work = out / ("work-quick" if quick else "work")
+    lines: list[str] = []
+
+    def log(msg: str) -> None:
+        lines.append(msg)
+        if progress:
+            tqdm.write(msg)
+
+    runner = Runner(work, quick, max_steps, log)
+    t_start = time.perf_counter()
+    jobs = [(a, s, m) for a in arenas for s in range(seeds) for m in methods]
+    runs: dict[str, dict[str, list[dict]]] = {a: {m: [] for m in methods} for a in arenas}
+    for arena, seed, method in tqdm(jobs, desc="report", unit="run", disable=not progress):
+        budget = QUICK_BUDGET if quick else BUDGETS[arena]
+        runs[arena][method].append(runner.run(method, arena, seed, budget))
+
+    curves = {}
+    if ablation and "navren" in methods:
+        arena = arenas[0]
+        budget = QUICK_BUDGET if quick else BUDGETS[arena]
+        d = work / arena / "seed0"
+        for name, (double, clip) in tqdm(ABLATIONS.items(), desc="Fig. 4 ablations", disable=not progress):
+            t0 = time.perf_counter()
+            curves[name] = str(runner._navren(arena, d, 0, *budget, "learned", double, clip)) if (double, clip) != (
+                True, True) else str(d / "sessions" / "navren-learned" / "metrics.jsonl")
+            log(f"ablation {name} in {arena}: {time.perf_counter() - t0:.0f} s")
+
+    results = {a: {m: _aggregate(rs) for m, rs in ms.items() if rs} for a, ms in runs.items()}
+    figures = {}
+    if curves:
+        figures["fig4"] = str(plot_convergence(curves, out / "fig4-convergence.png", arenas[0]))
+    for a in arenas:
+        panels = {LABELS[m]: {f"start {f['start']}": f["trajectory"] for f in rs[0]["per_start"]}
+                  for m, rs in runs[a].items() if rs}
+        figures[f"fig5-{a}"] = str(plot_trajectories(a, panels, out / f"fig5-{a}.png"))
+    wall = time.perf_counter() - t_start
+    record = {"quick": quick, "seeds": seeds, "arenas": arenas, "methods": methods, "skipped": skipped,
+              "budgets": {a: (QUICK_BUDGET if quick else BUDGETS[a]) for a in arenas}, "eval_seed": EVAL_SEED,
+              "max_steps": max_steps, "stuck_after": 10, "commit": _commit(), "wall_s": round(wall, 1),
+              "command": "navren " + " ".join(sys.argv[1:]), "machine": machine(), "log": lines}
+    write_json(out / "results.json", results)
+    write_json(out / "runs.json", {"settings": record, "runs": runs})
+    write_markdown(out / "REPORT.md", results, runs, record, figures, curves, PAPER, LABELS)
+    return {"results": results, "settings": record, "figures": figures}
+
+
+def _aggregate(rs: list[dict]) -> dict:
+    import numpy as np
+
+    sf = np.array([r["safe_flight_mean"] for r in rs])
+    return {"safe_flight_mean": round(float(sf.mean()), 3), "safe_flight_std": round(float(sf.std()), 3),
+            "total_mean": round(float(np.mean([r["total_mean"] for r in rs])), 3), "seeds": len(rs)}
+
+
+def cmd_report(args) -> int:
+    try:
+        r = run_report(Path(args.out), args.quick, args.seeds, args.arena, args.method, args.max_steps,
+                       not args.no_ablation)
+    except (RuntimeError, ValueError) as e:
+        print(f"navren report: {e}", file=sys.stderr)
+        return 2
+    print(json.dumps(r["results"], indent=1))
+    print(f"wrote {Path(args.out) / 'REPORT.md'} in {r['settings']['wall_s']:.0f} s")
+    return 0

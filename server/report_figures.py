@@ -1,0 +1,120 @@
+"""The report's figures (Fig. 4, Fig. 5) and REPORT.md."""
+
+import json
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import matplotlib
+import numpy as np
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from server.curves import read_metrics  # noqa: E402
+
+
+def _smooth(v, k: int):
+    v = np.asarray(v, np.float64)
+    if len(v) < 2 or k <= 1:
+        return v
+    k = min(k, len(v))
+    return np.convolve(v, np.ones(k) / k, mode="valid")
+
+
+def plot_convergence(curves: dict[str, str], out: Path, arena: str) -> Path:
+    """Fig. 4: mean max-Q (divergence shows here first), loss and return per episode, per variant."""
+    fig, ax = plt.subplots(1, 3, figsize=(15, 4))
+    for name, path in curves.items():
+        steps, episodes = read_metrics(path)
+        learn = [s for s in steps if s.get("loss") is not None]
+        if learn:
+            k = max(1, len(learn) // 40)
+            u = [s["updates"] for s in learn]
+            q = _smooth([s["mean_max_q"] for s in learn], k)
+            ax[0].plot(u[len(u) - len(q):], q, lw=1.2, label=name)
+            loss = _smooth([s["loss"] for s in learn], k)
+            ax[1].plot(u[len(u) - len(loss):], loss, lw=1.2, label=name)
+        if episodes:
+            ret = _smooth([e["return"] for e in episodes], max(1, len(episodes) // 15))
+            ax[2].plot(np.arange(len(ret)) + len(episodes) - len(ret) + 1, ret, lw=1.2, label=name)
+    ax[0].set(title="mean max-Q of the mini-batch", xlabel="updates")
+    ax[1].set(title="loss (eq. 5)", xlabel="updates", yscale="log")
+    ax[2].set(title="return per episode (moving mean)", xlabel="episode")
+    for a in ax:
+        a.grid(alpha=0.3)
+        a.legend(fontsize=8)
+    fig.suptitle(f"Fig. 4 analogue: convergence with and without DDQN and clipping ({arena})")
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=90)
+    plt.close(fig)
+    return out
+
+
+def plot_trajectories(arena: str, panels: dict, out: Path) -> Path:
+    """Fig. 5: the floor plan is the sim's, so the sim package draws it (as a process)."""
+    with tempfile.NamedTemporaryFile("w", suffix=".json", delete=False) as f:
+        json.dump(panels, f)
+    try:
+        subprocess.run([sys.executable, "-m", "sim_client.floorplan", "--arena", arena, "--out", str(out),
+                        "--panels", f.name], check=True, capture_output=True, text=True)
+    except subprocess.CalledProcessError as e:
+        raise RuntimeError(f"drawing Fig. 5 for {arena} failed: {e.stderr.strip()[-500:]}") from e
+    finally:
+        Path(f.name).unlink(missing_ok=True)
+    return out
+
+
+def _fmt(r: dict) -> str:
+    return f"{r['safe_flight_mean']:.1f} ± {r['safe_flight_std']:.1f}"
+
+
+def write_markdown(path: Path, results: dict, runs: dict, rec: dict, figures: dict, curves: dict,
+                   paper: dict, labels: dict) -> Path:
+    L = ["# NAVREN-RL reproduction report", ""]
+    if rec["quick"]:
+        L += ["**Quick smoke run** (`--quick`): tiny budgets, one seed. The numbers say nothing about the methods.", ""]
+    L += ["Table II analogue: greedy flights from each arena start (DESIGN §7), ending at a collision, 10 actions "
+          "without a forward move, or the step cap. Safe flight = mean distance over the starts; mean ± spread "
+          f"(standard deviation) over {rec['seeds']} training seed(s); total = sum over the starts, mean over seeds. "
+          "Improvement = NAVREN-RL's safe flight / the method's, as in the paper's last column.", ""]
+    for arena, ms in results.items():
+        ne, no = rec["budgets"][arena]
+        L += [f"## {arena} ({ne} expert + {no} online data points)", "",
+              "| method | safe flight (m) | total (m) | improvement | paper safe flight (m) | paper improvement |",
+              "|---|---|---|---|---|---|"]
+        ours = ms.get("navren", {}).get("safe_flight_mean")
+        p_ours = paper.get(arena, {}).get("navren")
+        for m, r in ms.items():
+            imp = f"{ours / r['safe_flight_mean']:.2f}x" if ours and r["safe_flight_mean"] > 0 and m != "navren" else "–"
+            p = paper.get(arena, {}).get(m)
+            p_imp = f"{p_ours / p:.2f}x" if p and p_ours and m != "navren" else "–"
+            L.append(f"| {labels.get(m, m)} | {_fmt(r)} | {r['total_mean']:.1f} | {imp} | {p if p else '–'} | {p_imp} |")
+        L.append("")
+        ends = {m: _ends(rs) for m, rs in runs[arena].items()}
+        L += ["Flight ends (collision / stuck / cap) per method: " +
+              "; ".join(f"{labels.get(m, m)} {e}" for m, e in ends.items()), ""]
+        if f"fig5-{arena}" in figures:
+            L += [f"![Fig. 5 {arena}]({Path(figures[f'fig5-{arena}']).name})", ""]
+    if "fig4" in figures:
+        L += ["## Fig. 4: convergence with and without DDQN and clipping", "",
+              f"![Fig. 4]({Path(figures['fig4']).name})", "",
+              "Variants: " + ", ".join(curves) + ". All learn from the learned depth estimator, seed 0.", ""]
+    L += ["## Settings", "", f"- commit `{rec['commit']}`; command `{rec['command']}`",
+          f"- wall time {rec['wall_s'] / 60:.1f} min on {rec['machine']}",
+          f"- seeds: training 0..{rec['seeds'] - 1}; evaluation base seed {rec['eval_seed']} "
+          f"(flight of start i uses seed {rec['eval_seed']} + i) for every method",
+          f"- step cap {rec['max_steps']}, stuck after {rec['stuck_after']} actions",
+          f"- methods {', '.join(rec['methods'])}" + (f"; not run: {', '.join(rec['skipped'])} "
+                                                      "(stable-baselines3 not installed: `pip install -e '.[peers]'`)"
+                                                      if rec["skipped"] else ""), "",
+          "## Run log", "", "```", *rec["log"], "```", ""]
+    path.write_text("\n".join(L))
+    return path
+
+
+def _ends(rs: list[dict]) -> str:
+    ends = [f["end"] for r in rs for f in r["per_start"]]
+    return "/".join(str(ends.count(k)) for k in ("collision", "stuck", "cap"))

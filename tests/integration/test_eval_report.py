@@ -1,0 +1,71 @@
+"""`navren eval` over the bus and in process, the baselines' CLI, and `navren report --quick`."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from server.eval_cli import run_eval
+
+
+def navren(*args, timeout=600):
+    return subprocess.run([sys.executable, "-m", "server", *args], capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.mark.parametrize("method", ["sl", "expert"])
+def test_bus_and_in_process_give_the_same_flights(method):
+    env = run_eval("hallway", method, seed=7, max_steps=40, progress=False)
+    bus = run_eval("hallway", method, seed=7, max_steps=40, bus=True, progress=False)
+    assert (env["link"], bus["link"]) == ("env", "bus")
+    assert [(f["distance_m"], f["steps"], f["end"]) for f in env["per_start"]] == \
+        [(f["distance_m"], f["steps"], f["end"]) for f in bus["per_start"]]
+    assert np.allclose([p for f in env["per_start"] for p in f["trajectory"]],
+                       [p for f in bus["per_start"] for p in f["trajectory"]], atol=1e-3)
+    assert env["safe_flight_mean"] == bus["safe_flight_mean"] > 0
+
+
+def test_eval_cli_writes_the_json_keys(tmp_path):
+    out = tmp_path / "sl.json"
+    r = navren("eval", "--arena", "sc_room", "--method", "sl", "--seeds", "2", "--json", str(out))
+    assert r.returncode == 0, r.stderr
+    d = json.loads(out.read_text())
+    assert {"safe_flight_mean", "safe_flight_std", "total_mean", "per_start"} <= set(d)
+    assert len(d["per_start"]) == 10 and {"distance_m", "steps", "end"} <= set(d["per_start"][0])
+    assert "safe flight" in r.stdout
+
+
+def test_eval_cli_refuses_a_missing_checkpoint(tmp_path):
+    r = navren("eval", "--method", "navren", "--json", str(tmp_path / "x.json"))
+    assert r.returncode == 2 and "needs --checkpoint" in r.stderr
+    r = navren("eval", "--method", "lrs", "--checkpoint", str(tmp_path / "none"), "--json", str(tmp_path / "x.json"))
+    assert r.returncode == 2 and "none.json" in r.stderr
+
+
+def test_baseline_cli_trains_a_checkpoint_that_eval_flies(tmp_path):
+    ck = tmp_path / "ss"
+    r = navren("baseline", "ss", "--arena", "hallway", "--frames", "80", "--epochs", "1", "--out", str(ck))
+    assert r.returncode == 0, r.stderr
+    meta = json.loads(ck.with_suffix(".json").read_text())["meta"]
+    assert meta["method"] == "ss" and meta["labelled"]["crash"] > 0
+    r = navren("eval", "--method", "ss", "--checkpoint", str(ck), "--max-steps", "20", "--json", str(tmp_path / "e.json"))
+    assert r.returncode == 0, r.stderr
+
+
+def test_report_quick(tmp_path):
+    out = tmp_path / "reports"
+    r = navren("report", "--quick", "--arena", "hallway", "--out", str(out), timeout=900)
+    assert r.returncode == 0, r.stderr[-3000:]
+    results = json.loads((out / "results.json").read_text())
+    methods = set(results["hallway"])
+    assert {"sl", "lrs", "ss", "sb3-dqn", "navren", "navren-oracle"} == methods
+    for m in methods:
+        assert set(results["hallway"][m]) == {"safe_flight_mean", "safe_flight_std", "total_mean", "seeds"}
+    md = (out / "REPORT.md").read_text()
+    assert "| SL |" in md and "| NAVREN-RL |" in md and "commit `" in md and "wall time" in md
+    for png in ("fig4-convergence.png", "fig5-hallway.png"):
+        assert (out / png).stat().st_size > 10_000
+    runs = json.loads((out / "runs.json").read_text())
+    assert runs["settings"]["budgets"]["hallway"] == [24, 40]
+    assert len(runs["runs"]["hallway"]["navren"][0]["per_start"]) == 5
