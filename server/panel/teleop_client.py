@@ -10,7 +10,6 @@ import curses
 import json
 import sys
 import threading
-import time
 from urllib.parse import quote
 
 from websockets.exceptions import ConnectionClosed, InvalidHandshake, InvalidURI

@@ -111,5 +111,6 @@ class VehicleDirectory:
         tel = self.telemetry(vid)
         with self._lock:
             since = self._alive.get(vid)
-        return {"id": vid, "alive": since is not None, "since": since, "info": info, "info_error": error,
+        return {"id": vid, "alive": since is not None, "since": since, "flown_by": self.flown_by(vid, set()),
+                "info": info, "info_error": error,
                 "telemetry": None if tel is None else tel.model_dump(mode="json", exclude={"v"})}

@@ -5,7 +5,7 @@ import sqlite3
 import cv2
 import numpy as np
 
-from conftest import new_session, sse, stop_and_delete, wait_for
+from panel_util import new_session, sse, stop_and_delete, wait_for
 
 
 def test_health_and_vehicles_from_liveliness(stack):
@@ -59,7 +59,7 @@ def test_session_lifecycle_live_views_and_dataset_export(stack):
         assert r.status_code == 409 and "running" in r.json()["detail"]
         r = c.delete("/sessions/life")
         assert r.status_code == 409 and "stop it first" in r.json()["detail"]
-        other = new_session(c, session="other")
+        new_session(c, session="other")
         r = c.post("/sessions/other/start")
         assert r.status_code == 409 and "flown by session life" in r.json()["detail"]
         assert c.delete("/sessions/other").status_code == 204

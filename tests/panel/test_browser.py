@@ -7,7 +7,7 @@ A missing chromium fails the test with a message: it never skips.
 import pytest
 from playwright.sync_api import sync_playwright
 
-from conftest import ARTIFACTS
+from panel_util import ARTIFACTS
 from server.panel.bench import find_chromium
 
 

@@ -6,7 +6,7 @@ import re
 import httpx
 from websockets.sync.client import connect
 
-from conftest import start_panel, stop_and_delete, wait_for
+from panel_util import start_panel, stop_and_delete, wait_for
 from server.procs import stop_all
 
 

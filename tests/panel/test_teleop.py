@@ -12,7 +12,7 @@ import pexpect
 import pyte
 from websockets.sync.client import connect
 
-from conftest import new_session, reset_sim, stop_and_delete, wait_for
+from panel_util import new_session, reset_sim, stop_and_delete, wait_for
 
 
 def ws_url(stack, sid, token=None):

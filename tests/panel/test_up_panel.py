@@ -6,7 +6,7 @@ import sys
 
 import httpx
 
-from conftest import wait_for
+from panel_util import wait_for
 from server.procs import free_port
 
 
@@ -25,8 +25,9 @@ def test_up_serves_the_panel_beside_the_rest(tmp_path):
             (v,) = wait_for(vehicles, 90, "the panel and its vehicle")
             assert v["id"] == "sim0" and v["info"]["arena"] == "hallway"
             assert c.post("/sessions", json={"vehicle": "sim0", "session": "beside"}).status_code == 201
-            r = wait_for(lambda: (r := c.post("/sessions/beside/start")).status_code == 409 and r, 30, "a refusal")
-            assert "flown by session" in r.json()["detail"]  # `navren server` flies it: no second pilot
+            flight = wait_for(lambda: c.get("/vehicles/sim0").json()["flown_by"], 60, "up's own flight on the bus")
+            r = c.post("/sessions/beside/start")
+            assert r.status_code == 409 and f"flown by session {flight}" in r.json()["detail"]  # no second pilot
             assert httpx.get(f"http://127.0.0.1:{port}/", timeout=30).text.count("NAVREN panel") >= 1
     finally:
         up.send_signal(signal.SIGINT)

@@ -39,7 +39,7 @@ function renderVehicles(list) {
   for (const v of list) {
     const li = document.createElement("li");
     const i = v.info || {}, t = v.telemetry || {};
-    li.textContent = `${v.id} · ${i.kind || "?"} ${i.arena || ""} · ${t.battery_pct !== undefined ? t.battery_pct.toFixed(0) + "%" : ""} ${t.state || ""}`;
+    li.textContent = `${v.id} · ${i.kind || "?"} ${i.arena || ""} · ${t.battery_pct !== undefined ? t.battery_pct.toFixed(0) + "%" : ""} ${t.state || ""}${v.flown_by ? " · flown by " + v.flown_by : ""}`;
     li.dataset.id = v.id;
     li.className = v.id === S.vehicle ? "sel" : "";
     li.onclick = () => { selectVehicle(v.id); refresh(); };
