@@ -174,6 +174,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_eval_parser(sub)
     add_report_parser(sub)
+    from server.autotrain import add_autotrain_parser
+    from server.probe import add_probe_parser
+
+    add_autotrain_parser(sub)
+    add_probe_parser(sub)
     return ap
 
 

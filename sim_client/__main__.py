@@ -2,7 +2,10 @@
 
 import argparse
 import logging
+import os
+import re
 import signal
+import socket
 import sys
 import threading
 
@@ -15,7 +18,8 @@ from sim_client.world import SimSettings, World
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m sim_client", description="pybullet sim vehicle on the Zenoh bus")
     ap.add_argument("--arena", default="hallway", help="shipped arena name or path to an arena JSON file")
-    ap.add_argument("--vehicle", default="sim0", help="vehicle id on the bus")
+    ap.add_argument("--vehicle", default="sim0",
+                    help="vehicle id on the bus; {hostname} stands for this host's name (distinct per container)")
     ap.add_argument("--router", help="Zenoh endpoint to connect to (default: NAVREN_ROUTER or tcp/127.0.0.1:7447)")
     ap.add_argument("--prefix", help="key expression prefix (default: NAVREN_PREFIX or navren)")
     ap.add_argument("--width", type=int, help="camera width (default 160)")
@@ -32,6 +36,15 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def vehicle_id(template: str) -> str:
+    """`sim-{hostname}` -> `sim-3f2a9c1b7d20`: each replica of a scaled compose service has its own hostname."""
+    host = re.sub(r"[^A-Za-z0-9_.\-]", "-", os.environ.get("HOSTNAME") or socket.gethostname())
+    vid = template.replace("{hostname}", host)
+    if not re.fullmatch(r"[A-Za-z0-9_.\-]{1,64}", vid):
+        raise ValueError(f"vehicle id {vid!r}: use 1-64 letters, digits, '_', '.' or '-'")
+    return vid
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
@@ -42,6 +55,7 @@ def main(argv=None) -> int:
     if args.randomize_colors:
         overrides["randomize_colors"] = True
     try:
+        vid = vehicle_id(args.vehicle)
         world = World(load_arena(args.arena), SimSettings(**overrides), seed=args.seed)
         world.reset(start=args.start)
     except (ArenaError, ValueError) as e:
@@ -50,7 +64,7 @@ def main(argv=None) -> int:
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
-    SimBridge(world, bus, args.vehicle, args.encoding, args.jpeg_quality, send_depth=not args.no_depth,
+    SimBridge(world, bus, vid, args.encoding, args.jpeg_quality, send_depth=not args.no_depth,
               reset_on_collision=not args.stay_on_collision).run(stop)
     world.close()
     return 0

@@ -1,9 +1,12 @@
 """Panel settings: NAVREN_PANEL_* variables, overridable from `navren panel` options."""
 
 import ipaddress
+import logging
+import os
+import secrets
 from pathlib import Path
 
-from pydantic import Field
+from pydantic import Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 # The arenas shipped in this checkout, found as data files (the server never imports client code).
@@ -21,6 +24,34 @@ class PanelSettings(BaseSettings):
     arena_dirs: list[Path] = Field(default_factory=lambda: [SHIPPED_ARENAS] if SHIPPED_ARENAS.is_dir() else [],
                                    description="folders of arena JSON files, for the floor plan on the page")
     info_timeout_s: float = Field(default=5.0, gt=0.0)
+    token_file: Path | None = Field(default=None, description="without a token: read it from this file, or generate "
+                                    "it there on first start (a container's token, shared with its trainer)")
+
+    @model_validator(mode="after")
+    def _token_from_file(self):
+        if self.token is None and self.token_file is not None:
+            self.token = read_or_create_token(self.token_file)
+        return self
+
+
+def read_token(path: Path) -> str:
+    token = path.read_text().strip()
+    if len(token) < 8:
+        raise ValueError(f"token file {path} holds no token of at least 8 characters")
+    return token
+
+
+def read_or_create_token(path: Path) -> str:
+    """The token in `path`; a new one written there (owner-only) when the file does not exist."""
+    if path.exists():
+        return read_token(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    token = secrets.token_urlsafe(24)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(fd, "w") as f:
+        f.write(token + "\n")
+    logging.getLogger("navren.panel").info("panel token generated into %s", path)
+    return token
 
 
 def is_loopback(host: str) -> bool:

@@ -1,0 +1,193 @@
+"""`navren autotrain`: give every vehicle on the bus a training session, one per vehicle.
+
+It drives the panel's REST API (the server that owns sessions, replay and checkpoints),
+so it is the compose stack's "a session starts as soon as everything is healthy" and
+still right after `--scale sim=4`: each vehicle that appears gets its own session.
+A session that failed (a vehicle restarted, say) is started again and resumes from its
+checkpoint; one that finished or that someone stopped is left alone.
+"""
+
+import itertools
+import json
+import logging
+import signal
+import threading
+import urllib.error
+import urllib.request
+from pathlib import Path
+from typing import Literal
+
+from pydantic import AliasChoices, Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from server.panel.settings import read_token
+
+log = logging.getLogger("navren.autotrain")
+# What a vehicle kind can train with when nothing is set: the sim has a scripted expert and
+# ground-truth depth; a real drone has neither, so you fly its expert phase from the panel.
+KIND_DEFAULTS = {"sim": {"expert_source": "scripted", "depth_estimator": "oracle"},
+                 "ardrone": {"expert_source": "teleop", "depth_estimator": "learned"}}
+
+
+class AutoTrainSettings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="NAVREN_TRAIN_", extra="ignore", populate_by_name=True,
+                                      env_ignore_empty=True)
+    panel: str = Field(default="http://127.0.0.1:8000", description="the panel's URL")
+    token: str | None = Field(default=None, min_length=8, validation_alias=AliasChoices("token", "NAVREN_PANEL_TOKEN"))
+    token_file: Path | None = Field(default=None, validation_alias=AliasChoices("token_file", "NAVREN_PANEL_TOKEN_FILE"),
+                                    description="the panel's token file (shared volume), when no token is set")
+    kinds: list[Literal["sim", "ardrone"]] = Field(default_factory=lambda: ["sim", "ardrone"])
+    max_sessions: int = Field(default=0, ge=0, description="running sessions at most; 0: one per vehicle, no limit")
+    expert: int | None = Field(default=None, ge=0, description="n_expert (default: the arena's budget)")
+    online: int | None = Field(default=None, ge=0, description="online data points (default: the arena's budget)")
+    pretrain: int | None = Field(default=None, ge=0, description="pre-training updates m (default: n_expert)")
+    preset: Literal["cpu", "paper"] = "cpu"
+    expert_source: Literal["scripted", "teleop"] | None = None
+    depth: Literal["oracle", "learned", "file"] | None = None
+    depth_model: str | None = None
+    checkpoint_every: int = Field(default=200, ge=1)
+    poll_s: float = Field(default=2.0, gt=0.0)
+    heartbeat: Path | None = Field(default=None, description="touched after each poll that reached the panel")
+
+
+class PanelClient:
+    def __init__(self, url: str, token: str | None, timeout_s: float = 30.0):
+        self.url, self.token, self.timeout_s = url.rstrip("/"), token, timeout_s
+
+    def call(self, method: str, path: str, body: dict | None = None):
+        """(status, JSON answer); 4xx/5xx are answers too, only an unreachable panel raises OSError."""
+        req = urllib.request.Request(self.url + path, method=method, data=None if body is None else json.dumps(body).encode())
+        req.add_header("Content-Type", "application/json")
+        if self.token:
+            req.add_header("Authorization", f"Bearer {self.token}")
+        try:
+            with urllib.request.urlopen(req, timeout=self.timeout_s) as r:
+                return r.status, json.loads(r.read() or b"null")
+        except urllib.error.HTTPError as e:
+            try:
+                detail = json.loads(e.read()).get("detail")
+            except ValueError:
+                detail = e.reason
+            return e.code, {"detail": detail}
+
+
+class TokenRefused(RuntimeError):
+    pass
+
+
+class AutoTrainer:
+    def __init__(self, s: AutoTrainSettings):
+        self.s, self.api = s, PanelClient(s.panel, s.token)
+        self.seeds = itertools.count()
+        self._said: dict[str, str] = {}  # vehicle -> the last thing logged about it (no repeats every poll)
+
+    def say(self, key: str, msg: str, level=logging.INFO) -> None:
+        if self._said.get(key) != msg:
+            self._said[key] = msg
+            log.log(level, "%s", msg)
+
+    def poll(self) -> None:
+        """One look at the panel: start what should run. Raises OSError when the panel is unreachable."""
+        if self.api.token is None and self.s.token_file is not None and self.s.token_file.exists():
+            self.api.token = read_token(self.s.token_file)  # the panel writes it on its first start
+        _, vehicles = self._get("/api/v1/vehicles")
+        _, sessions = self._get("/api/v1/sessions")
+        latest = {ps["vehicle"]: ps for ps in sorted(sessions, key=lambda ps: ps["created"])}
+        running = sum(ps["running"] for ps in sessions)
+        for v in vehicles:
+            vid, kind = v["id"], (v.get("info") or {}).get("kind")
+            if kind is None:
+                self.say(vid, f"{vid}: no vehicle info yet ({v.get('info_error')})")
+                continue
+            if kind not in self.s.kinds:
+                self.say(vid, f"{vid}: kind {kind} is not trained here (NAVREN_TRAIN_KINDS={self.s.kinds})")
+                continue
+            ps = latest.get(vid)
+            if ps is not None and ps["state"] in ("starting", "running", "stopping", "finished", "stopped"):
+                self.say(vid, f"{vid}: session {ps['id']} {ps['state']}")
+                continue
+            if self.s.max_sessions and running >= self.s.max_sessions:
+                self.say(vid, f"{vid}: not trained, {running} sessions run already "
+                              f"(NAVREN_TRAIN_MAX_SESSIONS={self.s.max_sessions})", logging.WARNING)
+                continue
+            if self._start(vid, kind, ps):
+                running += 1
+
+    def _get(self, path: str):
+        status, body = self.api.call("GET", path)
+        if status != 200:
+            raise OSError(f"GET {path}: {status} {body}")
+        return status, body
+
+    def _start(self, vid: str, kind: str, ps: dict | None) -> bool:
+        if ps is None:  # a new vehicle: its own session; a failed one is started again and resumes
+            status, body = self.api.call("POST", "/api/v1/sessions", self._body(vid, kind))
+            if status == 401:
+                raise TokenRefused(body["detail"])
+            if status != 201:
+                self.say(vid, f"{vid}: session refused ({status}): {body['detail']}", logging.WARNING)
+                return False
+            ps = body
+        status, body = self.api.call("POST", f"/api/v1/sessions/{ps['id']}/start")
+        if status == 401:
+            raise TokenRefused(body["detail"])
+        if status != 200:
+            self.say(vid, f"{vid}: session {ps['id']} did not start ({status}): {body['detail']}", logging.WARNING)
+            return False
+        cfg = body["config"]
+        self.say(vid, f"{vid}: session {ps['id']} started ({kind}, expert {cfg['expert_source']} "
+                      f"{cfg['n_expert']}, online {cfg['n_online']}, depth {cfg['depth_estimator']})")
+        return True
+
+    def _body(self, vid: str, kind: str) -> dict:
+        s = self.s
+        body = {"vehicle": vid, "preset": s.preset, "n_expert": s.expert, "n_online": s.online, "m_pretrain": s.pretrain,
+                "expert_source": s.expert_source or KIND_DEFAULTS[kind]["expert_source"],
+                "depth_estimator": s.depth or KIND_DEFAULTS[kind]["depth_estimator"], "depth_model": s.depth_model,
+                "checkpoint_every": s.checkpoint_every, "seed": next(self.seeds)}  # replicas explore differently
+        return {k: v for k, v in body.items() if v is not None}
+
+    def run(self, stop: threading.Event) -> int:
+        log.info("autotrain: watching %s for vehicles (%s)", self.s.panel, ", ".join(self.s.kinds))
+        while not stop.is_set():
+            try:
+                self.poll()
+                if self.s.heartbeat:
+                    self.s.heartbeat.touch()
+                self._said.pop("panel", None)
+            except OSError as e:
+                self.say("panel", f"panel {self.s.panel} unreachable: {e}", logging.WARNING)
+            except TokenRefused as e:
+                log.error("autotrain: the panel refused our token: %s", e)
+                return 2
+            except ValueError as e:  # an unreadable token file
+                log.error("autotrain: %s", e)
+                return 2
+            stop.wait(self.s.poll_s)
+        return 0
+
+
+def add_autotrain_parser(sub) -> None:
+    p = sub.add_parser("autotrain", help="give every vehicle a training session on the panel (compose's trainer)")
+    p.add_argument("--panel", help="panel URL (default NAVREN_TRAIN_PANEL or http://127.0.0.1:8000)")
+    p.add_argument("--expert", type=int, help="n_expert per session (default NAVREN_TRAIN_EXPERT or the arena's)")
+    p.add_argument("--online", type=int, help="online data points (default NAVREN_TRAIN_ONLINE or the arena's)")
+    p.add_argument("--pretrain", type=int, help="pre-training updates (default NAVREN_TRAIN_PRETRAIN or n_expert)")
+    p.add_argument("--preset", choices=["cpu", "paper"], help="learner preset (default NAVREN_TRAIN_PRESET or cpu)")
+    p.add_argument("--max-sessions", type=int, help="running sessions at most (default 0: one per vehicle)")
+    p.add_argument("--heartbeat", help="file touched after each poll that reached the panel (a healthcheck reads it)")
+    p.set_defaults(func=cmd_autotrain)
+
+
+def cmd_autotrain(args) -> int:
+    over = {k: getattr(args, k) for k in ("panel", "expert", "online", "pretrain", "preset", "max_sessions", "heartbeat")
+            if getattr(args, k) is not None}
+    try:
+        trainer = AutoTrainer(AutoTrainSettings(**over))
+    except ValueError as e:
+        log.error("autotrain: %s", e)
+        return 2
+    stop = threading.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: stop.set())
+    return trainer.run(stop)
