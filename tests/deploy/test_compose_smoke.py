@@ -1,0 +1,93 @@
+"""`docker compose up` without an engine: the compose file's own commands, environment and
+healthchecks as local processes on loopback, a real Zenoh router, 50 training steps, then
+a clean stop (SIGTERM, exit code 0 everywhere, the session's checkpoint written)."""
+
+import json
+import signal
+import time
+import urllib.request
+
+import pytest
+from local_stack import LocalStack
+
+# Small budgets through the trainer's pass-through variables (a user's .env could say the same):
+# 50 steps cover the expert phase, pre-training and online steps with learner updates.
+BUDGET = {"NAVREN_TRAIN_EXPERT": "30", "NAVREN_TRAIN_PRETRAIN": "10", "NAVREN_TRAIN_ONLINE": "40",
+          "NAVREN_TRAIN_CHECKPOINT_EVERY": "20"}
+STEPS = 50
+
+
+def get(url: str):
+    with urllib.request.urlopen(url, timeout=30) as r:
+        return json.loads(r.read())
+
+
+def wait_sessions(panel: str, n: int, steps: int, timeout_s: float) -> list[dict]:
+    deadline, sessions = time.monotonic() + timeout_s, []
+    while time.monotonic() < deadline:
+        sessions = get(panel + "/api/v1/sessions")
+        if len(sessions) >= n and all(s["step"] >= steps for s in sessions):
+            return sessions
+        assert not [s for s in sessions if s["state"] == "failed"], sessions
+        time.sleep(1.0)
+    raise AssertionError(f"after {timeout_s:.0f} s: {sessions}")
+
+
+@pytest.fixture
+def stack(tmp_path):
+    st = LocalStack(tmp_path, env=dict(BUDGET))
+    try:
+        yield st
+    finally:
+        st.down()  # after a failure; a passing test has stopped the stack itself
+
+
+@pytest.mark.timeout(240)
+def test_compose_stack_trains_50_steps_and_stops_cleanly(stack, tmp_path):
+    stack.up()
+    assert [r.service for r in stack.replicas] == ["router", "sim", "server", "trainer"]
+    stack.wait_healthy("trainer")
+    panel = "http://" + stack.loopback("server", 8000)
+    health = get(panel + "/api/v1/health")
+    assert health["token_required"] is True and health["vehicles"] == 1
+
+    (s,) = wait_sessions(panel, 1, STEPS, timeout_s=150)
+    sim = next(r for r in stack.replicas if r.service == "sim")
+    assert s["vehicle"] == f"sim-{sim.env['HOSTNAME']}" and s["arena"] == "hallway"
+    assert s["running"] and s["online_points"] > 0 and s["config"]["expert_source"] == "scripted"
+
+    # Without the token nothing changes; the token is in the volume, where the trainer read it.
+    req = urllib.request.Request(panel + f"/api/v1/sessions/{s['id']}/stop", method="POST")
+    with pytest.raises(urllib.error.HTTPError) as e:
+        urllib.request.urlopen(req, timeout=30)
+    assert e.value.code == 401
+    data = stack.volumes["navren-data"]
+    assert (data / "panel-token").exists()
+
+    codes = stack.down()
+    server_log = next(r for r in stack.replicas if r.service == "server").log.read_text()
+    stack.replicas.clear()
+    # uvicorn ends its graceful shutdown by re-raising the SIGTERM it caught (Docker: exit 143).
+    assert codes.pop("server-1") in (0, -signal.SIGTERM)
+    assert codes == {"trainer-1": 0, "sim-1": 0, "router-1": 0}, codes
+    assert '"final": true' in server_log and '"state": "stopped"' in server_log and "Traceback" not in server_log
+    assert (data / "replay.sqlite").exists()
+    ckpt = data / "checkpoints" / s["id"]
+    assert (ckpt / "learner.json").exists() and (ckpt / "learner.safetensors").stat().st_size > 0
+
+
+@pytest.mark.timeout(300)
+def test_scale_sim_4_trains_four_vehicles_one_session_each(tmp_path):
+    stack = LocalStack(tmp_path, env={"NAVREN_TRAIN_EXPERT": "10", "NAVREN_TRAIN_PRETRAIN": "5",
+                                      "NAVREN_TRAIN_ONLINE": "10"}, scale={"sim": 4})
+    try:
+        stack.up()
+        stack.wait_healthy("trainer")
+        panel = "http://" + stack.loopback("server", 8000)
+        sessions = wait_sessions(panel, 4, 8, timeout_s=200)
+        sims = {f"sim-{r.env['HOSTNAME']}" for r in stack.replicas if r.service == "sim"}
+        assert len(sims) == 4 and {s["vehicle"] for s in sessions} == sims and len(sessions) == 4
+        assert len({s["config"]["seed"] for s in sessions}) == 4  # replicas explore differently
+    finally:
+        codes = stack.down()
+    assert all(c in (0, -signal.SIGTERM) for c in codes.values()), codes
