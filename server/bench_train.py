@@ -23,7 +23,7 @@ def add_bench_train_parser(bsub) -> None:
     b.add_argument("--seed", type=int, default=0)
     b.add_argument("--pretrain", type=int, help="pre-training updates m (default: n_expert)")
     b.add_argument("--gamma", type=float)
-    b.add_argument("--depth", choices=["oracle", "learned"], default="oracle")
+    b.add_argument("--depth", choices=["oracle", "learned"], default="learned")
     b.add_argument("--lr", type=float)
     b.set_defaults(func=bench_train)
 

@@ -21,8 +21,12 @@ class RewardSettings(BaseModel):
     # Metres mapped to the top of the scaled range. Our reading: the paper's depth net
     # (FCRN, [16]) was trained on NYU, whose range is 0-10 m.
     depth_cap_m: float = Field(default=10.0, gt=0.0)
-    # In SCALED units (Table I): 0.02 * cap * (1 + alpha) ~= 0.27 m at the defaults.
-    d_thresh: float = Field(default=0.02, ge=0.0)
+    # In SCALED units. Table I's 0.02 would be 0.27 m here (0.02 * cap * (1 + alpha)), but a
+    # forward step is 0.25 m and the lens sits 8 cm behind the nose: from d_c = 0.3 m the next
+    # step touches the wall before any virtual crash, and half of all head-on approaches ended
+    # in a collision the agent never saw. 0.03 (0.40 m) fires one step earlier, with a margin
+    # for the step's noise (σ 2 cm).
+    d_thresh: float = Field(default=0.03, ge=0.0)
     r_crash: float = Field(default=-1.0, ge=-1.0, le=0.0)
     # Clamp on the window divisor so the side windows never vanish (the paper's divisor
     # 0.75 g + 0.5 is < 1 for g < 2/3 m, which would make the centre wider than the frame).

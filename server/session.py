@@ -51,18 +51,20 @@ class SessionConfig(BaseModel):
     model_config = ConfigDict(extra="forbid")
     session: str = Field(default="train", pattern=r"^[A-Za-z0-9_.\-]{1,64}$")
     preset: Literal["cpu", "paper"] = "cpu"
+    # The learner's device; auto: CUDA when the host has it (the server image), else the CPU.
+    device: str = Field(default="auto", pattern=r"^(auto|cpu|cuda(:\d+)?)$")
     n_expert: int = Field(default=700, ge=0, description="expert data points (D_E)")
     n_online: int = Field(default=2300, ge=0, description="online data points")
     m_pretrain: int = Field(default=700, ge=0, description="pre-training updates on D_E (m)")
     b_eps: int | None = Field(default=None, ge=1, description="ε annealing length b_ε; default n_online")
     utd: float = Field(default=1.0, gt=0.0, description="updates per online data point (the paper: 1)")
-    d_recover: float = Field(default=0.04, gt=0.0, description="recover until d_c ≥ this (scaled)")
+    d_recover: float = Field(default=0.05, gt=0.0, description="recover until d_c ≥ this (scaled, 0.67 m)")
     max_recover_steps: int = Field(default=8, ge=1)
     checkpoint_every: int = Field(default=200, ge=1, description="data points between checkpoints")
     expert_source: Literal["scripted", "teleop"] = "scripted"
     reward: RewardSettings = Field(default_factory=RewardSettings)
     turn_label: Literal["crash", "opposite"] = "crash"
-    depth_estimator: Literal["oracle", "learned", "file"] = "oracle"
+    depth_estimator: Literal["oracle", "learned", "file"] = "learned"
     depth_model: str | None = None
     online_capacity: int = Field(default=50_000, ge=100)
     gamma: float | None = Field(default=None, ge=0.0, le=1.0, description="override the preset's discount")
@@ -122,11 +124,16 @@ class TrainingSession:
 
     # -- setup -------------------------------------------------------------------------
     def _make_learner(self, resume: bool) -> Learner:
+        import torch
+
+        device = self.cfg.device
+        if device == "auto":
+            device = "cuda" if torch.cuda.is_available() else "cpu"
         if resume and self.ckpt.with_suffix(".json").exists():
-            return Learner.load(self.ckpt)
+            return Learner.load(self.ckpt, device=device)
         over = {k: getattr(self.cfg, k) for k in ("gamma", "lr", "double", "clip", "target_net")
                 if getattr(self.cfg, k) is not None}
-        return Learner(PRESETS[self.cfg.preset].model_copy(update={**over, "seed": self.cfg.seed}))
+        return Learner(PRESETS[self.cfg.preset].model_copy(update={**over, "seed": self.cfg.seed}), device=device)
 
     def _load_state(self) -> SessionState:
         raw = self.store.load_state(self.sid)

@@ -26,7 +26,7 @@ def add_train_parser(sub) -> None:
     p.add_argument("--session", default="train", help="session id")
     p.add_argument("--resume", action="store_true", help="continue the session from its last checkpoint")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--depth", choices=["oracle", "learned", "file"], default="oracle",
+    p.add_argument("--depth", choices=["oracle", "learned", "file"], default="learned",
                    help="depth estimator for the reward")
     p.add_argument("--depth-model", help="depth checkpoint (learned) or TorchScript file (file)")
     p.add_argument("--gamma", type=float, help="discount (default: the preset's)")
@@ -66,7 +66,7 @@ def run_train(args) -> int:
 
 
 def train_session(arena: str, data_dir: str | Path, session: str, seed: int = 0, expert: int = 700,
-                  online: int = 2300, depth: str = "oracle", progress: bool = True, **over) -> int:
+                  online: int = 2300, depth: str = "learned", progress: bool = True, **over) -> int:
     """One headless session on its own router and sim (a free loopback port); the checkpoint
     lands in data_dir/checkpoints/<session>/learner. `over`: pretrain, preset, gamma, lr, double, clip."""
     import argparse

@@ -121,33 +121,40 @@ def test_window_moves_with_global_depth_sides_near_centre_far():
 
 
 def test_crash_just_below_threshold():
-    # d_thresh 0.02 scaled = 0.2667 m. s' = 0.26 m -> 0.075 * 0.26 = 0.0195 < 0.02.
-    r = compute_reward(S_LCR, Action.forward, const(0.26))
+    # d_thresh 0.03 scaled = 0.40 m. s' = 0.39 m -> 0.075 * 0.39 = 0.02925 < 0.03.
+    r = compute_reward(S_LCR, Action.forward, const(0.39))
     assert r.crashed and r.value == -1.0
-    assert r.d_c == approx(0.0195)
+    assert r.d_c == approx(0.02925)
 
 
 def test_no_crash_just_above_threshold():
-    # s' = 0.27 m -> 0.075 * 0.27 = 0.02025 >= 0.02: no crash, r = d_c.
-    r = compute_reward(S_LCR, Action.forward, const(0.27))
-    assert not r.crashed and r.value == approx(0.02025)
+    # s' = 0.41 m -> 0.075 * 0.41 = 0.03075 >= 0.03: no crash, r = d_c.
+    r = compute_reward(S_LCR, Action.forward, const(0.41))
+    assert not r.crashed and r.value == approx(0.03075)
+
+
+def test_table_one_threshold_is_a_setting():
+    # Table I's 0.02 scaled = 0.2667 m: 0.26 m crashes, 0.27 m does not.
+    s = RewardSettings(d_thresh=0.02)
+    assert compute_reward(S_LCR, Action.forward, const(0.26), s).crashed
+    assert not compute_reward(S_LCR, Action.forward, const(0.27), s).crashed
 
 
 def test_threshold_is_strict():
     # alpha = 0: scale(d) = d / 10, and 0.2 / 10 == 0.02 exactly in floats: not < 0.02.
-    s = RewardSettings(alpha=0.0)
+    s = RewardSettings(alpha=0.0, d_thresh=0.02)
     assert scale(0.2, s) == s.d_thresh
     assert not compute_reward(const(1.0), "forward", const(0.2), s).crashed
 
 
 def test_crash_overrides_turn_term():
     # s = lcr(3, 2, 1): left term = (1/3)(0.225 - 0.075) = +0.05, so without the rule
-    # r = 0.0195 + 0.05 = 0.0695 > d_thresh; but d_c(s') = 0.0195 < 0.02 -> r_crash.
+    # r = 0.02925 + 0.05 = 0.07925 > d_thresh; but d_c(s') = 0.02925 < 0.03 -> r_crash.
     s_mirror = lcr(3.0, 2.0, 1.0)
-    r = compute_reward(s_mirror, Action.left, const(0.26))
+    r = compute_reward(s_mirror, Action.left, const(0.39))
     assert r.crashed and r.value == -1.0
     s = RewardSettings(r_crash=-0.5)
-    assert compute_reward(s_mirror, Action.left, const(0.26), s).value == -0.5
+    assert compute_reward(s_mirror, Action.left, const(0.39), s).value == -0.5
 
 
 # ---------------------------------------------------------------- dynamic windows
@@ -299,8 +306,8 @@ def test_extreme_left_reaches_one_but_not_beyond():
     assert depth_values(s, S).scaled == approx((0.75, 0.75, 7.5e-32))
     r = compute_reward(s, Action.left, const(10.0))
     assert r.value == approx(1.0) and r.value <= 1.0
-    r = compute_reward(s, Action.right, const(0.27))
-    assert r.value == approx(0.02025 - 0.25) and r.value >= -1.0
+    r = compute_reward(s, Action.right, const(0.41))
+    assert r.value == approx(0.03075 - 0.25) and r.value >= -1.0
 
 
 @pytest.mark.parametrize("shape", [(9, 16), (9, 17), (12, 20), (13, 21), (48, 64), (47, 63)])
@@ -363,4 +370,4 @@ def test_settings_and_results_are_frozen():
     r = compute_reward(const(1.0), Action.forward, const(1.0))
     with pytest.raises(dataclasses.FrozenInstanceError):
         r.value = 0.0
-    assert S.d_thresh * S.depth_cap_m * (1 + S.alpha) == approx(0.02 * 10 * 4 / 3)
+    assert S.d_thresh * S.depth_cap_m * (1 + S.alpha) == approx(0.40)  # one step (0.25 m) + lens offset + margin
