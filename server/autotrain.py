@@ -23,9 +23,10 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 from server.panel.settings import read_token
 
 log = logging.getLogger("navren.autotrain")
-# What a vehicle kind can train with when nothing is set: the sim has a scripted expert and
-# ground-truth depth; a real drone has neither, so you fly its expert phase from the panel.
-KIND_DEFAULTS = {"sim": {"expert_source": "scripted", "depth_estimator": "oracle"},
+# What a vehicle kind can train with when nothing is set: both learn camera-only (learned
+# depth); the sim has a scripted expert, a real drone has none, so you fly its expert phase
+# from the panel.
+KIND_DEFAULTS = {"sim": {"expert_source": "scripted", "depth_estimator": "learned"},
                  "ardrone": {"expert_source": "teleop", "depth_estimator": "learned"}}
 
 

@@ -19,7 +19,7 @@ class CreateSession(BaseModel):
     n_online: int | None = Field(default=None, ge=0, le=10_000_000, description="default: the arena's budget")
     m_pretrain: int | None = Field(default=None, ge=0, le=10_000_000, description="default: n_expert")
     expert_source: Literal["scripted", "teleop"] = "scripted"
-    depth_estimator: Literal["oracle", "learned", "file"] = "oracle"
+    depth_estimator: Literal["oracle", "learned", "file"] = "learned"
     depth_model: str | None = Field(default=None, max_length=4096)
     checkpoint_every: int = Field(default=200, ge=1, le=1_000_000)
     seed: int = Field(default=0, ge=0, le=2**32 - 1)

@@ -70,7 +70,7 @@ def test_session_lifecycle_live_views_and_dataset_export(stack):
         steps = [d["step"] for d in status]
         assert steps == sorted(steps) and steps[-1] > steps[0]
         last = status[-1]
-        assert last["phase"] == "expert" and last["depth_estimator"] == "oracle"
+        assert last["phase"] == "expert" and last["depth_estimator"] == "learned"  # the default
         for k in ("d_l", "d_c", "d_r", "reward"):
             assert last[k] is not None
         assert set(last["windows"]) == {"left", "centre", "right"} and last["pose"]["x"] > 0
