@@ -48,9 +48,9 @@ def _spawn(log_dir: Path, name: str, *args: str) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", *args], stdout=out, stderr=subprocess.STDOUT)
 
 
-# A real capture, where the checkout has the shared fixtures beside it: the emulator's
-# flat-shaded room compresses far better than a camera does, so it flatters the decoder.
-REAL_CAPTURE = Path(__file__).resolve().parents[2] / "shared" / "fixtures" / "ardrone" / "pave.bin"
+# A real capture (in a source checkout): the emulator's flat-shaded room compresses far
+# better than a camera does, so it flatters the decoder.
+REAL_CAPTURE = Path(__file__).resolve().parents[1] / "tests" / "drone_client" / "fixtures" / "pave.bin"
 
 
 def decode_rate(stream: bytes, repeats: int) -> float:
