@@ -17,8 +17,9 @@ import numpy as np
 from protocol.depth_shards import read_manifest, read_shards
 from server.benchio import write_json
 
-REPRODUCE = ("navren depth dataset --out data/depth-train --n 6000 --seed 1 && "
-             "navren depth train --data data/depth-train --epochs 14 --seed 0 --out server/depth/weights/depthnet")
+REPRODUCE = ("navren depth dataset --out data/depth-train --n 24000 --seed 1 && "
+             "OMP_NUM_THREADS=1 navren depth train --data data/depth-train --epochs 3 --seed 0 "
+             "--out server/depth/weights/depthnet")
 
 
 def add_depth_parser(sub, bsub) -> None:
@@ -26,7 +27,7 @@ def add_depth_parser(sub, bsub) -> None:
     dsub = p.add_subparsers(dest="depth", required=True)
     d = dsub.add_parser("dataset", help="render RGB + depth pairs from procedural indoor scenes")
     d.add_argument("--out", required=True)
-    d.add_argument("--n", type=int, default=6000)
+    d.add_argument("--n", type=int, default=24000)
     d.add_argument("--seed", type=int, default=1)
     d.add_argument("--width", type=int, default=160)
     d.add_argument("--height", type=int, default=90)
@@ -34,7 +35,7 @@ def add_depth_parser(sub, bsub) -> None:
     t = dsub.add_parser("train", help="train the depth network (safetensors + JSON, loss curve PNG)")
     t.add_argument("--data", required=True, nargs="+", help="dataset folder(s)")
     t.add_argument("--out", default="server/depth/weights/depthnet", help="checkpoint path without suffix")
-    t.add_argument("--epochs", type=int, default=14)
+    t.add_argument("--epochs", type=int, default=3)
     t.add_argument("--batch", type=int, default=32)
     t.add_argument("--lr", type=float, default=2e-3)
     t.add_argument("--seed", type=int, default=0)
