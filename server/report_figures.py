@@ -76,6 +76,9 @@ def write_markdown(path: Path, results: dict, runs: dict, rec: dict, figures: di
     L = ["# NAVREN-RL reproduction report", ""]
     if rec["quick"]:
         L += ["**Quick smoke run** (`--quick`): tiny budgets, one seed. The numbers say nothing about the methods.", ""]
+    elif rec["seeds"] < 3 or len(rec["arenas"]) < 2:
+        L += [f"**Partial run**: {', '.join(rec['arenas'])}, {rec['seeds']} seed(s); the full protocol is both "
+              "arenas with at least 3 seeds (`navren report`).", ""]
     L += ["Table II analogue: greedy flights from each arena start (DESIGN §7), ending at a collision, 10 actions "
           "without a forward move, or the step cap. Safe flight = mean distance over the starts; mean ± spread "
           f"(standard deviation) over {rec['seeds']} training seed(s); total = sum over the starts, mean over seeds. "
