@@ -25,6 +25,7 @@ def add_bench_train_parser(bsub) -> None:
     b.add_argument("--gamma", type=float)
     b.add_argument("--depth", choices=["oracle", "learned"], default="learned")
     b.add_argument("--lr", type=float)
+    b.add_argument("--utd", type=float, help="learner updates per online data point (default 1, the paper's)")
     b.set_defaults(func=bench_train)
 
 
@@ -36,7 +37,7 @@ def bench_train(args) -> int:
     data_dir = Path(args.data_dir or tempfile.mkdtemp(prefix="navren-bench-train-"))
     t0 = time.perf_counter()
     rc = train_session(args.arena, data_dir, "bench", args.seed, args.expert, args.online, args.depth,
-                       pretrain=args.pretrain, preset=args.preset, gamma=args.gamma, lr=args.lr)
+                       pretrain=args.pretrain, preset=args.preset, gamma=args.gamma, lr=args.lr, utd=args.utd)
     wall = time.perf_counter() - t0
     if rc:
         return rc

@@ -76,13 +76,18 @@ class Runner:
     def _navren(self, arena, d, seed, ne, no, depth, double=True, clip=True) -> Path:
         from server.train import train_session
 
-        sid = f"navren-{depth}" + ("" if (double, clip) == (True, True) else f"-d{int(double)}c{int(clip)}")
+        sid = self.sid(depth, double, clip)
         pretrain = ne if not self.quick else 8
-        rc = train_session(arena, d, sid, seed, ne, no, depth, progress=False, pretrain=pretrain, double=double,
-                           clip=clip)
+        # Each run gets its own data folder: a replay store samples every session it holds.
+        rc = train_session(arena, d / sid, sid, seed, ne, no, depth, progress=False, pretrain=pretrain,
+                           double=double, clip=clip)
         if rc:
             raise RuntimeError(f"training {sid} in {arena} (seed {seed}) failed with exit code {rc}")
-        return d / "sessions" / sid / "metrics.jsonl"
+        return d / sid / "sessions" / sid / "metrics.jsonl"
+
+    @staticmethod
+    def sid(depth: str, double: bool = True, clip: bool = True) -> str:
+        return f"navren-{depth}" + ("" if (double, clip) == (True, True) else f"-d{int(double)}c{int(clip)}")
 
     def run(self, method: str, arena: str, seed: int, budget: tuple[int, int]) -> dict:
         ne, no = budget
@@ -110,7 +115,8 @@ class Runner:
         else:
             depth = "oracle" if method == "navren-oracle" else "learned"
             self._navren(arena, d, seed, ne, no, depth)
-            ckpt = str(d / "checkpoints" / f"navren-{depth}" / "learner")
+            sid = self.sid(depth)
+            ckpt = str(d / sid / "checkpoints" / sid / "learner")
         t_train = time.perf_counter() - t0
         r = self._eval(arena, "navren" if method.startswith("navren") else method, ckpt)
         r.update(method=method, train_seed=seed, train_s=round(t_train, 1),
@@ -154,8 +160,9 @@ def run_report(out: Path, quick: bool = False, seeds: int | None = None, arenas=
         d = work / arena / "seed0"
         for name, (double, clip) in tqdm(ABLATIONS.items(), desc="Fig. 4 ablations", disable=not progress):
             t0 = time.perf_counter()
-            curves[name] = str(runner._navren(arena, d, 0, *budget, "learned", double, clip)) if (double, clip) != (
-                True, True) else str(d / "sessions" / "navren-learned" / "metrics.jsonl")
+            main = d / "navren-learned" / "sessions" / "navren-learned" / "metrics.jsonl"
+            curves[name] = str(main if (double, clip) == (True, True)
+                               else runner._navren(arena, d, 0, *budget, "learned", double, clip))
             log(f"ablation {name} in {arena}: {time.perf_counter() - t0:.0f} s")
 
     results = {a: {m: _aggregate(rs) for m, rs in ms.items() if rs} for a, ms in runs.items()}

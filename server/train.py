@@ -51,7 +51,8 @@ def run_train(args) -> int:
                         m_pretrain=args.expert if args.pretrain is None else args.pretrain, seed=args.seed,
                         checkpoint_every=args.checkpoint_every, gamma=args.gamma, lr=args.lr,
                         depth_estimator=args.depth, depth_model=args.depth_model,
-                        double=getattr(args, "double", None), clip=getattr(args, "clip", None))
+                        double=getattr(args, "double", None), clip=getattr(args, "clip", None),
+                        **({"utd": args.utd} if getattr(args, "utd", None) else {}))
     procs = []
     try:
         if not args.attach:
@@ -68,7 +69,7 @@ def run_train(args) -> int:
 def train_session(arena: str, data_dir: str | Path, session: str, seed: int = 0, expert: int = 700,
                   online: int = 2300, depth: str = "learned", progress: bool = True, **over) -> int:
     """One headless session on its own router and sim (a free loopback port); the checkpoint
-    lands in data_dir/checkpoints/<session>/learner. `over`: pretrain, preset, gamma, lr, double, clip."""
+    lands in data_dir/checkpoints/<session>/learner. `over`: pretrain, preset, gamma, lr, double, clip, utd."""
     import argparse
 
     from server.procs import free_port
@@ -78,7 +79,8 @@ def train_session(arena: str, data_dir: str | Path, session: str, seed: int = 0,
                               resume=False, seed=seed, router=f"tcp/127.0.0.1:{free_port()}", prefix=f"t{seed}",
                               attach=False, vehicle=None, checkpoint_every=500, no_progress=not progress,
                               depth=depth, depth_model=over.pop("depth_model", None), gamma=over.pop("gamma", None),
-                              lr=over.pop("lr", None), double=over.pop("double", None), clip=over.pop("clip", None))
+                              lr=over.pop("lr", None), double=over.pop("double", None), clip=over.pop("clip", None),
+                              utd=over.pop("utd", None))
     if over:
         raise ValueError(f"unknown training options {sorted(over)}")
     return run_train(args)

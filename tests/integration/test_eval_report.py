@@ -1,6 +1,7 @@
 """`navren eval` over the bus and in process, the baselines' CLI, and `navren report --quick`."""
 
 import json
+import sqlite3
 import subprocess
 import sys
 
@@ -66,6 +67,11 @@ def test_report_quick(tmp_path):
     assert "| SL |" in md and "| NAVREN-RL |" in md and "commit `" in md and "wall time" in md
     for png in ("fig4-convergence.png", "fig5-hallway.png"):
         assert (out / png).stat().st_size > 10_000
+    # Every NAVREN-RL run trains on its own replay store (a store samples all the sessions it holds).
+    seed0 = out / "work-quick" / "hallway" / "seed0"
+    for sid in ("navren-learned", "navren-oracle", "navren-learned-d0c0"):
+        with sqlite3.connect(seed0 / sid / "replay.sqlite") as db:
+            assert {r[0] for r in db.execute("SELECT DISTINCT session FROM transitions")} == {sid}
     runs = json.loads((out / "runs.json").read_text())
     assert runs["settings"]["budgets"]["hallway"] == [24, 40]
     assert len(runs["runs"]["hallway"]["navren"][0]["per_start"]) == 5
