@@ -18,8 +18,9 @@ from drone_client.drone import Drone
 from drone_client.navdata import CtrlState, State
 from drone_client.primitives import Pilot, PrimitiveSettings
 from drone_client.safety import Safety, SafetySettings
-from protocol import Action, Command, FlightState, Observation, ProtocolError, Telemetry, VehicleInfo, decode, encode
+from protocol import Action, Command, FlightState, Observation, ProtocolError, Telemetry, VehicleInfo, encode
 from protocol.bus import BusSettings, open_session, put
+from protocol.vehicle import decode_command, serve, vehicle_endpoints
 
 log = logging.getLogger("navren.drone")
 
@@ -77,30 +78,16 @@ class DroneBridge:
     def run(self, stop: threading.Event) -> None:
         k, vid = self.keys, self.vid
         self.safety.start()
-        with open_session(self.bus) as session:
-            self.obs_pub = session.declare_publisher(
-                k.obs(vid), congestion_control=zenoh.CongestionControl.BLOCK, express=True)
-            tele_pub = session.declare_publisher(k.telemetry(vid))
-            subs = [
-                session.declare_subscriber(k.cmd(vid), lambda s: self.inbox.put(("cmd", s))),
-                session.declare_queryable(k.info(vid), lambda q: self.inbox.put(("info", q))),
-                session.liveliness().declare_subscriber(k.alive_server("*"), self._on_server, history=True),
-            ]
-            token = session.liveliness().declare_token(k.alive_vehicle(vid))
+        with open_session(self.bus) as session, vehicle_endpoints(session, k, vid, self.inbox) as (obs, tele_pub):
+            self.obs_pub = obs
+            servers = session.liveliness().declare_subscriber(k.alive_server("*"), self._on_server, history=True)
             tele = threading.Thread(target=self._telemetry_loop, args=(tele_pub, stop), daemon=True)
             tele.start()
             log.info("ardrone vehicle %s up (drone %s) on %s", vid, self.drone.host, self.bus.router)
             try:
-                while not stop.is_set():
-                    try:
-                        kind, item = self.inbox.get(timeout=0.2)
-                    except queue.Empty:
-                        continue
-                    self._handle(kind, item)
+                serve(self.inbox, self._handle, stop)
             finally:
-                token.undeclare()
-                for s in subs:
-                    s.undeclare()
+                servers.undeclare()
                 tele.join(timeout=1.0)
                 self.safety.close()
                 if self.drone.flying():
@@ -120,10 +107,7 @@ class DroneBridge:
             return
         t_recv = time.perf_counter_ns()
         try:
-            att = item.attachment.to_bytes() if item.attachment is not None else None
-            cmd = decode(item.payload.to_bytes(), att, Command, self.bus.max_payload_bytes)
-            if cmd.vehicle != self.vid:
-                raise ProtocolError("value", f"command for vehicle {cmd.vehicle!r} on {self.vid!r}'s key")
+            cmd = decode_command(item, self.vid, self.bus.max_payload_bytes)
         except ProtocolError as e:
             self.rejects += 1
             log.warning("vehicle %s rejected command #%d: %s", self.vid, self.rejects, e)

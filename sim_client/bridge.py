@@ -10,11 +10,11 @@ import threading
 import time
 
 import numpy as np
-import zenoh
 
 from protocol import (Action, Command, FlightState, Observation, Pose, ProtocolError, ResetRequest,
                       Telemetry, VehicleInfo, decode, encode)
 from protocol.bus import BusSettings, open_session, put
+from protocol.vehicle import attachment, decode_command, serve, vehicle_endpoints
 from sim_client.world import World
 
 log = logging.getLogger("navren.sim")
@@ -57,40 +57,22 @@ class SimBridge:
 
     def run(self, stop: threading.Event) -> None:
         k, vid = self.keys, self.vid
-        with open_session(self.bus) as session:
-            self.obs_pub = session.declare_publisher(
-                k.obs(vid), congestion_control=zenoh.CongestionControl.BLOCK, express=True)
-            tele_pub = session.declare_publisher(k.telemetry(vid))
-            subs = [
-                session.declare_subscriber(k.cmd(vid), lambda s: self.inbox.put(("cmd", s))),
-                session.declare_queryable(k.info(vid), lambda q: self.inbox.put(("info", q))),
-                session.declare_queryable(k.sim_reset(vid), lambda q: self.inbox.put(("reset", q))),
-                session.declare_queryable(k.sim_pose(vid), lambda q: self.inbox.put(("pose", q))),
-            ]
-            token = session.liveliness().declare_token(k.alive_vehicle(vid))
+        with open_session(self.bus) as session, vehicle_endpoints(
+                session, k, vid, self.inbox, [("reset", k.sim_reset(vid)), ("pose", k.sim_pose(vid))]) as (obs, tele_pub):
+            self.obs_pub = obs
             tele = threading.Thread(target=self._telemetry_loop, args=(tele_pub, stop), daemon=True)
             tele.start()
             log.info("sim vehicle %s up in arena %s on %s", vid, self.world.arena.name, self.bus.router)
             try:
-                while not stop.is_set():
-                    try:
-                        kind, item = self.inbox.get(timeout=0.2)
-                    except queue.Empty:
-                        continue
-                    self._handle(kind, item)
+                serve(self.inbox, self._handle, stop)
             finally:
-                token.undeclare()
-                for s in subs:
-                    s.undeclare()
                 tele.join(timeout=1.0)
 
     def _handle(self, kind: str, item) -> None:
         if kind == "cmd":
             t_recv = time.perf_counter_ns()
             try:
-                cmd = decode(item.payload.to_bytes(), _att(item), Command, self.bus.max_payload_bytes)
-                if cmd.vehicle != self.vid:
-                    raise ProtocolError("value", f"command for vehicle {cmd.vehicle!r} on {self.vid!r}'s key")
+                cmd = decode_command(item, self.vid, self.bus.max_payload_bytes)
             except ProtocolError as e:
                 self.rejects += 1
                 log.warning("vehicle %s rejected command #%d: %s", self.vid, self.rejects, e)
@@ -104,7 +86,7 @@ class SimBridge:
                 reply = self.pose()
             else:
                 payload = item.payload.to_bytes() if item.payload is not None else b""
-                req = decode(payload, _att(item), ResetRequest) if _att(item) else ResetRequest()
+                req = decode(payload, attachment(item), ResetRequest) if attachment(item) else ResetRequest()
                 if req.seed is not None:
                     self.world.rng = np.random.default_rng(req.seed)
                 pose = (req.pose.x, req.pose.y, req.pose.yaw_deg) if req.pose else None
@@ -164,6 +146,3 @@ class SimBridge:
             put(pub, Telemetry(vehicle=self.vid, t_ns=time.time_ns(), battery_pct=battery,
                                altitude_m=altitude, state=state))
 
-
-def _att(sample) -> bytes | None:
-    return sample.attachment.to_bytes() if sample.attachment is not None else None

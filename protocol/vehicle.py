@@ -1,0 +1,60 @@
+"""The vehicle side of the wire contract (DESIGN §3), shared by every vehicle client.
+
+Every vehicle declares the same keys with the same QoS: observations (blocking, express),
+telemetry, a command subscriber, an `info` queryable and its liveliness token. Incoming
+samples and queries go to one inbox as (kind, item), so that a single thread executes them
+in order (lock-step). A command on a vehicle's key must name that vehicle.
+"""
+
+import queue
+import threading
+from collections.abc import Callable, Iterable
+from contextlib import contextmanager
+
+import zenoh
+
+from protocol.codec import decode
+from protocol.errors import ProtocolError
+from protocol.keys import Keys
+from protocol.messages import Command
+
+
+@contextmanager
+def vehicle_endpoints(session: zenoh.Session, keys: Keys, vid: str, inbox: queue.Queue,
+                      queryables: Iterable[tuple[str, str]] = ()):
+    """Yields (observation publisher, telemetry publisher); `queryables` adds (kind, key) pairs."""
+    obs = session.declare_publisher(keys.obs(vid), congestion_control=zenoh.CongestionControl.BLOCK, express=True)
+    tele = session.declare_publisher(keys.telemetry(vid))
+    decl = [session.declare_subscriber(keys.cmd(vid), lambda s: inbox.put(("cmd", s))),
+            session.declare_queryable(keys.info(vid), lambda q: inbox.put(("info", q)))]
+    decl += [session.declare_queryable(key, lambda q, kind=kind: inbox.put((kind, q))) for kind, key in queryables]
+    token = session.liveliness().declare_token(keys.alive_vehicle(vid))
+    try:
+        yield obs, tele
+    finally:
+        token.undeclare()
+        for d in decl:
+            d.undeclare()
+
+
+def serve(inbox: queue.Queue, handle: Callable[[str, object], None], stop: threading.Event,
+          poll_s: float = 0.2) -> None:
+    """Hands each inbox item to `handle(kind, item)` in arrival order until `stop` is set."""
+    while not stop.is_set():
+        try:
+            kind, item = inbox.get(timeout=poll_s)
+        except queue.Empty:
+            continue
+        handle(kind, item)
+
+
+def attachment(sample) -> bytes | None:
+    return sample.attachment.to_bytes() if sample.attachment is not None else None
+
+
+def decode_command(sample, vid: str, max_bytes: int) -> Command:
+    """The Command in a sample on `vid`'s command key; ProtocolError if malformed or for another vehicle."""
+    cmd = decode(sample.payload.to_bytes(), attachment(sample), Command, max_bytes)
+    if cmd.vehicle != vid:
+        raise ProtocolError("value", f"command for vehicle {cmd.vehicle!r} on {vid!r}'s key")
+    return cmd
