@@ -22,7 +22,7 @@ from tqdm import tqdm
 
 from protocol.depth_shards import FORMAT, VERSION, save_npz
 from sim_client.arena import Arena, ArenaError, load_arena
-from sim_client.materials import PATTERNS
+from sim_client.materials import PATTERNS, TILE_M
 from sim_client.world import AR_DRONE_DIAG_FOV_DEG, CAMERA_X, HULL, SimSettings, World, camera_fov
 
 MAX_DEPTH_M = 20.0
@@ -34,8 +34,8 @@ RANGES = {  # the randomisation, recorded in the manifest
     "wall_height_m": [2.2, 3.5], "corridor_width_m": [1.2, 3.5], "room_side_m": [4.0, 14.0],
     "camera_height_m": [0.7, 1.0], "pitch_deg": [-3.0, 3.0], "diag_fov_deg": [89.0, 95.0],
     "min_center_depth_m": 0.15, "light_ambient": [0.45, 0.85], "light_diffuse": [0.2, 0.6],
-    "light_specular": [0.0, 0.3], "light_color": [0.7, 1.0], "shadow_p": 0.3, "textured_p": [0.3, 1.0],
-    "tile_m": [0.2, 1.2], "flight_yaw_p": 0.35, "approach_p": 0.25, "approach_m": [0.15, 0.9],
+    "light_specular": [0.0, 0.3], "light_color": [0.7, 1.0], "shadow_p": 0.3, "textured_p": [0.6, 1.0],
+    "tile_m": {k: list(v) for k, v in TILE_M.items()}, "flight_yaw_p": 0.35, "approach_p": 0.3, "approach_m": [0.15, 0.9],
     "noise_sigma": [0.0, 6.0], "blur_p": 0.25, "jpeg_quality": [40, 95], "gain": [0.75, 1.25],
     "channel_gain": [0.9, 1.1], "offset": [-15, 15], "depth_clip_m": [0.0, MAX_DEPTH_M]}
 
@@ -51,8 +51,10 @@ def _texture_spec(rng, color, patterns=PATTERNS) -> dict | None:
     c2 = [round(float(c), 3) for c in np.clip(np.asarray(color) * rng.uniform(0.55, 0.9), 0, 1)]
     if rng.random() < 0.2:
         c2 = _color(rng)
-    tile = math.exp(rng.uniform(math.log(RANGES["tile_m"][0]), math.log(RANGES["tile_m"][1])))
-    return {"pattern": str(rng.choice(patterns)), "tile_m": round(tile, 3), "color2": c2,
+    pattern = str(rng.choice(patterns))
+    lo, hi = RANGES["tile_m"][pattern]
+    tile = math.exp(rng.uniform(math.log(lo), math.log(hi)))
+    return {"pattern": pattern, "tile_m": round(tile, 3), "color2": c2,
             "seed": int(rng.integers(1000))}
 
 

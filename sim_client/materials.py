@@ -14,6 +14,11 @@ import cv2
 import numpy as np
 
 PATTERNS = ("plaster", "tiles", "planks", "checker", "stripes", "fabric")
+# Typical size of one tile of each pattern in metres (min, max), as real materials have: plaster
+# mottle, 30-60 cm floor tiles, four 10-20 cm boards, a weave. A monocular network reads distance
+# from texture scale only if the scale is known to within this much.
+TILE_M = {"plaster": (0.4, 1.0), "tiles": (0.3, 0.6), "planks": (0.4, 0.8), "checker": (0.3, 0.8),
+          "stripes": (0.2, 0.4), "fabric": (0.25, 0.5)}
 TILE_PX = 64
 
 

@@ -20,6 +20,7 @@ from server.benchio import write_json
 REPRODUCE = ("navren depth dataset --out data/depth-train --n 24000 --seed 1 && "
              "OMP_NUM_THREADS=1 navren depth train --data data/depth-train --epochs 3 --seed 0 "
              "--out server/depth/weights/depthnet")
+RANGE_BINS = ((0.1, 0.5), (0.5, 1.0), (1.0, 2.0), (2.0, 4.0), (4.0, 20.0))
 
 
 def add_depth_parser(sub, bsub) -> None:
@@ -95,6 +96,8 @@ def evaluate_depth(arenas: list[str], model: str | None, n: int, seed: int) -> d
     est = make_estimator("learned", model)
     rs = RewardSettings()
     out, acc_all = {}, MetricAccumulator()
+    # Error by true distance: near walls are what a virtual crash is about.
+    bins = [(lo, hi, MetricAccumulator(lo, hi, clamp_pred=False)) for lo, hi in RANGE_BINS]
     dc_l, dc_o = [], []
     for i, arena in enumerate(arenas):
         with tempfile.TemporaryDirectory() as tmp:
@@ -106,13 +109,16 @@ def evaluate_depth(arenas: list[str], model: str | None, n: int, seed: int) -> d
             p = est.estimate(frame)
             acc.add(p, g)
             acc_all.add(p, g)
+            for _, _, b in bins:
+                b.add(np.clip(p, 0.1, 20.0), g)
             dc_l.append(depth_values(p, rs).scaled[1])
             dc_o.append(depth_values(g, rs).scaled[1])
         out[Path(arena).stem] = acc.result()
     dl, do = np.array(dc_l), np.array(dc_o)
     crash_l, crash_o = dl < rs.d_thresh, do < rs.d_thresh
     tp = int((crash_l & crash_o).sum())
-    return {**acc_all.result(), "per_arena": out,
+    by_range = {f"{lo:g}-{hi:g} m": {k: round(v, 4) for k, v in b.result().items()} for lo, hi, b in bins}
+    return {**acc_all.result(), "per_arena": out, "by_range": by_range,
             "dc_correlation": round(float(np.corrcoef(dl, do)[0, 1]), 4),
             "crash_recall": round(tp / max(1, int(crash_o.sum())), 4),
             "crash_precision": round(tp / max(1, int(crash_l.sum())), 4),
@@ -159,5 +165,7 @@ def _table(r: dict) -> None:
     for name, m in r["per_arena"].items():
         print(f"{name:<12}{m['abs_rel']:>8.3f}{m['rmse']:>8.3f}{m['delta1']:>8.3f}")
     print(f"{'all':<12}{r['abs_rel']:>8.3f}{r['rmse']:>8.3f}{r['delta1']:>8.3f}")
+    for name, m in r.get("by_range", {}).items():
+        print(f"{'  ' + name:<12}{m['abs_rel']:>8.3f}{m['rmse']:>8.3f}{m['delta1']:>8.3f}")
     print(f"centre distance correlation {r['dc_correlation']:.3f}; crash recall {r['crash_recall']:.3f}, "
           f"precision {r['crash_precision']:.3f} over {r['crash_states']} oracle crash states in {r['frames']} frames")

@@ -36,6 +36,9 @@ def test_eval_and_bench_write_the_metrics(tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     e = json.loads((tmp_path / "e.json").read_text())
     assert e["frames"] == 12 and 0 <= e["abs_rel"] < 1 and 0 <= e["delta1"] <= 1 and "hallway" in e["per_arena"]
+    # The distance bins split the scored pixels (a pixel exactly on a bin edge is in none).
+    binned = sum(b["n"] for b in e["by_range"].values())
+    assert 0.97 * e["n"] < binned <= e["n"] and len(e["by_range"]) == 5
     r = navren("bench", "depth", "--arena", "sc_room", "--n", "8", "--json", str(tmp_path / "b.json"))
     assert r.returncode == 0, r.stderr[-2000:]
     b = json.loads((tmp_path / "b.json").read_text())

@@ -9,6 +9,7 @@ import pytest
 from protocol.depth_shards import read_shards
 from sim_client import depth_dataset as dd
 from sim_client.arena import Arena, load_arena
+from sim_client.materials import TILE_M
 from sim_client.world import SimSettings, World
 
 
@@ -142,7 +143,15 @@ def test_random_arenas_carry_world_scale_textures():
     arenas = [dd.random_arena(np.random.default_rng(k)) for k in range(12)]
     tex = [w.texture for a in arenas for w in a.walls if w.texture] + [a.floor_texture for a in arenas if a.floor_texture]
     assert len(tex) > 20 and len({t.pattern for t in tex}) >= 4
-    assert all(dd.RANGES["tile_m"][0] <= t.tile_m <= dd.RANGES["tile_m"][1] for t in tex)
+    # Each pattern keeps its material's scale (rounded to mm), so texture scale tells distance.
+    assert all(TILE_M[t.pattern][0] - 5e-4 <= t.tile_m <= TILE_M[t.pattern][1] + 5e-4 for t in tex)
+
+
+def test_shipped_arenas_use_materials_of_the_trained_scales():
+    for name in ("hallway", "sc_room"):
+        a = load_arena(name)
+        tex = [s.texture for s in [*a.walls, *a.objects] if s.texture] + [a.floor_texture]
+        assert tex and all(TILE_M[t.pattern][0] <= t.tile_m <= TILE_M[t.pattern][1] for t in tex), name
 
 
 def test_approach_poses_face_a_body_from_close_up():
