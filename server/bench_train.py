@@ -10,6 +10,7 @@ from pathlib import Path
 
 from server.evaluate import evaluate
 from server.benchio import machine, write_json
+from server.train import add_trunk_options
 
 
 def add_bench_train_parser(bsub) -> None:
@@ -26,6 +27,7 @@ def add_bench_train_parser(bsub) -> None:
     b.add_argument("--depth", choices=["oracle", "learned"], default="learned")
     b.add_argument("--lr", type=float)
     b.add_argument("--utd", type=float, help="learner updates per online data point (default 1, the paper's)")
+    add_trunk_options(b)
     b.set_defaults(func=bench_train)
 
 
@@ -37,7 +39,8 @@ def bench_train(args) -> int:
     data_dir = Path(args.data_dir or tempfile.mkdtemp(prefix="navren-bench-train-"))
     t0 = time.perf_counter()
     rc = train_session(args.arena, data_dir, "bench", args.seed, args.expert, args.online, args.depth,
-                       pretrain=args.pretrain, preset=args.preset, gamma=args.gamma, lr=args.lr, utd=args.utd)
+                       pretrain=args.pretrain, preset=args.preset, gamma=args.gamma, lr=args.lr, utd=args.utd,
+                       trunk=args.trunk, freeze_trunk=args.freeze_trunk)
     wall = time.perf_counter() - t0
     if rc:
         return rc

@@ -178,6 +178,9 @@ def build_parser() -> argparse.ArgumentParser:
     from server.probe import add_probe_parser
 
     add_autotrain_parser(sub)
+    from server.trunk_cli import add_trunk_parser
+
+    add_trunk_parser(sub)
     add_probe_parser(sub)
     return ap
 

@@ -72,6 +72,8 @@ class SessionConfig(BaseModel):
     double: bool | None = None  # ablation overrides of the preset
     clip: bool | None = None
     target_net: bool | None = None
+    trunk: str | None = Field(default=None, description="override the preset's conv trunk: 'shipped', a path, 'none'")
+    freeze_trunk: bool | None = None
     seed: int = 0
 
 
@@ -131,8 +133,10 @@ class TrainingSession:
             device = "cuda" if torch.cuda.is_available() else "cpu"
         if resume and self.ckpt.with_suffix(".json").exists():
             return Learner.load(self.ckpt, device=device)
-        over = {k: getattr(self.cfg, k) for k in ("gamma", "lr", "double", "clip", "target_net")
-                if getattr(self.cfg, k) is not None}
+        over = {k: getattr(self.cfg, k) for k in ("gamma", "lr", "double", "clip", "target_net", "trunk",
+                                                  "freeze_trunk") if getattr(self.cfg, k) is not None}
+        if over.get("trunk") == "none":
+            over["trunk"] = None
         return Learner(PRESETS[self.cfg.preset].model_copy(update={**over, "seed": self.cfg.seed}), device=device)
 
     def _load_state(self) -> SessionState:

@@ -5,6 +5,7 @@ then runs the session in this process, the server: progress bars, a JSONL metric
 checkpoints, and PNG learning curves at the end.
 """
 
+import argparse
 import json
 import signal
 import sys
@@ -31,6 +32,7 @@ def add_train_parser(sub) -> None:
     p.add_argument("--depth-model", help="depth checkpoint (learned) or TorchScript file (file)")
     p.add_argument("--gamma", type=float, help="discount (default: the preset's)")
     p.add_argument("--lr", type=float, help="learning rate (default: the preset's)")
+    add_trunk_options(p)
     p.add_argument("--router", help="router endpoint (default tcp/127.0.0.1:7447)")
     p.add_argument("--prefix", help="key prefix")
     p.add_argument("--attach", action="store_true", help="use a running router and vehicle, start nothing")
@@ -38,6 +40,12 @@ def add_train_parser(sub) -> None:
     p.add_argument("--checkpoint-every", type=int, default=200)
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=run_train)
+
+
+def add_trunk_options(p) -> None:
+    p.add_argument("--trunk", help="Q-network conv trunk: shipped, a path (navren trunk) or none (default: the preset's)")
+    p.add_argument("--freeze-trunk", action=argparse.BooleanOptionalAction, default=None,
+                   help="keep the conv trunk fixed during RL (default: the preset's)")
 
 
 def run_train(args) -> int:
@@ -52,6 +60,7 @@ def run_train(args) -> int:
                         checkpoint_every=args.checkpoint_every, gamma=args.gamma, lr=args.lr,
                         depth_estimator=args.depth, depth_model=args.depth_model,
                         double=getattr(args, "double", None), clip=getattr(args, "clip", None),
+                        trunk=getattr(args, "trunk", None), freeze_trunk=getattr(args, "freeze_trunk", None),
                         **({"utd": args.utd} if getattr(args, "utd", None) else {}))
     procs = []
     try:
@@ -69,9 +78,8 @@ def run_train(args) -> int:
 def train_session(arena: str, data_dir: str | Path, session: str, seed: int = 0, expert: int = 700,
                   online: int = 2300, depth: str = "learned", progress: bool = True, **over) -> int:
     """One headless session on its own router and sim (a free loopback port); the checkpoint
-    lands in data_dir/checkpoints/<session>/learner. `over`: pretrain, preset, gamma, lr, double, clip, utd."""
-    import argparse
-
+    lands in data_dir/checkpoints/<session>/learner. `over`: pretrain, preset, gamma, lr, double, clip,
+    utd, trunk, freeze_trunk."""
     from server.procs import free_port
 
     args = argparse.Namespace(arena=arena, expert=expert, online=online, pretrain=over.pop("pretrain", None),
@@ -80,7 +88,8 @@ def train_session(arena: str, data_dir: str | Path, session: str, seed: int = 0,
                               attach=False, vehicle=None, checkpoint_every=500, no_progress=not progress,
                               depth=depth, depth_model=over.pop("depth_model", None), gamma=over.pop("gamma", None),
                               lr=over.pop("lr", None), double=over.pop("double", None), clip=over.pop("clip", None),
-                              utd=over.pop("utd", None))
+                              utd=over.pop("utd", None), trunk=over.pop("trunk", None),
+                              freeze_trunk=over.pop("freeze_trunk", None))
     if over:
         raise ValueError(f"unknown training options {sorted(over)}")
     return run_train(args)

@@ -39,6 +39,7 @@ from safetensors.torch import load_file, save_file
 from torch import nn
 
 from server.agent.network import ALEXNET_FC, ALEXNET_WIDTHS, QNetwork, preprocess
+from server.agent.trunk import apply_trunk
 
 __all__ = ["N_ACTIONS", "PRESETS", "Batch", "Learner", "LearnerConfig"]
 
@@ -70,6 +71,10 @@ class LearnerConfig(BaseModel):
         description="eq. 4: clip the Bellman TARGET to [-1,1]. (The authors' code clipped the TD "
                     "error instead; we follow the paper.)")
     target_net: bool = Field(True, description="False: targets from the online net itself (Fig. 4 ablation)")
+    trunk: str | None = Field(
+        None, description="conv layers pre-trained on sim renders (server/agent/trunk.py): 'shipped', a path, "
+                          "or None for a random init")
+    freeze_trunk: bool = Field(False, description="keep the conv layers fixed; RL trains the FC layers only")
     seed: int = Field(0, description="seeds the network initialisation")
 
 
@@ -126,13 +131,15 @@ class Learner:
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(cfg.seed)
             online = net_fn() if net_fn is not None else QNetwork(cfg.input_size, N_ACTIONS, cfg.widths, cfg.fc)
+        if net_fn is None:
+            apply_trunk(online, cfg.trunk, cfg.freeze_trunk)
         self.online = online.to(self.device)
         self.target = copy.deepcopy(self.online)
         for p in self.target.parameters():
             p.requires_grad_(False)
         # Adam's defaults (betas 0.9/0.999); the paper names no optimiser settings. Regularisation
         # is in the loss (eq. 5), not Adam's weight_decay, so it shows up in the logged loss.
-        self.opt = torch.optim.Adam(self.online.parameters(), lr=cfg.lr)
+        self.opt = torch.optim.Adam(self._trainable(), lr=cfg.lr)
         self.updates = 0
 
     # ---- eq. 4 -----------------------------------------------------------------------------
@@ -157,9 +164,12 @@ class Learner:
         return y.detach()
 
     # ---- eq. 5-7 ---------------------------------------------------------------------------
+    def _trainable(self) -> list[nn.Parameter]:
+        return [p for p in self.online.parameters() if p.requires_grad]
+
     def regulariser(self) -> torch.Tensor:
-        """J_reg = sum over all online parameters (weights and biases) of theta^2."""
-        return sum((p * p).sum() for p in self.online.parameters())
+        """J_reg = sum over the trained online parameters (weights and biases) of theta^2."""
+        return sum((p * p).sum() for p in self._trainable())
 
     def loss_from_tensors(self, s: torch.Tensor, a, r, s2: torch.Tensor, terminal):
         """(total, td, reg, q_s) on preprocessed tensors; q_s = Q(s, .; theta) [B, n_actions]."""
@@ -329,6 +339,7 @@ class Learner:
             st_id = (f.metadata() or {}).get("save_id")
         if st_id != meta.get("save_id"):
             raise ValueError(f"{st} and {js} are from different saves ({st_id} vs {meta.get('save_id')})")
-        learner = cls(LearnerConfig(**meta["cfg"]), device=device)
+        # The saved weights include the trunk: do not read the trunk file again (it may be elsewhere).
+        learner = cls(LearnerConfig(**meta["cfg"]).model_copy(update={"trunk": None}), device=device)
         learner.load_state(load_file(str(st), device="cpu"), meta)
         return learner

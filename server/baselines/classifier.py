@@ -1,7 +1,7 @@
 """The supervised baselines' network: NAVREN-RL's Q-network layout as a k-class classifier.
 
-LRS and SS use the same modified AlexNet and preprocessing as the learner (the cpu or paper
-preset), so that the comparison is about the training signal, not the network. Trained with
+LRS and SS use the same modified AlexNet, trunk initialisation and preprocessing as the learner
+(the cpu or paper preset), so that the comparison is about the training signal, not the network. Trained with
 cross-entropy and Adam; saved as safetensors + JSON like every checkpoint here.
 """
 
@@ -19,6 +19,7 @@ from tqdm import tqdm
 
 from server.agent.learner import PRESETS
 from server.agent.network import QNetwork, preprocess
+from server.agent.trunk import apply_trunk
 
 FORMAT = "navren-classifier/1"
 
@@ -30,7 +31,7 @@ class FrameClassifier:
         cfg = PRESETS[preset]
         torch.manual_seed(seed)
         self.classes, self.preset, self.input_size = list(classes), preset, cfg.input_size
-        self.net = QNetwork(cfg.input_size, len(classes), cfg.widths, cfg.fc)
+        self.net = apply_trunk(QNetwork(cfg.input_size, len(classes), cfg.widths, cfg.fc), cfg.trunk, cfg.freeze_trunk)
         self.meta = dict(meta or {})
 
     def probs(self, frames: np.ndarray) -> np.ndarray:
@@ -56,7 +57,7 @@ class FrameClassifier:
         counts = np.bincount(labels, minlength=len(self.classes)).astype(np.float64)
         weight = torch.tensor(np.where(counts > 0, len(labels) / np.maximum(counts, 1) / len(self.classes), 0.0),
                               dtype=torch.float32)
-        opt = torch.optim.Adam(self.net.parameters(), lr=lr, weight_decay=1e-5)
+        opt = torch.optim.Adam([q for q in self.net.parameters() if q.requires_grad], lr=lr, weight_decay=1e-5)
         y_all = torch.from_numpy(labels)
         history = []
         for _ in tqdm(range(epochs), desc=desc, unit="epoch", leave=False):

@@ -1,0 +1,85 @@
+"""The Q-network's pre-trained conv trunk: its targets, training, saving and use by the learner."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from server.agent.learner import PRESETS, Batch, Learner, LearnerConfig
+from server.agent.network import QNetwork
+from server.agent.trunk import SHIPPED, apply_trunk, depth_targets, load_trunk, save_trunk, train_trunk
+
+TINY = dict(input_size=16, widths=(2, 2, 2, 2, 2), fc=(3, 3))
+
+
+def test_targets_are_the_log_of_each_cells_nearest_ten_percent():
+    d = np.full((1, 3, 80), 5.0, np.float32)  # 3 rows x 8 cells of 1x10 pixels: 1 pixel is 10 %
+    d[0, 0, 0:10] = np.arange(1, 11)  # row 0, cell 0: nearest 10 % is the 1 m pixel
+    d[0, 1, 10] = 0.05  # clipped to 0.1 m
+    d[0, 2, 79] = 50.0  # beyond the cap, but not among the nearest
+    t = depth_targets(d)
+    assert t.shape == (1, 24)
+    assert t[0, 0] == pytest.approx(math.log(1.0))
+    assert t[0, 9] == pytest.approx(math.log(0.1))
+    assert t[0, 23] == pytest.approx(math.log(5.0))
+    assert np.allclose(np.delete(t[0], [0, 9]), math.log(5.0))
+    with pytest.raises(ValueError, match="N, H, W"):
+        depth_targets(np.zeros((3, 80)))
+
+
+def _scene(n, seed=0):
+    """A bright square whose size falls with its distance (perspective), so there is something to learn."""
+    rng = np.random.default_rng(seed)
+    dist = rng.uniform(0.5, 8.0, n).astype(np.float32)
+    d = dist[:, None, None] * np.ones((1, 18, 32), np.float32)
+    rgb = np.zeros((n, 18, 32, 3), np.uint8)
+    for i, z in enumerate(dist):
+        r = max(1, int(8 / z))
+        rgb[i, 9 - r:9 + r, 16 - r:16 + r] = 255
+    return rgb, d
+
+
+def test_a_tiny_trunk_run_lowers_the_error_and_round_trips(tmp_path):
+    rgb, d = _scene(160)
+    torch.manual_seed(0)
+    before = QNetwork(16, 24, (4, 4, 4, 4, 4), (8, 8))
+    net, rep = train_trunk(rgb, d, 16, (4, 4, 4, 4, 4), (8, 8), epochs=12, batch=16, lr=1e-2, progress=False)
+    first, last = rep["history"][0]["train_mse"], rep["history"][-1]["train_mse"]
+    assert last < 0.2 * first
+    path = save_trunk(net, tmp_path / "t", {"note": "test"})
+    load_trunk(before, path)
+    for (k, a), b in zip(net.features.state_dict().items(), before.features.state_dict().values()):
+        assert torch.allclose(a, b, atol=1e-2 * max(1.0, float(a.abs().max()))), k  # float16 on disk
+    with pytest.raises(ValueError, match="widths"):
+        load_trunk(QNetwork(16, 3, (2, 2, 2, 2, 2), (3, 3)), path)
+    with pytest.raises(ValueError, match="no trunk"):
+        load_trunk(before, tmp_path / "missing")
+
+
+def test_a_frozen_trunk_stays_put_while_the_head_learns(tmp_path):
+    torch.manual_seed(0)
+    path = save_trunk(QNetwork(16, 24, **{k: v for k, v in TINY.items() if k != "input_size"}), tmp_path / "t", {})
+    lr = Learner(LearnerConfig(**TINY, lr=1e-2, trunk=str(path), freeze_trunk=True))
+    conv0 = {k: v.clone() for k, v in lr.online.features.state_dict().items()}
+    head0 = {k: v.clone() for k, v in lr.online.head.state_dict().items()}
+    rng = np.random.default_rng(0)
+    b = Batch(rng.integers(0, 256, (4, 16, 16, 3), dtype=np.uint8), np.array([0, 1, 2, 0]),
+              np.full(4, 0.5, np.float32), rng.integers(0, 256, (4, 16, 16, 3), dtype=np.uint8), np.zeros(4, bool))
+    for _ in range(3):
+        lr.update(b)
+    assert all(torch.equal(conv0[k], v) for k, v in lr.online.features.state_dict().items())
+    assert any(not torch.equal(head0[k], v) for k, v in lr.online.head.state_dict().items())
+    lr.save(tmp_path / "learner")
+    path.with_name("t.safetensors").unlink()  # a saved learner carries its trunk: no need of the file
+    again = Learner.load(tmp_path / "learner")
+    assert all(torch.equal(v, again.online.state_dict()[k]) for k, v in lr.online.state_dict().items())
+
+
+def test_the_shipped_trunk_fits_the_cpu_preset():
+    cfg = PRESETS["cpu"]
+    assert SHIPPED.with_name(SHIPPED.name + ".safetensors").is_file()
+    net = apply_trunk(QNetwork(cfg.input_size, 3, cfg.widths, cfg.fc), "shipped", True)
+    assert not any(p.requires_grad for p in net.features.parameters())
+    q = net(torch.zeros(2, 3, cfg.input_size, cfg.input_size))
+    assert q.shape == (2, 3) and torch.isfinite(q).all()
