@@ -64,6 +64,7 @@ class SessionConfig(BaseModel):
     expert_source: Literal["scripted", "teleop"] = "scripted"
     reward: RewardSettings = Field(default_factory=RewardSettings)
     turn_label: Literal["crash", "opposite"] = "crash"
+    learn_collisions: bool = Field(default=True, description="store a physical collision as a crash transition")
     depth_estimator: Literal["oracle", "learned", "file"] = "learned"
     depth_model: str | None = None
     online_capacity: int = Field(default=50_000, ge=100)
@@ -204,9 +205,14 @@ class TrainingSession:
                 r = reward_from_windows(w_s, action, w_n, cfg.reward)
                 expert = st.phase == "expert"
                 if nxt.collided:
-                    # The sim restarted the vehicle: this observation is from a start pose, so
-                    # there is no (s, a, s') to store. Evaluation-only knowledge ends the episode.
+                    # A physical collision (what the virtual crash failed to prevent, e.g. glass the
+                    # camera cannot see). The vehicle restarted, so there is no s'; the action that
+                    # hit is stored as a crash of s (terminal: s' is never read), as SS learns from it.
                     st.collisions += 1
+                    if cfg.learn_collisions and action in LEARNED_ACTIONS and not (expert and not self.recording):
+                        self.store.add_transitions(self.sid, [(s_id, LEARNED_ACTIONS.index(action), cfg.reward.r_crash,
+                                                               s_id, True, expert, False, st.episode, st.steps)])
+                        self._count_data_point(expert)
                     self._end_episode(nxt)
                     obs, w_s, s_id = nxt, w_n, self._store_obs(nxt)
                     continue

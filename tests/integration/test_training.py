@@ -55,7 +55,12 @@ def test_session_stores_the_papers_tuples_and_masks_the_crash_action(router, tmp
                       "ORDER BY id").fetchall()
     flown = [r for r in rows if not r[7]]
     assert sum(1 for r in flown if r[6]) == 20 and sum(1 for r in flown if not r[6]) == 80
-    crashes = [r for r in flown if r[5]]
+    # A physical collision is stored as (s, a, s, r_crash), terminal, with no aggregation after it.
+    hits = [r for r in flown if r[5] and r[1] == r[4]]
+    assert len(hits) == summary["collisions"] and all(r[3] == -1.0 for r in hits)
+    for h in hits:
+        assert not any(r[7] for r in rows if r[0] == h[0] + 1)
+    crashes = [r for r in flown if r[5] and r[1] != r[4]]  # virtual crashes
     assert crashes and all(r[3] == -1.0 for r in crashes)
     for c in crashes:
         after = [r for r in rows if r[0] > c[0]]
