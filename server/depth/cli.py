@@ -18,7 +18,7 @@ from protocol.depth_shards import read_manifest, read_shards
 from server.benchio import write_json
 
 REPRODUCE = ("navren depth dataset --out data/depth-train --n 24000 --seed 1 && "
-             "OMP_NUM_THREADS=1 navren depth train --data data/depth-train --epochs 3 --seed 0 "
+             "OMP_NUM_THREADS=1 navren depth train --data data/depth-train --epochs 4 --seed 0 "
              "--out server/depth/weights/depthnet")
 RANGE_BINS = ((0.1, 0.5), (0.5, 1.0), (1.0, 2.0), (2.0, 4.0), (4.0, 20.0))
 
