@@ -64,7 +64,10 @@ class SessionConfig(BaseModel):
     expert_source: Literal["scripted", "teleop"] = "scripted"
     reward: RewardSettings = Field(default_factory=RewardSettings)
     turn_label: Literal["crash", "opposite"] = "crash"
-    learn_collisions: bool = Field(default=True, description="store a physical collision as a crash transition")
+    # Off by default, as the paper (its virtual crashes are meant to prevent collisions). Measured in
+    # the hallway (frozen trunk, γ 0.9, oracle depth, seed 0): greedy safe flight 7.1 m without, 0.35 m
+    # with: the glass hits it learns from look like far, open views.
+    learn_collisions: bool = Field(default=False, description="store a physical collision as a crash transition")
     depth_estimator: Literal["oracle", "learned", "file"] = "learned"
     depth_model: str | None = None
     online_capacity: int = Field(default=50_000, ge=100)

@@ -33,6 +33,8 @@ def add_train_parser(sub) -> None:
     p.add_argument("--gamma", type=float, help="discount (default: the preset's)")
     p.add_argument("--lr", type=float, help="learning rate (default: the preset's)")
     add_trunk_options(p)
+    p.add_argument("--learn-collisions", action="store_true",
+                   help="store a physical collision as a crash transition (the paper does not)")
     p.add_argument("--router", help="router endpoint (default tcp/127.0.0.1:7447)")
     p.add_argument("--prefix", help="key prefix")
     p.add_argument("--attach", action="store_true", help="use a running router and vehicle, start nothing")
@@ -61,6 +63,7 @@ def run_train(args) -> int:
                         depth_estimator=args.depth, depth_model=args.depth_model,
                         double=getattr(args, "double", None), clip=getattr(args, "clip", None),
                         trunk=getattr(args, "trunk", None), freeze_trunk=getattr(args, "freeze_trunk", None),
+                        learn_collisions=getattr(args, "learn_collisions", False),
                         **({"utd": args.utd} if getattr(args, "utd", None) else {}))
     procs = []
     try:

@@ -40,7 +40,8 @@ def test_session_stores_the_papers_tuples_and_masks_the_crash_action(router, tmp
     sim = sim_and_arena(router, tmp_path)
     data = tmp_path / "data"
     try:
-        r = subprocess.run(train_cmd(router, data, "--expert", "20", "--online", "80", "--pretrain", "10"),
+        r = subprocess.run(train_cmd(router, data, "--expert", "20", "--online", "80", "--pretrain", "10",
+                                     "--learn-collisions"),
                            capture_output=True, text=True, timeout=240)
     finally:
         stop_all([sim])
@@ -55,7 +56,7 @@ def test_session_stores_the_papers_tuples_and_masks_the_crash_action(router, tmp
                       "ORDER BY id").fetchall()
     flown = [r for r in rows if not r[7]]
     assert sum(1 for r in flown if r[6]) == 20 and sum(1 for r in flown if not r[6]) == 80
-    # A physical collision is stored as (s, a, s, r_crash), terminal, with no aggregation after it.
+    # --learn-collisions: a physical collision is (s, a, s, r_crash), terminal, with no aggregation after it.
     hits = [r for r in flown if r[5] and r[1] == r[4]]
     assert len(hits) == summary["collisions"] and all(r[3] == -1.0 for r in hits)
     for h in hits:
