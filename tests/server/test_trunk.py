@@ -8,9 +8,16 @@ import torch
 
 from server.agent.learner import PRESETS, Batch, Learner, LearnerConfig
 from server.agent.network import QNetwork
-from server.agent.trunk import SHIPPED, apply_trunk, depth_targets, load_trunk, save_trunk, train_trunk
+from server.agent.trunk import (
+    SHIPPED,
+    apply_trunk,
+    depth_targets,
+    load_trunk,
+    save_trunk,
+    train_trunk,
+)
 
-TINY = dict(input_size=16, widths=(2, 2, 2, 2, 2), fc=(3, 3))
+TINY = {"input_size": 16, "widths": (2, 2, 2, 2, 2), "fc": (3, 3)}
 
 
 def test_targets_are_the_log_of_each_cells_nearest_ten_percent():
