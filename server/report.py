@@ -40,6 +40,7 @@ def add_report_parser(sub) -> None:
     p.add_argument("--method", action="append", choices=METHODS, help="default: all")
     p.add_argument("--max-steps", type=int, help="evaluation step cap (default 1000, quick 60)")
     p.add_argument("--no-ablation", action="store_true", help="skip the Fig. 4 ablation runs")
+    p.add_argument("--render", metavar="RUNS_JSON", help="only draw the report again from a report's runs.json")
     p.set_defaults(func=cmd_report)
 
 
@@ -128,8 +129,6 @@ class Runner:
 
 def run_report(out: Path, quick: bool = False, seeds: int | None = None, arenas=None, methods=None,
                max_steps: int | None = None, ablation: bool = True, progress: bool = True) -> dict:
-    from server.report_figures import plot_convergence, plot_trajectories, write_markdown
-
     seeds = seeds or (1 if quick else 3)
     arenas = arenas or list(BUDGETS)
     requested = methods or METHODS
@@ -165,23 +164,49 @@ def run_report(out: Path, quick: bool = False, seeds: int | None = None, arenas=
                                else runner._navren(arena, d, 0, *budget, "learned", double, clip))
             log(f"ablation {name} in {arena}: {time.perf_counter() - t0:.0f} s")
 
-    results = {a: {m: _aggregate(rs) for m, rs in ms.items() if rs} for a, ms in runs.items()}
-    figures = {}
-    if curves:
-        figures["fig4"] = str(plot_convergence(curves, out / "fig4-convergence.png", arenas[0]))
-    for a in arenas:
-        panels = {LABELS[m]: {f"start {f['start']}": f["trajectory"] for f in rs[0]["per_start"]}
-                  for m, rs in runs[a].items() if rs}
-        figures[f"fig5-{a}"] = str(plot_trajectories(a, panels, out / f"fig5-{a}.png"))
     wall = time.perf_counter() - t_start
     record = {"quick": quick, "seeds": seeds, "arenas": arenas, "methods": methods, "skipped": skipped,
               "budgets": {a: (QUICK_BUDGET if quick else BUDGETS[a]) for a in arenas}, "eval_seed": EVAL_SEED,
               "max_steps": max_steps, "stuck_after": 10, "commit": _commit(), "wall_s": round(wall, 1),
-              "command": "navren " + " ".join(sys.argv[1:]), "machine": machine(), "log": lines}
-    write_json(out / "results.json", results)
+              "command": "navren " + " ".join(sys.argv[1:]), "machine": machine(), "log": lines,
+              "curves": curves}
     write_json(out / "runs.json", {"settings": record, "runs": runs})
+    return _render(out, runs, record)
+
+
+def _render(out: Path, runs: dict, record: dict) -> dict:
+    """Figures, results.json and REPORT.md from the runs (a report's, or one read back by --render)."""
+    from server.report_figures import plot_convergence, plot_trajectories, write_markdown
+
+    results = {a: {m: _aggregate(rs) for m, rs in ms.items() if rs} for a, ms in runs.items()}
+    curves = {k: v for k, v in record.get("curves", {}).items() if Path(v).is_file()}
+    figures = {}
+    if curves:
+        figures["fig4"] = str(plot_convergence(curves, out / "fig4-convergence.png", record["arenas"][0]))
+    for a in record["arenas"]:
+        panels = {LABELS[m]: {f"start {f['start']}": f["trajectory"] for f in rs[0]["per_start"]}
+                  for m, rs in runs[a].items() if rs}
+        figures[f"fig5-{a}"] = str(plot_trajectories(a, panels, out / f"fig5-{a}.png"))
+    write_json(out / "results.json", results)
     write_markdown(out / "REPORT.md", results, runs, record, figures, curves, PAPER, LABELS)
     return {"results": results, "settings": record, "figures": figures}
+
+
+def render_report(runs_json: Path) -> dict:
+    """Draws the report again from a runs.json, in its folder: no training, no flights."""
+    try:
+        saved = json.loads(Path(runs_json).read_text())
+        record, runs = saved["settings"], saved["runs"]
+        arenas = record["arenas"]
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise ValueError(f"{runs_json} is not a report's runs.json: {e}") from e
+    out = Path(runs_json).parent
+    if "curves" not in record:  # runs.json from before curves were recorded: the ablations' usual paths
+        d = out / ("work-quick" if record.get("quick") else "work") / arenas[0] / "seed0"
+        record["curves"] = {n: str(d / Runner.sid("learned", *dc) / "sessions" / Runner.sid("learned", *dc)
+                                   / "metrics.jsonl") for n, dc in ABLATIONS.items()}
+    record["rendered"] = {"commit": _commit(), "command": "navren " + " ".join(sys.argv[1:])}
+    return _render(out, runs, record)
 
 
 def _aggregate(rs: list[dict]) -> dict:
@@ -194,11 +219,12 @@ def _aggregate(rs: list[dict]) -> dict:
 
 def cmd_report(args) -> int:
     try:
-        r = run_report(Path(args.out), args.quick, args.seeds, args.arena, args.method, args.max_steps,
-                       not args.no_ablation)
+        r = render_report(Path(args.render)) if args.render else run_report(
+            Path(args.out), args.quick, args.seeds, args.arena, args.method, args.max_steps, not args.no_ablation)
     except (RuntimeError, ValueError) as e:
         print(f"navren report: {e}", file=sys.stderr)
         return 2
     print(json.dumps(r["results"], indent=1))
-    print(f"wrote {Path(args.out) / 'REPORT.md'} in {r['settings']['wall_s']:.0f} s")
+    where = Path(args.render).parent if args.render else Path(args.out)
+    print(f"wrote {where / 'REPORT.md'}" + ("" if args.render else f" in {r['settings']['wall_s']:.0f} s"))
     return 0

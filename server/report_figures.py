@@ -53,6 +53,29 @@ def plot_convergence(curves: dict[str, str], out: Path, arena: str) -> Path:
     return out
 
 
+def convergence_summary(curves: dict[str, str]) -> list[str]:
+    """What Fig. 4 shows, from the curves: peak and final mean max-Q of each variant (smoothed as drawn)."""
+    stats = {}
+    for name, path in curves.items():
+        learn = [s for s in read_metrics(path)[0] if s.get("mean_max_q") is not None]
+        if learn:
+            q = _smooth([s["mean_max_q"] for s in learn], max(1, len(learn) // 40))
+            stats[name] = (float(np.max(q)), float(q[-1]))
+    if not stats:
+        return []
+    L = ["| variant | peak mean max-Q | final mean max-Q |", "|---|---|---|"]
+    L += [f"| {n} | {pk:.2f} | {fin:.2f} |" for n, (pk, fin) in stats.items()]
+    clipped = [pk for n, (pk, _) in stats.items() if "no clip" not in n]
+    free = [pk for n, (pk, _) in stats.items() if "no clip" in n]
+    if clipped and free:
+        L += ["", f"With the clipped target (eq. 4) max-Q peaks at {max(clipped):.2f}; without it at "
+                  f"{max(free):.2f}. " + ("Clipping bounds the estimate, as the paper's Fig. 4 claims; "
+                                          "a bound near 1 for every action also means the actions' values "
+                                          "saturate together." if max(free) > max(clipped) else
+                                          "Here clipping did not lower the peak, unlike the paper's Fig. 4.")]
+    return L
+
+
 def plot_trajectories(arena: str, panels: dict, out: Path) -> Path:
     """Fig. 5: the floor plan is the sim's, so the sim package draws it (as a process)."""
     with tempfile.NamedTemporaryFile("w", suffix=".json", delete=False) as f:
@@ -104,8 +127,11 @@ def write_markdown(path: Path, results: dict, runs: dict, rec: dict, figures: di
     if "fig4" in figures:
         L += ["## Fig. 4: convergence with and without DDQN and clipping", "",
               f"![Fig. 4]({Path(figures['fig4']).name})", "",
-              "Variants: " + ", ".join(curves) + ". All learn from the learned depth estimator, seed 0.", ""]
-    L += ["## Settings", "", f"- commit `{rec['commit']}`; command `{rec['command']}`",
+              "Variants: " + ", ".join(curves) + ". All learn from the learned depth estimator, seed 0.", "",
+              *convergence_summary(curves), ""]
+    L += ["## Settings", "", f"- commit `{rec['commit']}`; command `{rec['command']}`"
+          + (f"; rendered again by `{rec['rendered']['command']}` at commit `{rec['rendered']['commit']}`"
+             if rec.get("rendered") else ""),
           f"- wall time {rec['wall_s'] / 60:.1f} min on {rec['machine']}",
           f"- seeds: training 0..{rec['seeds'] - 1}; evaluation base seed {rec['eval_seed']} "
           f"(flight of start i uses seed {rec['eval_seed']} + i) for every method",

@@ -75,3 +75,16 @@ def test_report_quick(tmp_path):
     runs = json.loads((out / "runs.json").read_text())
     assert runs["settings"]["budgets"]["hallway"] == [24, 40]
     assert len(runs["runs"]["hallway"]["navren"][0]["per_start"]) == 5
+    assert "| DQN, no clip |" in md  # Fig. 4 says in numbers what it shows
+
+    # --render draws it all again from runs.json, without training, and says so.
+    (out / "REPORT.md").unlink()
+    (out / "fig4-convergence.png").unlink()
+    r = navren("report", "--render", str(out / "runs.json"), timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    again = (out / "REPORT.md").read_text()
+    assert "rendered again by `navren report --render" in again and "| NAVREN-RL |" in again
+    assert (out / "fig4-convergence.png").stat().st_size > 10_000
+    assert json.loads((out / "results.json").read_text()) == results
+    r = navren("report", "--render", str(tmp_path / "missing.json"))
+    assert r.returncode == 2 and "not a report's runs.json" in r.stderr
