@@ -40,6 +40,7 @@ def add_depth_parser(sub, bsub) -> None:
     t.add_argument("--batch", type=int, default=32)
     t.add_argument("--lr", type=float, default=2e-3)
     t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--init", help="train this checkpoint further instead of a fresh network")
     t.set_defaults(func=cmd_train)
     e = dsub.add_parser("eval", help="AbsRel/RMSE/δ1 and reward agreement on held-out arenas")
     e.add_argument("--arena", action="append", help="arena name or path (default: hallway and sc_room)")
@@ -80,9 +81,13 @@ def cmd_train(args) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     command = "navren " + " ".join(sys.argv[1:])
     datasets = [{k: read_manifest(d)[k] for k in ("seed", "n", "width", "height")} for d in args.data]
-    result = train_depth(rgb, depth, epochs=args.epochs, batch=args.batch, lr=args.lr, seed=args.seed, out=out,
-                         curve_png=out.with_name(out.name + "-loss.png"), command=command,
-                         dataset={"datasets": datasets, "reproduce": REPRODUCE})
+    try:
+        result = train_depth(rgb, depth, epochs=args.epochs, batch=args.batch, lr=args.lr, seed=args.seed, out=out,
+                             curve_png=out.with_name(out.name + "-loss.png"), command=command, init=args.init,
+                             dataset={"datasets": datasets, "reproduce": REPRODUCE})
+    except ValueError as e:
+        print(f"navren depth train: {e}", file=sys.stderr)
+        return 2
     print(json.dumps({k: v for k, v in result.items() if k not in ("step_losses", "history")}, default=str))
     return 0
 

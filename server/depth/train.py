@@ -36,6 +36,7 @@ from server.depth.metrics import MetricAccumulator
 from server.depth.model import (
     DepthNet,
     DepthNetConfig,
+    load_checkpoint,
     n_params,
     predict,
     save_checkpoint,
@@ -132,8 +133,9 @@ def train_depth(rgb: np.ndarray, depth_m: np.ndarray, *, epochs: int, batch: int
                 curve_png: str | Path | None = None, progress: bool = True,
                 log: Callable[[str], None] | None = None, command: str = "", dataset: dict | None = None,
                 cfg: DepthNetConfig | None = None, threads: int | None = None, weight_decay: float = 1e-4,
-                min_depth: float = MIN_DEPTH, augment: bool = True) -> dict:
-    """Train a fresh DepthNet on rgb uint8 [N,H,W,3] and depth_m float metres [N,H,W].
+                min_depth: float = MIN_DEPTH, augment: bool = True, init: str | Path | None = None) -> dict:
+    """Train a DepthNet on rgb uint8 [N,H,W,3] and depth_m float metres [N,H,W]: a fresh one, or
+    the checkpoint `init` further (its config wins over `cfg`).
 
     Keeps the epoch with the lowest validation AbsRel (the last epoch when there is no val split)
     and saves it with save_checkpoint at `out` (path without suffix) whenever it improves, then
@@ -157,7 +159,8 @@ def train_depth(rgb: np.ndarray, depth_m: np.ndarray, *, epochs: int, batch: int
     n_train = n - n_val
     if n_train < 2:
         raise ValueError(f"need at least 2 training frames, got {n} frames with val_fraction {val_fraction}")
-    cfg = cfg or DepthNetConfig()
+    start = load_checkpoint(init) if init is not None else None
+    cfg = start[1] if start else (cfg or DepthNetConfig())
     steps_per_epoch = n_train // batch if n_train >= batch else 1  # drop the ragged last batch (BN)
     eff_batch = min(batch, n_train)
     emit = log or (lambda s: None)
@@ -173,6 +176,8 @@ def train_depth(rgb: np.ndarray, depth_m: np.ndarray, *, epochs: int, batch: int
         with torch.random.fork_rng(devices=[]):  # leave the caller's global RNG as it was
             torch.manual_seed(seed)
             net = DepthNet(cfg)
+            if start:
+                net.load_state_dict(start[0].state_dict())
             gen = torch.Generator().manual_seed(seed + 1)  # shuffles
             aug_gen = torch.Generator().manual_seed(seed + 2) if augment else None
             opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=weight_decay)
@@ -184,7 +189,7 @@ def train_depth(rgb: np.ndarray, depth_m: np.ndarray, *, epochs: int, batch: int
                           "weight_decay": weight_decay, "threads": threads, "optimizer": "AdamW",
                           "schedule": "OneCycleLR(cos, pct_start=0.1)", "loss": LOSS_DOC, "min_depth": min_depth,
                           "augment": "hflip(rgb+depth), colour jitter 0.2 (rgb)" if augment else "none",
-                          "n_train": n_train, "n_val": n_val, "frame_hw": list(rgb.shape[1:3]),
+                          "init": str(init) if init is not None else None, "n_train": n_train, "n_val": n_val, "frame_hw": list(rgb.shape[1:3]),
                           "val_split": "last n_val frames", "torch": torch.__version__}
             emit(f"depth: {params} params, {n_train} train / {n_val} val frames {rgb.shape[1]}x{rgb.shape[2]}, "
                  f"{epochs} epochs x {steps_per_epoch} steps of {eff_batch}, {threads} threads")

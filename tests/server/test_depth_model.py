@@ -211,6 +211,12 @@ def test_training_lowers_loss_and_is_deterministic(tmp_path):
     assert meta["metrics"] == a["metrics"]
     c = train_depth(rgb, depth, **{**kw, "seed": 8, "epochs": 1})
     assert c["step_losses"] != a["step_losses"][: len(c["step_losses"])]
+    # --init: training goes on from a checkpoint, so its first steps start at the trained loss.
+    d = train_depth(rgb, depth, **{**kw, "epochs": 1}, init=a["checkpoint"], out=tmp_path / "d2")
+    assert d["step_losses"][0] < 0.8 * a["step_losses"][0]
+    assert load_checkpoint(tmp_path / "d2")[2]["train"]["init"] == a["checkpoint"]
+    with pytest.raises(ValueError, match="does not exist"):
+        train_depth(rgb, depth, **kw, init=tmp_path / "missing")
 
 
 def test_training_input_checks():
