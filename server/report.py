@@ -10,6 +10,7 @@ NAVREN-RL learns from the learned depth estimator (camera-only, as in the paper)
 """
 
 import json
+import shutil
 import subprocess
 import sys
 import time
@@ -79,7 +80,9 @@ class Runner:
 
         sid = self.sid(depth, double, clip)
         pretrain = ne if not self.quick else 8
-        # Each run gets its own data folder: a replay store samples every session it holds.
+        # Each run gets its own, fresh data folder: a replay store samples every session it holds,
+        # and a session refuses an id that exists (an earlier report's).
+        shutil.rmtree(d / sid, ignore_errors=True)
         rc = train_session(arena, d / sid, sid, seed, ne, no, depth, progress=False, pretrain=pretrain,
                            double=double, clip=clip)
         if rc:

@@ -86,5 +86,8 @@ def test_report_quick(tmp_path):
     assert "rendered again by `navren report --render" in again and "| NAVREN-RL |" in again
     assert (out / "fig4-convergence.png").stat().st_size > 10_000
     assert json.loads((out / "results.json").read_text()) == results
+    # A second report over the same folder trains afresh (its sessions existed already).
+    r = navren("report", "--quick", "--arena", "hallway", "--method", "navren", "--no-ablation", "--out", str(out))
+    assert r.returncode == 0, r.stderr[-3000:]
     r = navren("report", "--render", str(tmp_path / "missing.json"))
     assert r.returncode == 2 and "not a report's runs.json" in r.stderr
