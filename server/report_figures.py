@@ -94,6 +94,23 @@ def _fmt(r: dict) -> str:
     return f"{r['safe_flight_mean']:.1f} ± {r['safe_flight_std']:.1f}"
 
 
+def claims(ms: dict, labels: dict) -> list[str]:
+    """The paper's claims (issue goals) checked on one arena's results: the ordering and two ratios."""
+    sf = {m: r["safe_flight_mean"] for m, r in ms.items()}
+    order = [m for m in ("sl", "lrs", "ss", "navren") if m in sf]
+    L = []
+    if len(order) == 4:
+        holds = all(sf[a] < sf[b] for a, b in zip(order, order[1:]))
+        found = " < ".join(labels.get(m, m) for m in sorted(order, key=sf.get))
+        L.append(f"- SL < LRS < SS < NAVREN-RL: {'holds' if holds else 'does not hold'} (found {found})")
+    for other, goal in (("ss", 1.5), ("sb3-dqn", 2.0)):
+        if "navren" in sf and sf.get(other):
+            ratio = sf["navren"] / sf[other]
+            L.append(f"- NAVREN-RL / {labels.get(other, other)} = {ratio:.2f} (claim ≥ {goal}: "
+                     f"{'met' if ratio >= goal else 'not met'})")
+    return L + [""] if L else []
+
+
 def write_markdown(path: Path, results: dict, runs: dict, rec: dict, figures: dict, curves: dict,
                    paper: dict, labels: dict) -> Path:
     L = ["# NAVREN-RL reproduction report", ""]
@@ -119,6 +136,7 @@ def write_markdown(path: Path, results: dict, runs: dict, rec: dict, figures: di
             p_imp = f"{p_ours / p:.2f}x" if p and p_ours and m != "navren" else "–"
             L.append(f"| {labels.get(m, m)} | {_fmt(r)} | {r['total_mean']:.1f} | {imp} | {p if p else '–'} | {p_imp} |")
         L.append("")
+        L += claims(ms, labels)
         ends = {m: _ends(rs) for m, rs in runs[arena].items()}
         L += ["Flight ends (collision / stuck / cap) per method: " +
               "; ".join(f"{labels.get(m, m)} {e}" for m, e in ends.items()), ""]
