@@ -53,10 +53,12 @@ def _sb3_available() -> bool:
     return True
 
 
-def _commit() -> str:
+def _commit(out: Path | None = None) -> str:
+    """HEAD, "+dirty" if tracked files differ from it (the report's own outputs in `out` aside)."""
     try:
         rev = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True,
+        spec = ["--", ".", f":(exclude){out.resolve()}"] if out is not None else []
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", *spec], capture_output=True,
                                text=True).stdout.strip()
         return rev + ("+dirty" if dirty else "")
     except (OSError, subprocess.CalledProcessError):
@@ -148,7 +150,7 @@ def run_report(out: Path, quick: bool = False, seeds: int | None = None, arenas=
             tqdm.write(msg)
 
     runner = Runner(work, quick, max_steps, log)
-    t_start = time.perf_counter()
+    t_start, commit = time.perf_counter(), _commit(out)  # the code the runs are made with
     jobs = [(a, s, m) for a in arenas for s in range(seeds) for m in methods]
     runs: dict[str, dict[str, list[dict]]] = {a: {m: [] for m in methods} for a in arenas}
     for arena, seed, method in tqdm(jobs, desc="report", unit="run", disable=not progress):
@@ -170,7 +172,7 @@ def run_report(out: Path, quick: bool = False, seeds: int | None = None, arenas=
     wall = time.perf_counter() - t_start
     record = {"quick": quick, "seeds": seeds, "arenas": arenas, "methods": methods, "skipped": skipped,
               "budgets": {a: (QUICK_BUDGET if quick else BUDGETS[a]) for a in arenas}, "eval_seed": EVAL_SEED,
-              "max_steps": max_steps, "stuck_after": 10, "commit": _commit(), "wall_s": round(wall, 1),
+              "max_steps": max_steps, "stuck_after": 10, "commit": commit, "wall_s": round(wall, 1),
               "command": "navren " + " ".join(sys.argv[1:]), "machine": machine(), "log": lines,
               "curves": curves}
     write_json(out / "runs.json", {"settings": record, "runs": runs})
@@ -208,7 +210,7 @@ def render_report(runs_json: Path) -> dict:
         d = out / ("work-quick" if record.get("quick") else "work") / arenas[0] / "seed0"
         record["curves"] = {n: str(d / Runner.sid("learned", *dc) / "sessions" / Runner.sid("learned", *dc)
                                    / "metrics.jsonl") for n, dc in ABLATIONS.items()}
-    record["rendered"] = {"commit": _commit(), "command": "navren " + " ".join(sys.argv[1:])}
+    record["rendered"] = {"commit": _commit(out), "command": "navren " + " ".join(sys.argv[1:])}
     return _render(out, runs, record)
 
 
