@@ -1,8 +1,8 @@
 """The supervised baselines' network: NAVREN-RL's Q-network layout as a k-class classifier.
 
 LRS and SS use the same modified AlexNet, trunk initialisation and preprocessing as the learner
-(the cpu or paper preset), so that the comparison is about the training signal, not the network. Trained with
-cross-entropy and Adam; saved as safetensors + JSON like every checkpoint here.
+(the cpu or paper preset), so that the comparison is about the training signal, not the network.
+Trained with cross-entropy and Adam; saved as safetensors + JSON like every checkpoint here.
 """
 
 from __future__ import annotations
