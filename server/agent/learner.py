@@ -40,6 +40,7 @@ from torch import nn
 
 from server.agent.network import ALEXNET_FC, ALEXNET_WIDTHS, QNetwork, preprocess
 from server.agent.trunk import apply_trunk
+from server.checkpoint_files import pair_paths
 
 __all__ = ["N_ACTIONS", "PRESETS", "Batch", "Learner", "LearnerConfig"]
 
@@ -321,7 +322,7 @@ class Learner:
         tensors, meta = self.state()
         save_id = uuid.uuid4().hex
         meta["save_id"] = save_id
-        st, js = p.with_name(p.name + ".safetensors"), p.with_name(p.name + ".json")
+        st, js = pair_paths(p)
         st_tmp, js_tmp = st.with_name(st.name + ".tmp"), js.with_name(js.name + ".tmp")
         save_file(tensors, str(st_tmp), metadata={"save_id": save_id})
         os.replace(st_tmp, st)
@@ -331,7 +332,7 @@ class Learner:
     @classmethod
     def load(cls, path: str | os.PathLike, device: str | torch.device = "cpu") -> Learner:
         p = Path(path)
-        st, js = p.with_name(p.name + ".safetensors"), p.with_name(p.name + ".json")
+        st, js = pair_paths(p)
         meta = json.loads(js.read_text())
         from safetensors import safe_open
 

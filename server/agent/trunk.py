@@ -25,6 +25,7 @@ from safetensors.torch import load_file, save_file
 from tqdm import tqdm
 
 from server.agent.network import QNetwork, preprocess
+from server.checkpoint_files import pair_paths, read_pair_json
 
 FORMAT = "navren-trunk/1"
 ROWS, COLS, N_PCT, CAP_M = 3, 8, 10.0, 10.0
@@ -109,22 +110,18 @@ def save_trunk(net: QNetwork, path: str | Path, meta: dict) -> Path:
     """<path>.safetensors (the conv layers, float16) + <path>.json (layout and how it was made)."""
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
+    st, js = pair_paths(p)
     tensors = {k: v.detach().to(torch.float16).contiguous() for k, v in net.features.state_dict().items()}
-    save_file(tensors, str(p.with_name(p.name + ".safetensors")))
+    save_file(tensors, str(st))
     info = {"format": FORMAT, "input_size": net.input_size, "widths": list(net.widths), **meta}
-    p.with_name(p.name + ".json").write_text(json.dumps(info, indent=1) + "\n")
+    js.write_text(json.dumps(info, indent=1) + "\n")
     return p
 
 
 def load_trunk(net: QNetwork, path: str | Path) -> dict:
     """Loads a saved trunk into net.features; refuses one of another layout. Returns its JSON."""
     p = Path(path)
-    js, st = p.with_name(p.name + ".json"), p.with_name(p.name + ".safetensors")
-    if not js.is_file() or not st.is_file():
-        raise ValueError(f"no trunk at {p} (need {js.name} and {st.name})")
-    info = json.loads(js.read_text())
-    if info.get("format") != FORMAT:
-        raise ValueError(f"{js} is not a trunk ({info.get('format')!r}, expected {FORMAT!r})")
+    info, st = read_pair_json(p, FORMAT, "trunk")
     if info["input_size"] != net.input_size or tuple(info["widths"]) != net.widths:
         raise ValueError(f"trunk {p} is for input {info['input_size']} widths {tuple(info['widths'])}, "
                          f"this network is input {net.input_size} widths {net.widths}")

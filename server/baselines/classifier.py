@@ -20,6 +20,7 @@ from tqdm import tqdm
 from server.agent.learner import PRESETS
 from server.agent.network import QNetwork, preprocess
 from server.agent.trunk import apply_trunk
+from server.checkpoint_files import pair_paths, read_pair_json
 
 FORMAT = "navren-classifier/1"
 
@@ -83,23 +84,17 @@ class FrameClassifier:
         p = Path(path)
         p.parent.mkdir(parents=True, exist_ok=True)
         save_id = uuid.uuid4().hex
-        save_file({k: v.contiguous() for k, v in self.net.state_dict().items()},
-                  str(p.with_name(p.name + ".safetensors")), metadata={"save_id": save_id})
-        p.with_name(p.name + ".json").write_text(json.dumps(
+        st, js = pair_paths(p)
+        save_file({k: v.contiguous() for k, v in self.net.state_dict().items()}, str(st), metadata={"save_id": save_id})
+        js.write_text(json.dumps(
             {"format": FORMAT, "save_id": save_id, "classes": self.classes, "preset": self.preset,
              "meta": self.meta}, indent=1))
 
     @classmethod
     def load(cls, path: str | Path, expect: str | None = None) -> FrameClassifier:
-        p = Path(path)
-        js, st = p.with_name(p.name + ".json"), p.with_name(p.name + ".safetensors")
-        if not js.exists() or not st.exists():
-            raise FileNotFoundError(f"classifier checkpoint {p} needs {js.name} and {st.name}")
-        meta = json.loads(js.read_text())
-        if meta.get("format") != FORMAT:
-            raise ValueError(f"{js} is not a {FORMAT} checkpoint (format {meta.get('format')!r})")
+        meta, st = read_pair_json(path, FORMAT, "classifier checkpoint")
         if expect and meta.get("meta", {}).get("method") != expect:
-            raise ValueError(f"{js} is a {meta.get('meta', {}).get('method')!r} checkpoint, not {expect!r}")
+            raise ValueError(f"{path} is a {meta.get('meta', {}).get('method')!r} checkpoint, not {expect!r}")
         clf = cls(meta["classes"], meta["preset"], meta=meta.get("meta"))
         clf.net.load_state_dict(load_file(str(st)))
         return clf

@@ -60,7 +60,7 @@ def test_a_tiny_trunk_run_lowers_the_error_and_round_trips(tmp_path):
         assert torch.allclose(a, b, atol=1e-2 * max(1.0, float(a.abs().max()))), k  # float16 on disk
     with pytest.raises(ValueError, match="widths"):
         load_trunk(QNetwork(16, 3, (2, 2, 2, 2, 2), (3, 3)), path)
-    with pytest.raises(ValueError, match="no trunk"):
+    with pytest.raises(ValueError, match="needs missing.json"):
         load_trunk(before, tmp_path / "missing")
 
 

@@ -1,0 +1,22 @@
+"""The safetensors + JSON pair that every checkpoint here is."""
+
+import pytest
+
+from server.checkpoint_files import MissingCheckpoint, read_pair_json
+
+
+def test_each_kind_of_bad_pair_is_named(tmp_path):
+    p = tmp_path / "c"
+    with pytest.raises(MissingCheckpoint, match="needs c.json and c.safetensors") as e:
+        read_pair_json(p, "x/1", "trunk")
+    assert isinstance(e.value, FileNotFoundError) and isinstance(e.value, ValueError)
+    (tmp_path / "c.safetensors").write_bytes(b"")
+    (tmp_path / "c.json").write_text("{not json")
+    with pytest.raises(ValueError, match="is not a trunk JSON"):
+        read_pair_json(p, "x/1", "trunk")
+    (tmp_path / "c.json").write_text('{"format": "y/1"}')
+    with pytest.raises(ValueError, match="is not a x/1 checkpoint \\(format 'y/1'\\)"):
+        read_pair_json(p, "x/1", "trunk")
+    (tmp_path / "c.json").write_text('{"format": "x/1", "k": 2}')
+    info, st = read_pair_json(p, "x/1", "trunk")
+    assert info["k"] == 2 and st == tmp_path / "c.safetensors"
