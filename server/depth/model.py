@@ -53,6 +53,10 @@ class DepthNetConfig(BaseModel):
     decoder: tuple[int, int, int, int] = (64, 32, 16, 8)
     max_depth: float = Field(default=20.0, gt=0.0)  # metres; output = max_depth * sigmoid(x)
     init_depth: float = Field(default=3.0, gt=0.0)  # metres, the untrained net's output
+    # Two extra input channels, each pixel's row and column in [-1, 1] (CoordConv): a fully
+    # convolutional net cannot otherwise tell where in the frame a pixel is, and a floor pixel's
+    # distance is set by its row (camera height / tan of the angle below the horizon).
+    coords: bool = False
     # Input normalisation, applied to RGB scaled to [0, 1] (ImageNet statistics).
     mean: tuple[float, float, float] = (0.485, 0.456, 0.406)
     std: tuple[float, float, float] = (0.229, 0.224, 0.225)
@@ -147,7 +151,7 @@ class DepthNet(nn.Module):
         super().__init__()
         self.cfg = cfg = cfg or DepthNetConfig()
         c, e = cfg.channels, cfg.expand
-        self.stem = conv_bn(3, c[0], 3, 2)  # /2
+        self.stem = conv_bn(3 + 2 * cfg.coords, c[0], 3, 2)  # /2
 
         def stage(cin: int, cout: int, n: int, stride: int) -> nn.Sequential:
             return nn.Sequential(*[InvertedResidual(cin if i == 0 else cout, cout, stride if i == 0 else 1, e)
@@ -185,6 +189,8 @@ class DepthNet(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """x: normalised RGB [B, 3, H, W] (any H, W) -> metric depth [B, 1, H, W] in (0, max_depth)."""
         h, w = x.shape[-2:]
+        if self.cfg.coords:
+            x = torch.cat([x, coord_channels(x)], 1)
         ph, pw = -h % MULTIPLE, -w % MULTIPLE
         if ph or pw:
             # Reflection needs pad < size; replicate covers tiny inputs (h or w < 16).
@@ -202,6 +208,14 @@ class DepthNet(nn.Module):
         if ph or pw:
             y = y[..., ph // 2: ph // 2 + h, pw // 2: pw // 2 + w]
         return y
+
+
+def coord_channels(x: torch.Tensor) -> torch.Tensor:
+    """[B, 2, H, W]: each pixel's row and column, -1 at the first and +1 at the last."""
+    b, _, h, w = x.shape
+    rows = torch.linspace(-1.0, 1.0, h, dtype=x.dtype).view(1, 1, h, 1).expand(b, 1, h, w)
+    cols = torch.linspace(-1.0, 1.0, w, dtype=x.dtype).view(1, 1, 1, w).expand(b, 1, h, w)
+    return torch.cat([rows, cols], 1)
 
 
 def n_params(net: nn.Module) -> int:

@@ -10,6 +10,7 @@ from server.depth.metrics import MetricAccumulator, depth_metrics
 from server.depth.model import (
     DepthNet,
     DepthNetConfig,
+    coord_channels,
     load_checkpoint,
     n_params,
     predict,
@@ -98,6 +99,22 @@ def test_params_and_input_checks(net):
         to_input(np.zeros((90, 160, 3), np.float32))
     with pytest.raises(ValueError):
         to_input(np.zeros((90, 160), np.uint8))
+
+
+def test_coord_channels_feed_the_stem():
+    torch.manual_seed(3)
+    n = DepthNet(DepthNetConfig(coords=True)).eval()
+    assert n.stem.conv.in_channels == 5
+    c = coord_channels(torch.zeros(1, 3, 4, 6))
+    assert c[0, 0, 0, 0] == -1 and c[0, 0, -1, 0] == 1 and torch.all(c[0, 0, :, 0] == c[0, 0, :, 5])  # rows
+    assert c[0, 1, 0, 0] == -1 and c[0, 1, 0, -1] == 1 and torch.all(c[0, 1, 0] == c[0, 1, 3])  # columns
+    frame = np.full((1, 90, 160, 3), 128, np.uint8)
+    with torch.no_grad():
+        n.head.weight.normal_(std=0.5)
+        before = predict(n, frame)[0]
+        n.stem.conv.weight[:, 3] = 0  # drop the row channel: the prediction must change
+        assert predict(n, frame)[0].shape == (90, 160)
+        assert np.abs(predict(n, frame)[0] - before).max() > 1e-3
 
 
 def test_inference_folds_batchnorm_exactly():
