@@ -18,7 +18,8 @@ from protocol.depth_shards import read_manifest, read_shards
 from server.benchio import write_json
 
 REPRODUCE = ("navren depth dataset --out data/depth-train --n 24000 --seed 1 && "
-             "OMP_NUM_THREADS=1 navren depth train --data data/depth-train --epochs 4 --seed 0 "
+             "navren depth dataset --out data/depth-train2 --n 24000 --seed 2 && "
+             "OMP_NUM_THREADS=2 navren depth train --data data/depth-train data/depth-train2 --epochs 4 --seed 0 "
              "--out server/depth/weights/depthnet")
 RANGE_BINS = ((0.1, 0.5), (0.5, 1.0), (1.0, 2.0), (2.0, 4.0), (4.0, 20.0))
 
@@ -41,6 +42,8 @@ def add_depth_parser(sub, bsub) -> None:
     t.add_argument("--lr", type=float, default=2e-3)
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--init", help="train this checkpoint further instead of a fresh network")
+    t.add_argument("--no-coords", dest="coords", action="store_false",
+                   help="leave out the row/column input channels (DepthNetConfig.coords)")
     t.set_defaults(func=cmd_train)
     e = dsub.add_parser("eval", help="AbsRel/RMSE/δ1 and reward agreement on held-out arenas")
     e.add_argument("--arena", action="append", help="arena name or path (default: hallway and sc_room)")
@@ -68,6 +71,7 @@ def cmd_dataset(args) -> int:
 
 
 def cmd_train(args) -> int:
+    from server.depth.model import DepthNetConfig
     from server.depth.train import train_depth
 
     try:
@@ -84,6 +88,7 @@ def cmd_train(args) -> int:
     try:
         result = train_depth(rgb, depth, epochs=args.epochs, batch=args.batch, lr=args.lr, seed=args.seed, out=out,
                              curve_png=out.with_name(out.name + "-loss.png"), command=command, init=args.init,
+                             cfg=DepthNetConfig(coords=args.coords),
                              dataset={"datasets": datasets, "reproduce": REPRODUCE})
     except ValueError as e:
         print(f"navren depth train: {e}", file=sys.stderr)

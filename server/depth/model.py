@@ -15,9 +15,9 @@ Any input size works: `forward` pads H and W up to a multiple of 16 with reflect
 96: 3 above, 3 below) and crops the output back, so the prediction has the frame's own H x W.
 
 Size and speed of the default config (measured on this project's 2-core CPU box,
-torch.set_num_threads(2), eval, one 160x90 frame through `predict`): 962,505 parameters, a
-1.97 MB fp16 checkpoint; ~8.5-9 ms/frame on a quiet machine, 12.3 ms median (p90 15.8) with the
-box loaded by other jobs (load average 2.4). The wider decoder (96, 48, 24, 16) took 11-16 ms
+torch.set_num_threads(2), eval, one 160x90 frame through `predict`): 962,505 parameters (962,793
+with the coordinate channels), a 1.97 MB fp16 checkpoint; 6-9 ms/frame on a quiet machine,
+12.3 ms median (p90 15.8) with the box loaded by other jobs (load average 2.4). The wider decoder (96, 48, 24, 16) took 11-16 ms
 and was cut to fit the 15 ms budget; BatchNorm folding at inference saves another ~15 %.
 
 Checkpoints are `<p>.safetensors` (every floating tensor, BatchNorm running stats included, as
@@ -189,8 +189,8 @@ class DepthNet(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """x: normalised RGB [B, 3, H, W] (any H, W) -> metric depth [B, 1, H, W] in (0, max_depth)."""
         h, w = x.shape[-2:]
-        if self.cfg.coords:
-            x = torch.cat([x, coord_channels(x)], 1)
+        if self.cfg.coords:  # channels-last, as frames arrive: NCHW convs run ~1.6x slower on CPU
+            x = torch.cat([x, coord_channels(x)], 1).contiguous(memory_format=torch.channels_last)
         ph, pw = -h % MULTIPLE, -w % MULTIPLE
         if ph or pw:
             # Reflection needs pad < size; replicate covers tiny inputs (h or w < 16).
