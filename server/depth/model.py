@@ -17,8 +17,9 @@ Any input size works: `forward` pads H and W up to a multiple of 16 with reflect
 Size and speed of the default config (measured on this project's 2-core CPU box,
 torch.set_num_threads(2), eval, one 160x90 frame through `predict`): 962,505 parameters (962,793
 with the coordinate channels), a 1.97 MB fp16 checkpoint; 6-9 ms/frame on a quiet machine,
-12.3 ms median (p90 15.8) with the box loaded by other jobs (load average 2.4). The wider decoder (96, 48, 24, 16) took 11-16 ms
-and was cut to fit the 15 ms budget; BatchNorm folding at inference saves another ~15 %.
+12.3 ms median (p90 15.8) with the box loaded by other jobs (load average 2.4). The wider decoder
+(96, 48, 24, 16) took 11-16 ms and was cut to fit the 15 ms budget; BatchNorm folding at
+inference saves another ~15 %.
 
 Checkpoints are `<p>.safetensors` (every floating tensor, BatchNorm running stats included, as
 float16) + `<p>.json` (config, meta, a save_id tying the pair together).
