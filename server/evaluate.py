@@ -58,6 +58,11 @@ class EnvLink:
         frame, _, terminated, _, info = self.env.step(LEARNED_ACTIONS.index(action))
         return self._view(frame, info, bool(terminated))
 
+    def preview(self, action: Action) -> tuple[np.ndarray, np.ndarray, bool]:
+        """(frame, depth, collided) after `action`, without taking it (the env restores its state)."""
+        frame, depth, collided = self.env.unwrapped.preview(LEARNED_ACTIONS.index(action))
+        return frame, _mm(depth), collided
+
     def close(self) -> None:
         self.env.close()
 

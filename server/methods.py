@@ -2,13 +2,13 @@
 
 from collections.abc import Callable
 
-METHODS = ("sl", "lrs", "ss", "navren", "expert", "sb3-dqn")
+METHODS = ("sl", "lrs", "ss", "navren", "expert", "sb3-dqn", "reward-greedy")
 NEEDS_CHECKPOINT = {"lrs", "ss", "navren", "sb3-dqn"}
 
 
 def policy_factory(method: str, checkpoint: str | None = None) -> Callable:
     """`make(link)` -> a policy with `act(frame, depth, mask)`; `link` gives the camera's FOV."""
-    from server.policies import GreedyQ, ScriptedExpert, StraightLine
+    from server.policies import GreedyQ, RewardGreedy, ScriptedExpert, StraightLine
 
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
@@ -18,6 +18,8 @@ def policy_factory(method: str, checkpoint: str | None = None) -> Callable:
         return lambda link: StraightLine()
     if method == "expert":
         return lambda link: ScriptedExpert(link.hfov_deg, link.vfov_deg)
+    if method == "reward-greedy":
+        return lambda link: RewardGreedy(link)
     if method == "navren":
         from server.agent.learner import Learner
 

@@ -1,4 +1,5 @@
-"""Flight policies: `sl` (always forward), a scripted depth `expert`, and `navren` (greedy Q).
+"""Flight policies: `sl` (always forward), a scripted depth `expert`, `navren` (greedy Q) and
+`reward-greedy` (the paper's reward maximised by trying every action in the sim).
 
 A policy maps (RGB frame, metric depth, masked actions) to an action. The scripted ones
 use the depth map only; the learned one uses the camera frame only.
@@ -10,6 +11,7 @@ import numpy as np
 
 from protocol import Action
 from protocol.messages import LEARNED_ACTIONS
+from server.reward import RewardSettings, depth_values, reward_from_windows
 
 
 class StraightLine:
@@ -83,6 +85,39 @@ class GreedyQ:
     def act(self, frame: np.ndarray, depth: np.ndarray | None, mask: frozenset = frozenset()) -> Action:
         masked = {LEARNED_ACTIONS.index(a) for a in mask if a in LEARNED_ACTIONS}
         return LEARNED_ACTIONS[self.learner.greedy(frame, masked)]
+
+
+class RewardGreedy:
+    """Greedy on Algorithm 1's one-step reward, each action tried in the sim first.
+
+    No drone can fly this (it sees every action's outcome, with true depth): it measures
+    what maximising the reward itself flies in an arena, i.e. a perfect learner of the
+    immediate reward (γ = 0). A physical collision scores r_crash, as virtual crashes do,
+    so it knows of glass that the reward alone cannot see. Ties go to forward.
+    """
+
+    name = "reward-greedy"
+
+    def __init__(self, link, settings: RewardSettings | None = None):
+        if not hasattr(link, "preview"):
+            raise ValueError("reward-greedy tries each action in the sim first: it needs the in-process env, not --bus")
+        self.link, self.settings = link, settings or RewardSettings()
+
+    def values(self, depth: np.ndarray, mask: frozenset = frozenset()) -> dict[Action, float]:
+        rs = self.settings
+        w0 = depth_values(depth, rs)
+        out = {}
+        for a in LEARNED_ACTIONS:
+            if a in mask:
+                continue
+            _, depth1, collided = self.link.preview(a)
+            r = reward_from_windows(w0, a, depth_values(depth1, rs), rs)
+            out[a] = rs.r_crash if collided or r.crashed else r.value
+        return out
+
+    def act(self, frame: np.ndarray | None, depth: np.ndarray, mask: frozenset = frozenset()) -> Action:
+        v = self.values(depth, mask)
+        return max(v, key=v.get) if v else Action.forward  # max keeps the first of equals: forward
 
 
 def make_policy(name: str, hfov_deg: float, vfov_deg: float, cap_m: float = 10.0, checkpoint: str | None = None):

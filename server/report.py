@@ -6,7 +6,9 @@ writes reports/REPORT.md (Table II analogue), reports/results.json, Fig. 4 (conv
 without DDQN and clipping) and Fig. 5 (trajectories on the floor plan, one panel per method).
 
 NAVREN-RL learns from the learned depth estimator (camera-only, as in the paper); the row
-`navren-oracle` learns from the sim's true depth, for reference.
+`navren-oracle` learns from the sim's true depth, for reference. The row `reward-greedy` trains
+nothing: it tries each action in the sim and takes the best one-step reward, which shows what
+maximising Algorithm 1's reward itself flies in the arena.
 """
 
 import json
@@ -22,9 +24,10 @@ from server.benchio import machine, write_json
 
 BUDGETS = {"hallway": (700, 2300), "sc_room": (600, 1400)}  # (expert, online) data points, the paper's
 QUICK_BUDGET = (24, 40)
-METHODS = ["sl", "lrs", "ss", "sb3-dqn", "navren", "navren-oracle"]
+METHODS = ["sl", "lrs", "ss", "sb3-dqn", "navren", "navren-oracle", "reward-greedy"]
 LABELS = {"sl": "SL", "lrs": "LRS", "ss": "SS", "sb3-dqn": "SB3 DQN", "navren": "NAVREN-RL",
-          "navren-oracle": "NAVREN-RL (oracle depth)", "expert": "scripted expert"}
+          "navren-oracle": "NAVREN-RL (oracle depth)", "expert": "scripted expert",
+          "reward-greedy": "reward-greedy (tries each action)"}
 PAPER = {"hallway": {"sl": 16.1, "lrs": 32.6, "ss": 65.0, "navren": 71.9},
          "sc_room": {"sl": 1.3, "lrs": 2.2, "ss": 5.0, "navren": 5.8}}  # Table II safe flight (m)
 ABLATIONS = {"DDQN + clip": (True, True), "DDQN, no clip": (True, False), "DQN + clip": (False, True),
@@ -100,7 +103,7 @@ class Runner:
         d = self.work / arena / f"seed{seed}"
         d.mkdir(parents=True, exist_ok=True)
         t0 = time.perf_counter()
-        if method == "sl":
+        if method in ("sl", "reward-greedy"):
             ckpt = None
         elif method == "lrs":
             from server.baselines.lrs import train_lrs

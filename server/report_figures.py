@@ -122,7 +122,11 @@ def write_markdown(path: Path, results: dict, runs: dict, rec: dict, figures: di
     L += ["Table II analogue: greedy flights from each arena start (DESIGN §7), ending at a collision, 10 actions "
           "without a forward move, or the step cap. Safe flight = mean distance over the starts; mean ± spread "
           f"(standard deviation) over {rec['seeds']} training seed(s); total = sum over the starts, mean over seeds. "
-          "Improvement = NAVREN-RL's safe flight / the method's, as in the paper's last column.", ""]
+          "Improvement = NAVREN-RL's safe flight / the method's, as in the paper's last column."
+          + (" *reward-greedy* is not a method a drone can fly: it tries each action in the sim (true depth, "
+             "collisions scored as crashes) and takes the best one-step reward of Algorithm 1, so it shows "
+             "what maximising the paper's reward itself flies here." if "reward-greedy" in rec["methods"] else ""),
+          ""]
     for arena, ms in results.items():
         ne, no = rec["budgets"][arena]
         L += [f"## {arena} ({ne} expert + {no} online data points)", "",

@@ -59,6 +59,14 @@ class NavrenArenaEnv(gym.Env):
         obs, info = self._observe(result.collided)
         return obs, 0.0, result.collided, self._steps >= self.max_steps, info
 
+    def preview(self, action) -> tuple[np.ndarray, np.ndarray, bool]:
+        """(frame, depth, collided) that `step(action)` would give, without taking the step
+        (nor its noise draw): for search policies that bound what a reward can achieve."""
+        if not self.action_space.contains(action):
+            raise ValueError(f"action {action!r} is not in {self.action_space} ({ACTIONS})")
+        result, rgb, depth = self.world.peek(ACTIONS[int(action)])
+        return rgb, depth, result.collided
+
     def render(self):
         return self._rgb
 

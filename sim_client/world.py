@@ -226,6 +226,18 @@ class World:
         self.distance_m += moved
         return MoveResult(hit is not None, moved)
 
+    def peek(self, action: str) -> tuple[MoveResult, np.ndarray, np.ndarray]:
+        """What `action` would give (result, rgb, depth), leaving pose, odometry and noise as
+        they were: the state is restored and the move's noise draw is undone."""
+        saved = self.x, self.y, self.yaw, self.distance_m, self.rng.bit_generator.state
+        try:
+            result = self.move(action)
+            rgb, depth = self.render()
+        finally:
+            self.x, self.y, self.yaw, self.distance_m, self.rng.bit_generator.state = saved
+            self._place(self.x, self.y, self.yaw)
+        return result, rgb, depth
+
     # -- camera ----------------------------------------------------------------------
     def camera_pose(self, yaw_offset_deg: float = 0.0):
         c, sn = math.cos(self.yaw), math.sin(self.yaw)

@@ -37,6 +37,14 @@ def test_eval_cli_writes_the_json_keys(tmp_path):
     assert "safe flight" in r.stdout
 
 
+def test_reward_greedy_flies_in_process_and_refuses_the_bus(tmp_path):
+    r = run_eval("hallway", "reward-greedy", seed=7, max_steps=15, progress=False)
+    assert len(r["per_start"]) == 5 and r["safe_flight_mean"] > 0
+    assert {f["end"] for f in r["per_start"]} <= {"collision", "stuck", "cap"}
+    r = navren("eval", "--method", "reward-greedy", "--bus", "--max-steps", "5", "--json", str(tmp_path / "x.json"))
+    assert r.returncode == 2 and "in-process env" in r.stderr
+
+
 def test_eval_cli_refuses_a_missing_checkpoint(tmp_path):
     r = navren("eval", "--method", "navren", "--json", str(tmp_path / "x.json"))
     assert r.returncode == 2 and "needs --checkpoint" in r.stderr
@@ -60,7 +68,7 @@ def test_report_quick(tmp_path):
     assert r.returncode == 0, r.stderr[-3000:]
     results = json.loads((out / "results.json").read_text())
     methods = set(results["hallway"])
-    assert {"sl", "lrs", "ss", "sb3-dqn", "navren", "navren-oracle"} == methods
+    assert {"sl", "lrs", "ss", "sb3-dqn", "navren", "navren-oracle", "reward-greedy"} == methods
     for m in methods:
         assert set(results["hallway"][m]) == {"safe_flight_mean", "safe_flight_std", "total_mean", "seeds"}
     md = (out / "REPORT.md").read_text()

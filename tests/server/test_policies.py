@@ -76,3 +76,42 @@ def test_make_policy():
         make_policy("navren", HFOV, VFOV)
     with pytest.raises(ValueError, match="unknown policy 'dqn'"):
         make_policy("dqn", HFOV, VFOV)
+
+
+class PreviewLink:
+    """Depth maps each action would show (a link's `preview`), hand-made for the test."""
+
+    def __init__(self, after: dict, collide=()):
+        self.after, self.collide = after, set(collide)
+
+    def preview(self, action):
+        return None, np.full((H, W), self.after[action], np.float32), action in self.collide
+
+
+def test_reward_greedy_takes_the_best_one_step_reward():
+    from server.policies import RewardGreedy
+    from server.reward import RewardSettings
+
+    rs = RewardSettings()
+    s = np.full((H, W), 3.0, np.float32)
+    s[:, : W // 2] = 6.0  # the left half is farther away: turning left earns the α bonus
+    p = RewardGreedy(PreviewLink({Action.forward: 4.0, Action.left: 3.0, Action.right: 3.0}))
+    v = p.values(s)
+    # F: d_c(s') = 4 m scaled by 0.75/10; L: 3 m + α(d_l - d_r) with d_l 6 m, d_r 3 m
+    assert v[Action.forward] == pytest.approx(0.3)
+    assert v[Action.left] == pytest.approx(0.225 + (0.45 - 0.225) / 3)
+    assert v[Action.right] == pytest.approx(0.225 - (0.45 - 0.225) / 3)
+    p.link.after[Action.forward] = 3.6  # 0.27 < 0.30: left now pays more
+    assert p.act(None, s) == Action.left
+    assert p.act(None, s, frozenset({Action.left})) == Action.forward  # masked actions are not tried
+    p.link.collide = {Action.left}  # a physical collision scores r_crash, whatever the depth says
+    assert p.values(s)[Action.left] == rs.r_crash and p.act(None, s) == Action.forward
+    p.link.after = dict.fromkeys(p.link.after, 0.2)  # every view under d_thresh: all crash
+    assert set(p.values(s).values()) == {rs.r_crash} and p.act(None, s) == Action.forward  # ties: forward
+
+
+def test_reward_greedy_needs_a_link_that_can_preview():
+    from server.policies import RewardGreedy
+
+    with pytest.raises(ValueError, match="in-process env"):
+        RewardGreedy(object())

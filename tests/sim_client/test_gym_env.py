@@ -196,3 +196,20 @@ def test_side_cameras_look_left_and_right(envs, tmp_path):
     assert d_left == pytest.approx((1.0 - cam[1]) / math.sin(math.radians(60)), rel=0.02)
     assert w.render(-60.0)[1][45, 80] > 10 and info["depth"][45, 80] > 10  # nothing ahead or to the right
     assert np.array_equal(left, w.render(60.0)[0]) and not np.array_equal(left, right)
+
+
+def test_preview_shows_the_step_without_taking_it(envs):
+    env = envs(arena="hallway")
+    _, info0 = env.reset(seed=3, options={"pose": (6.5, 1.06, -90.0)})  # 0.8 m from a wall
+    seen = {a: env.unwrapped.preview(a) for a in (FORWARD, LEFT, FORWARD)}
+    assert env.unwrapped.world.pose() == info0["pose"] and env.unwrapped.world.distance_m == 0.0
+    frame, depth, collided = seen[FORWARD]
+    obs, _, terminated, _, info = env.step(FORWARD)  # the same noise draw as the preview's
+    assert np.array_equal(obs, frame) and np.array_equal(info["depth"], depth) and collided is terminated
+    assert not np.array_equal(seen[LEFT][0], frame)
+    for _ in range(4):  # walk to the wall: the preview says so before the step does
+        _, _, hit = env.unwrapped.preview(FORWARD)
+        assert hit is env.step(FORWARD)[2]
+    assert hit is True
+    with pytest.raises(ValueError):
+        env.unwrapped.preview(5)
