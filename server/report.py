@@ -88,8 +88,9 @@ class Runner:
         # Each run gets its own, fresh data folder: a replay store samples every session it holds,
         # and a session refuses an id that exists (an earlier report's).
         shutil.rmtree(d / sid, ignore_errors=True)
+        # Lock-step: the same seed trains the same network, so the report can be reproduced.
         rc = train_session(arena, d / sid, sid, seed, ne, no, depth, progress=False, pretrain=pretrain,
-                           double=double, clip=clip)
+                           double=double, clip=clip, lockstep=True)
         if rc:
             raise RuntimeError(f"training {sid} in {arena} (seed {seed}) failed with exit code {rc}")
         return d / sid / "sessions" / sid / "metrics.jsonl"
@@ -175,7 +176,8 @@ def run_report(out: Path, quick: bool = False, seeds: int | None = None, arenas=
     wall = time.perf_counter() - t_start
     record = {"quick": quick, "seeds": seeds, "arenas": arenas, "methods": methods, "skipped": skipped,
               "budgets": {a: (QUICK_BUDGET if quick else BUDGETS[a]) for a in arenas}, "eval_seed": EVAL_SEED,
-              "max_steps": max_steps, "stuck_after": 10, "commit": commit, "wall_s": round(wall, 1),
+              "max_steps": max_steps, "stuck_after": 10, "lockstep": True, "commit": commit,
+              "wall_s": round(wall, 1),
               "command": "navren " + " ".join(sys.argv[1:]), "machine": machine(), "log": lines,
               "curves": curves}
     write_json(out / "runs.json", {"settings": record, "runs": runs})

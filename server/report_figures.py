@@ -157,7 +157,9 @@ def write_markdown(path: Path, results: dict, runs: dict, rec: dict, figures: di
           f"- wall time {rec['wall_s'] / 60:.1f} min on {rec['machine']}",
           f"- seeds: training 0..{rec['seeds'] - 1}; evaluation base seed {rec['eval_seed']} "
           f"(flight of start i uses seed {rec['eval_seed']} + i) for every method",
-          f"- step cap {rec['max_steps']}, stuck after {rec['stuck_after']} actions",
+          f"- step cap {rec['max_steps']}, stuck after {rec['stuck_after']} actions"
+          + ("; NAVREN-RL trained in lock-step (`--lockstep`: the same seed gives the same network)"
+             if rec.get("lockstep") else ""),
           f"- methods {', '.join(rec['methods'])}" + (f"; not run: {', '.join(rec['skipped'])} "
                                                       "(stable-baselines3 not installed: `pip install -e '.[peers]'`)"
                                                       if rec["skipped"] else ""), "",

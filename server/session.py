@@ -58,6 +58,10 @@ class SessionConfig(BaseModel):
     m_pretrain: int = Field(default=700, ge=0, description="pre-training updates on D_E (m)")
     b_eps: int | None = Field(default=None, ge=1, description="ε annealing length b_ε; default n_online")
     utd: float = Field(default=1.0, gt=0.0, description="updates per online data point (the paper: 1)")
+    # The learner thread overlaps acting, so which updates are done when an action is chosen
+    # depends on machine load. Lock-step waits for them: the same seed gives the same session.
+    lockstep: bool = Field(default=False, description="wait for each data point's updates before acting "
+                                                      "(reproducible for a seed, no overlap: slower)")
     d_recover: float = Field(default=0.05, gt=0.0, description="recover until d_c ≥ this (scaled, 0.67 m)")
     max_recover_steps: int = Field(default=8, ge=1)
     checkpoint_every: int = Field(default=200, ge=1, description="data points between checkpoints")
@@ -284,8 +288,8 @@ class TrainingSession:
         if st.phase == "expert":
             return self.expert.act(obs.frame, obs.depth, mask), None, None
         # Acting waits only while the learner is behind the update-to-data ratio (one
-        # update of slack, so the last update overlaps this step's acting).
-        self.worker.wait_until(self._update_target() - 1, self.stop_event)
+        # update of slack, so the last update overlaps this step's acting; none in lock-step).
+        self.worker.wait_until(self._update_target() - (0 if self.cfg.lockstep else 1), self.stop_event)
         p = greedy_probability(st.n_online_done + 1, self.cfg.b_eps or max(1, self.cfg.n_online))
         masked = {LEARNED_ACTIONS.index(a) for a in mask if a in LEARNED_ACTIONS}
         with self.worker.lock:
@@ -302,6 +306,8 @@ class TrainingSession:
         else:
             st.n_online_done += 1
             self.worker.allow(self._update_target())
+            if self.cfg.lockstep:  # the updates sample the store as it is now, whatever the timing
+                self.worker.wait_until(self._update_target(), self.stop_event)
 
     def _pretrain(self) -> None:
         st = self.state

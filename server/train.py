@@ -35,6 +35,8 @@ def add_train_parser(sub) -> None:
     add_trunk_options(p)
     p.add_argument("--learn-collisions", action="store_true",
                    help="store a physical collision as a crash transition (the paper does not)")
+    p.add_argument("--lockstep", action="store_true",
+                   help="wait for each data point's updates before acting: the same seed gives the same session")
     p.add_argument("--router", help="router endpoint (default tcp/127.0.0.1:7447)")
     p.add_argument("--prefix", help="key prefix")
     p.add_argument("--attach", action="store_true", help="use a running router and vehicle, start nothing")
@@ -64,6 +66,7 @@ def run_train(args) -> int:
                         double=getattr(args, "double", None), clip=getattr(args, "clip", None),
                         trunk=getattr(args, "trunk", None), freeze_trunk=getattr(args, "freeze_trunk", None),
                         learn_collisions=getattr(args, "learn_collisions", False),
+                        lockstep=getattr(args, "lockstep", False),
                         **({"utd": args.utd} if getattr(args, "utd", None) else {}))
     procs = []
     try:
@@ -82,7 +85,7 @@ def train_session(arena: str, data_dir: str | Path, session: str, seed: int = 0,
                   online: int = 2300, depth: str = "learned", progress: bool = True, **over) -> int:
     """One headless session on its own router and sim (a free loopback port); the checkpoint
     lands in data_dir/checkpoints/<session>/learner. `over`: pretrain, preset, gamma, lr, double, clip,
-    utd, trunk, freeze_trunk."""
+    utd, trunk, freeze_trunk, lockstep."""
     from server.procs import free_port
 
     args = argparse.Namespace(arena=arena, expert=expert, online=online, pretrain=over.pop("pretrain", None),
@@ -92,7 +95,7 @@ def train_session(arena: str, data_dir: str | Path, session: str, seed: int = 0,
                               depth=depth, depth_model=over.pop("depth_model", None), gamma=over.pop("gamma", None),
                               lr=over.pop("lr", None), double=over.pop("double", None), clip=over.pop("clip", None),
                               utd=over.pop("utd", None), trunk=over.pop("trunk", None),
-                              freeze_trunk=over.pop("freeze_trunk", None))
+                              freeze_trunk=over.pop("freeze_trunk", None), lockstep=over.pop("lockstep", False))
     if over:
         raise ValueError(f"unknown training options {sorted(over)}")
     return run_train(args)

@@ -73,6 +73,7 @@ def test_report_quick(tmp_path):
         assert set(results["hallway"][m]) == {"safe_flight_mean", "safe_flight_std", "total_mean", "seeds"}
     md = (out / "REPORT.md").read_text()
     assert "| SL |" in md and "| NAVREN-RL |" in md and "commit `" in md and "wall time" in md
+    assert "| reward-greedy (tries each action) |" in md and "lock-step" in md
     for png in ("fig4-convergence.png", "fig5-hallway.png"):
         assert (out / png).stat().st_size > 10_000
     # Every NAVREN-RL run trains on its own replay store (a store samples all the sessions it holds).

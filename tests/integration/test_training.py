@@ -136,3 +136,24 @@ def test_kill_9_mid_online_then_resume_loses_nothing(router, tmp_path):
     assert tail[0]["online_points"] == flown_before + 1
     summary = json.loads(r.stdout.strip().splitlines()[-1])
     assert summary["online"] == 120 and summary["phase"] == "stopped"
+
+
+def test_lockstep_sessions_are_the_same_for_a_seed(tmp_path):
+    from safetensors.numpy import load_file
+
+    from server.train import train_session
+
+    arena = tmp_path / "small_room.json"
+    arena.write_text(json.dumps(ROOM))
+    runs = []
+    for k in range(2):
+        d = tmp_path / f"run{k}"
+        rc = train_session(str(arena), d, "lock", seed=3, expert=15, online=45, depth="oracle", progress=False,
+                           pretrain=10, lockstep=True)
+        assert rc == 0
+        with sqlite3.connect(d / "replay.sqlite") as db:
+            rows = db.execute("SELECT action, reward, terminal, expert, aggregated FROM transitions ORDER BY id").fetchall()
+        runs.append((rows, load_file(str(d / "checkpoints" / "lock" / "learner.safetensors"))))
+    (rows0, w0), (rows1, w1) = runs
+    assert len(rows0) >= 60 and rows0 == rows1  # the same actions, rewards and crashes
+    assert w0.keys() == w1.keys() and all((w0[k] == w1[k]).all() for k in w0)  # and the same weights
