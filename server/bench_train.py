@@ -1,7 +1,8 @@
 """`navren bench train`: the paper's hallway budget end to end, then greedy safe flight.
 
 Trains one session (700 expert + 2300 online data points by default) over the bus, times
-it, and flies the greedy policy from the 5 hallway starts beside the scripted expert and SL.
+it, and flies the greedy policy from the 5 hallway starts beside the scripted expert, SL and
+reward-greedy (the paper's one-step reward maximised by trying each action in the sim).
 """
 
 import tempfile
@@ -27,12 +28,13 @@ def add_bench_train_parser(bsub) -> None:
     b.add_argument("--depth", choices=["oracle", "learned"], default="learned")
     b.add_argument("--lr", type=float)
     b.add_argument("--utd", type=float, help="learner updates per online data point (default 1, the paper's)")
+    b.add_argument("--lockstep", action="store_true", help="train in lock-step: the same seed gives the same network")
     add_trunk_options(b)
     b.set_defaults(func=bench_train)
 
 
 def bench_train(args) -> int:
-    from server.policies import GreedyQ, ScriptedExpert, StraightLine
+    from server.policies import GreedyQ, RewardGreedy, ScriptedExpert, StraightLine
     from server.agent.learner import Learner
     from server.train import train_session
 
@@ -40,7 +42,7 @@ def bench_train(args) -> int:
     t0 = time.perf_counter()
     rc = train_session(args.arena, data_dir, "bench", args.seed, args.expert, args.online, args.depth,
                        pretrain=args.pretrain, preset=args.preset, gamma=args.gamma, lr=args.lr, utd=args.utd,
-                       trunk=args.trunk, freeze_trunk=args.freeze_trunk)
+                       trunk=args.trunk, freeze_trunk=args.freeze_trunk, lockstep=args.lockstep)
     wall = time.perf_counter() - t0
     if rc:
         return rc
@@ -51,15 +53,15 @@ def bench_train(args) -> int:
 
     results = {name: evaluate(args.arena, make, seed=1000 + args.seed)
                for name, make in (("navren", lambda link: GreedyQ(learner)), ("expert", expert),
-                                  ("sl", lambda link: StraightLine()))}
+                                  ("sl", lambda link: StraightLine()), ("reward-greedy", RewardGreedy))}
     out = {"wall_s": round(wall, 1), "arena": args.arena, "budget": {"expert": args.expert, "online": args.online},
-           "preset": args.preset, "safe_flight_m": {k: v["safe_flight_mean"] for k, v in results.items()},
+           "preset": args.preset, "lockstep": args.lockstep, "safe_flight_m": {k: v["safe_flight_mean"] for k, v in results.items()},
            "per_start_m": {k: [f["distance_m"] for f in v["per_start"]] for k, v in results.items()},
            "end": {k: [f["end"] for f in v["per_start"]] for k, v in results.items()},
            "data_dir": str(data_dir), "machine": machine()}
-    print(f"{'':10}{'safe flight m':>15}  per start")
-    for k in ("navren", "expert", "sl"):
-        print(f"{k:10}{out['safe_flight_m'][k]:>15.2f}  {out['per_start_m'][k]}")
+    print(f"{'':14}{'safe flight m':>15}  per start")
+    for k in results:
+        print(f"{k:14}{out['safe_flight_m'][k]:>15.2f}  {out['per_start_m'][k]}")
     print(f"training wall time {wall:.0f} s ({args.expert} expert + {args.online} online, preset {args.preset})")
     write_json(args.json, out)
     return 0
