@@ -80,6 +80,9 @@ def train_sb3(arena: str, steps: int, out: str, seed: int = 0, depth: str = "lea
     model = DQN("CnnPolicy", env, buffer_size=max(steps, 100), learning_starts=min(100, steps // 4),
                 target_update_interval=200, train_freq=1, gradient_steps=1, exploration_fraction=0.5,
                 gamma=gamma, seed=seed, verbose=0, device="cpu")
+    from stable_baselines3.common.logger import Logger
+
+    model.set_logger(Logger(folder=None, output_formats=[]))  # SB3's default leaves an empty dir in /tmp per run
     model.learn(total_timesteps=steps, progress_bar=False)
     model.save(out)
     env.close()

@@ -105,3 +105,18 @@ def test_lrs_policy_argmax_respects_the_mask():
     frame = np.zeros((90, 160, 3), np.uint8)
     assert pol.act(frame) == Action.forward
     assert pol.act(frame, mask=frozenset({Action.forward})) == Action.left
+
+
+def test_sb3_dqn_trains_saves_and_flies_without_litter(tmp_path, monkeypatch):
+    import tempfile
+
+    from server.baselines.sb3_dqn import SB3Policy, train_sb3
+
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))
+    out = tmp_path / "dqn"
+    train_sb3("hallway", 40, str(out), seed=0, depth="oracle", progress=False)
+    assert not list(scratch.glob("SB3-*"))  # no empty SB3-<date> log folder per run
+    policy = SB3Policy(SB3Policy.load_model(str(out) + ".zip"))
+    assert policy.act(np.zeros((90, 160, 3), np.uint8)) in (Action.forward, Action.left, Action.right)
