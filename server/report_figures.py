@@ -108,6 +108,9 @@ def claims(ms: dict, labels: dict) -> list[str]:
             ratio = sf["navren"] / sf[other]
             L.append(f"- NAVREN-RL / {labels.get(other, other)} = {ratio:.2f} (claim ≥ {goal}: "
                      f"{'met' if ratio >= goal else 'not met'})")
+    if sf.get("reward-greedy") is not None and sf.get("ss"):
+        L.append(f"- reward-greedy / SS = {sf['reward-greedy'] / sf['ss']:.2f}: maximising the paper's one-step "
+                 "reward with true depth and foresight flies this fraction of SS's distance")
     return L + [""] if L else []
 
 

@@ -21,3 +21,9 @@ def test_the_ordering_and_ratios_when_they_fail():
     assert "NAVREN-RL / SS = 0.08 (claim ≥ 1.5: not met)" in lines[1]
     assert "NAVREN-RL / SB3 DQN = 2.00 (claim ≥ 2.0: met)" in lines[2]
     assert claims(_ms(sl=1.0), LABELS) == []
+
+
+def test_the_reward_greedy_line_compares_the_rewards_maximiser_with_ss():
+    lines = claims(_ms(sl=11.0, lrs=18.0, ss=40.0, navren=3.0, reward_greedy=5.0), LABELS)
+    assert lines[-2].startswith("- reward-greedy / SS = 0.12: ")
+    assert not any("reward-greedy" in x for x in claims(_ms(sl=11.0, lrs=18.0, ss=40.0, navren=3.0), LABELS))
