@@ -169,8 +169,9 @@ def run_report(out: Path, quick: bool = False, seeds: int | None = None, arenas=
         for name, (double, clip) in tqdm(ABLATIONS.items(), desc="Fig. 4 ablations", disable=not progress):
             t0 = time.perf_counter()
             main = d / "navren-learned" / "sessions" / "navren-learned" / "metrics.jsonl"
-            curves[name] = str(main if (double, clip) == (True, True)
-                               else runner._navren(arena, d, 0, *budget, "learned", double, clip))
+            metrics = main if (double, clip) == (True, True) else runner._navren(arena, d, 0, *budget, "learned",
+                                                                                 double, clip)
+            curves[name] = str(metrics.resolve().relative_to(out.resolve()))  # relative: the folder can move
             log(f"ablation {name} in {arena}: {time.perf_counter() - t0:.0f} s")
 
     wall = time.perf_counter() - t_start
@@ -189,7 +190,7 @@ def _render(out: Path, runs: dict, record: dict) -> dict:
     from server.report_figures import plot_convergence, plot_trajectories, write_markdown
 
     results = {a: {m: _aggregate(rs) for m, rs in ms.items() if rs} for a, ms in runs.items()}
-    curves = {k: v for k, v in record.get("curves", {}).items() if Path(v).is_file()}
+    curves = {k: p for k, v in record.get("curves", {}).items() if (p := _curve_path(out, v))}
     figures = {}
     if curves:
         figures["fig4"] = str(plot_convergence(curves, out / "fig4-convergence.png", record["arenas"][0]))
@@ -200,6 +201,14 @@ def _render(out: Path, runs: dict, record: dict) -> dict:
     write_json(out / "results.json", results)
     write_markdown(out / "REPORT.md", results, runs, record, figures, curves, PAPER, LABELS)
     return {"results": results, "settings": record, "figures": figures}
+
+
+def _curve_path(out: Path, recorded: str) -> str | None:
+    """A Fig. 4 metrics file: relative to the report folder (or, in older runs.json, to the working dir)."""
+    for p in (out / recorded, Path(recorded)):
+        if p.is_file():
+            return str(p)
+    return None
 
 
 def render_report(runs_json: Path) -> dict:

@@ -1,6 +1,7 @@
 """`navren eval` over the bus and in process, the baselines' CLI, and `navren report --quick`."""
 
 import json
+import shutil
 import sqlite3
 import subprocess
 import sys
@@ -95,6 +96,14 @@ def test_report_quick(tmp_path):
     assert "rendered again by `navren report --render" in again and "| NAVREN-RL |" in again
     assert (out / "fig4-convergence.png").stat().st_size > 10_000
     assert json.loads((out / "results.json").read_text()) == results
+    # A moved report folder still draws Fig. 4: runs.json records its curves relative to the folder.
+    moved = tmp_path / "moved"
+    shutil.copytree(out, moved)
+    shutil.rmtree(out / "work-quick" / "hallway" / "seed0" / "navren-learned-d0c0")  # the original's are gone
+    (moved / "fig4-convergence.png").unlink()
+    r = navren("report", "--render", str(moved / "runs.json"), timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert (moved / "fig4-convergence.png").stat().st_size > 10_000 and "| DQN, no clip |" in (moved / "REPORT.md").read_text()
     # A second report over the same folder trains afresh (its sessions existed already).
     r = navren("report", "--quick", "--arena", "hallway", "--method", "navren", "--no-ablation", "--out", str(out))
     assert r.returncode == 0, r.stderr[-3000:]
