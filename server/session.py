@@ -20,12 +20,10 @@ import queue
 import threading
 import time
 from pathlib import Path
-from typing import Literal
 
 import cv2
 import numpy as np
 import zenoh
-from pydantic import BaseModel, ConfigDict, Field
 
 from protocol import Action, Observation, SessionStatus, VehicleInfo
 from protocol.bus import BusSettings, put
@@ -38,63 +36,13 @@ from server.agent.worker import LearnerWorker
 from server.depth.estimator import make_estimator
 from server.link import VehicleLink
 from server.policies import ScriptedExpert
-from server.reward import RewardSettings, depth_values, reward_from_windows
+from server.reward import depth_values, reward_from_windows
+from server.session_config import SessionConfig, SessionState
 
 log = logging.getLogger("navren.session")
 
 TELEOP_ACTIONS = (*LEARNED_ACTIONS, Action.hover, Action.takeoff, Action.land, Action.emergency)
 OPPOSITE = {Action.forward: Action.backward, Action.left: Action.right, Action.right: Action.left}
-Phase = Literal["expert", "pretrain", "online", "recover", "stopped"]
-
-
-class SessionConfig(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-    session: str = Field(default="train", pattern=r"^[A-Za-z0-9_.\-]{1,64}$")
-    preset: Literal["cpu", "paper"] = "cpu"
-    # The learner's device; auto: CUDA when the host has it (the server image), else the CPU.
-    device: str = Field(default="auto", pattern=r"^(auto|cpu|cuda(:\d+)?)$")
-    n_expert: int = Field(default=700, ge=0, description="expert data points (D_E)")
-    n_online: int = Field(default=2300, ge=0, description="online data points")
-    m_pretrain: int = Field(default=700, ge=0, description="pre-training updates on D_E (m)")
-    b_eps: int | None = Field(default=None, ge=1, description="ε annealing length b_ε; default n_online")
-    utd: float = Field(default=1.0, gt=0.0, description="updates per online data point (the paper: 1)")
-    # The learner thread overlaps acting, so which updates are done when an action is chosen
-    # depends on machine load. Lock-step waits for them: the same seed gives the same session.
-    lockstep: bool = Field(default=False, description="wait for each data point's updates before acting "
-                                                      "(reproducible for a seed, no overlap: slower)")
-    d_recover: float = Field(default=0.05, gt=0.0, description="recover until d_c ≥ this (scaled, 0.67 m)")
-    max_recover_steps: int = Field(default=8, ge=1)
-    checkpoint_every: int = Field(default=200, ge=1, description="data points between checkpoints")
-    expert_source: Literal["scripted", "teleop"] = "scripted"
-    reward: RewardSettings = Field(default_factory=RewardSettings)
-    turn_label: Literal["crash", "opposite"] = "crash"
-    # Off by default, as the paper (its virtual crashes are meant to prevent collisions). Measured in
-    # the hallway (frozen trunk, γ 0.9, oracle depth, seed 0): greedy safe flight 7.1 m without, 0.35 m
-    # with: the glass hits it learns from look like far, open views.
-    learn_collisions: bool = Field(default=False, description="store a physical collision as a crash transition")
-    depth_estimator: Literal["oracle", "learned", "file"] = "learned"
-    depth_model: str | None = None
-    online_capacity: int = Field(default=50_000, ge=100)
-    gamma: float | None = Field(default=None, ge=0.0, le=1.0, description="override the preset's discount")
-    lr: float | None = Field(default=None, gt=0.0, description="override the preset's learning rate")
-    double: bool | None = None  # ablation overrides of the preset
-    clip: bool | None = None
-    target_net: bool | None = None
-    trunk: str | None = Field(default=None, description="override the preset's conv trunk: 'shipped', a path, 'none'")
-    freeze_trunk: bool | None = None
-    seed: int = 0
-
-
-class SessionState(BaseModel):
-    phase: Phase = "expert"
-    episode: int = 1
-    steps: int = 0  # every command, recovery included
-    n_expert_done: int = 0
-    n_online_done: int = 0
-    resume_phase: Phase | None = None  # where a stopped session picks up again
-    crashes: int = 0
-    collisions: int = 0
-    rng: dict | None = None
 
 
 class TrainingSession:

@@ -14,6 +14,7 @@ from pathlib import Path
 
 from protocol.bus import BusSettings, open_session
 from server.procs import endpoint_port, spawn, stop_all, wait_port
+from server.session_config import SessionConfig
 
 
 def add_train_parser(sub) -> None:
@@ -53,8 +54,6 @@ def add_trunk_options(p) -> None:
 
 
 def run_train(args) -> int:
-    from server.session import SessionConfig  # torch: imported only by the verbs that learn
-
     over = {k: v for k, v in (("router", args.router), ("prefix", args.prefix)) if v}
     bus = BusSettings(**over)
     data_dir = Path(args.data_dir)

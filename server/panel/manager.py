@@ -19,7 +19,8 @@ from server.panel.images import depth_png, frame_jpeg
 from server.panel.models import BUDGETS, CreateSession, TeleopCommand
 from server.panel.vehicles import VehicleDirectory
 from server.reward import depth_values
-from server.session import SessionConfig, TrainingSession
+from server.session import TrainingSession
+from server.session_config import SessionConfig
 
 log = logging.getLogger("navren.panel")
 ACTIVE = ("starting", "running", "stopping")
