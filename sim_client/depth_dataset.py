@@ -248,9 +248,10 @@ def _ahead_m(world: World, x: float, y: float, yaw: float, reach: float = MAX_DE
     return (nose - CAMERA_X) + (hit[2] if hit[0] >= 0 else 1.0) * reach
 
 
-def _pose(world: World, cells: np.ndarray, rng) -> tuple[float, float, float]:
-    """A random free cell; the yaw looks along free space (flight-like), at a random body from close
-    up (approach: the states a virtual crash is about) or anywhere (RANGES flight_yaw_p, approach_p)."""
+def _pose(world: World, cells: np.ndarray, rng, approach_m=RANGES["approach_m"]) -> tuple[float, float, float]:
+    """A random free cell; the yaw looks along free space (flight-like), at a random body from
+    approach_m away (approach: the states a virtual crash is about) or anywhere (RANGES flight_yaw_p,
+    approach_p)."""
     x, y = cells[rng.integers(len(cells))] + rng.uniform(-0.05, 0.05, 2)
     mode = rng.random()
     if mode < RANGES["flight_yaw_p"]:
@@ -258,19 +259,20 @@ def _pose(world: World, cells: np.ndarray, rng) -> tuple[float, float, float]:
         return float(x), float(y), float(max(yaws, key=lambda a: _ahead_m(world, x, y, a)))
     yaw = rng.uniform(-math.pi, math.pi)
     if mode < RANGES["flight_yaw_p"] + RANGES["approach_p"]:
-        gap = _ahead_m(world, x, y, yaw) - rng.uniform(*RANGES["approach_m"])
+        gap = _ahead_m(world, x, y, yaw) - rng.uniform(*approach_m)
         if gap > 0:
             x, y = x + math.cos(yaw) * gap, y + math.sin(yaw) * gap
     return float(x), float(y), float(yaw)
 
 
-def _sample(world: World, cells: np.ndarray, rng, z, pitch=0.0, fov=None, light=None, tries=500):
+def _sample(world: World, cells: np.ndarray, rng, z, pitch=0.0, fov=None, light=None, tries=500,
+            approach_m=RANGES["approach_m"]):
     """Renders at a random free pose (`_pose`): the hull clear of everything, the centre depth ≥ 0.15 m."""
     world.z = z
     if not len(cells):
         raise RuntimeError(f"arena {world.arena.name!r} has no free space reachable from its starts")
     for _ in range(tries):
-        x, y, yaw = _pose(world, cells, rng)
+        x, y, yaw = _pose(world, cells, rng, approach_m)
         if world.in_contact(x, y, yaw):
             continue
         world.x, world.y, world.yaw = x, y, yaw
@@ -281,7 +283,7 @@ def _sample(world: World, cells: np.ndarray, rng, z, pitch=0.0, fov=None, light=
     raise RuntimeError(f"no free camera pose found in arena {world.arena.name!r} after {tries} tries")
 
 
-def _iter_random(n, seed, width, height, scenes_every):
+def _iter_random(n, seed, width, height, scenes_every, approach_m):
     kids = np.random.SeedSequence(seed).spawn(math.ceil(n / scenes_every))
     settings = SimSettings(width=width, height=height)
     for i, kid in enumerate(kids):
@@ -293,7 +295,7 @@ def _iter_random(n, seed, width, height, scenes_every):
             for _ in range(min(scenes_every, n - i * scenes_every)):
                 z, pitch = rng.uniform(*RANGES["camera_height_m"]), rng.uniform(*RANGES["pitch_deg"])
                 fov = rng.uniform(*RANGES["diag_fov_deg"])
-                rgb, depth, cam = _sample(world, cells, rng, z, pitch, fov, _random_light(rng))
+                rgb, depth, cam = _sample(world, cells, rng, z, pitch, fov, _random_light(rng), approach_m=approach_m)
                 yield sensor_effects(rgb, rng), depth, cam
         finally:
             world.close()
@@ -345,13 +347,17 @@ def _write(out_dir, samples, n, seed, width, height, shard_size, settings, desc)
 
 
 def generate(out_dir, n: int, seed: int, width: int = 160, height: int = 90, shard_size: int = 500,
-             scenes_every: int = 25) -> Path:
-    """Writes n randomised samples (a new random scene every `scenes_every`) as shards; → manifest path."""
+             scenes_every: int = 25, approach_m: tuple[float, float] | None = None) -> Path:
+    """Writes n randomised samples (a new random scene every `scenes_every`) as shards; → manifest path.
+    approach_m: the range of camera-to-body distances of the approach views (default RANGES)."""
     if n < 1 or shard_size < 1 or scenes_every < 1:
         raise ValueError("n, shard_size and scenes_every must be ≥ 1")
+    approach_m = tuple(RANGES["approach_m"] if approach_m is None else approach_m)
+    if not (len(approach_m) == 2 and 0.0 < approach_m[0] < approach_m[1] <= MAX_DEPTH_M):
+        raise ValueError(f"approach_m must be (lo, hi) with 0 < lo < hi <= {MAX_DEPTH_M} m, got {approach_m}")
     settings = {"mode": "random", "scenes_every": scenes_every, "shard_size": shard_size, "depth": "planar, mm, uint16",
-                "near_m": SimSettings().near_m, "far_m": SimSettings().far_m, **RANGES}
-    return _write(out_dir, _iter_random(n, seed, width, height, scenes_every), n, seed, width, height,
+                "near_m": SimSettings().near_m, "far_m": SimSettings().far_m, **RANGES, "approach_m": list(approach_m)}
+    return _write(out_dir, _iter_random(n, seed, width, height, scenes_every, approach_m), n, seed, width, height,
                   shard_size, settings, "depth dataset")
 
 
@@ -376,6 +382,9 @@ def main(argv=None) -> int:
     ap.add_argument("--height", type=int, default=90)
     ap.add_argument("--shard-size", type=int, default=500)
     ap.add_argument("--scenes-every", type=int, default=25, help="a new random scene every N samples")
+    ap.add_argument("--approach-m", type=float, nargs=2, metavar=("LO", "HI"), default=None,
+                    help=f"distances of the close-up views of a body (default {RANGES['approach_m'][0]} "
+                         f"{RANGES['approach_m'][1]} m)")
     ap.add_argument("--arena", help="with --eval: shipped arena name or arena JSON path")
     ap.add_argument("--eval", action="store_true", help="render the given --arena (no randomisation)")
     try:
@@ -385,7 +394,10 @@ def main(argv=None) -> int:
     problems = [msg for bad, msg in (
         (min(a.n, a.shard_size, a.scenes_every) < 1, "--n, --shard-size and --scenes-every must be ≥ 1"),
         (not (8 <= a.width <= 1280 and 8 <= a.height <= 720), "--width must be in 8..1280, --height in 8..720"),
-        (a.eval != bool(a.arena), "--eval and --arena go together"), (a.seed < 0, "--seed must be ≥ 0")) if bad]
+        (a.eval != bool(a.arena), "--eval and --arena go together"), (a.seed < 0, "--seed must be ≥ 0"),
+        (a.approach_m is not None and not 0 < a.approach_m[0] < a.approach_m[1] <= MAX_DEPTH_M,
+         f"--approach-m needs 0 < LO < HI <= {MAX_DEPTH_M:g}"),
+        (a.eval and a.approach_m is not None, "--approach-m is for random scenes, not --eval")) if bad]
     if problems:
         print(f"{ap.prog}: error: {problems[0]}", file=sys.stderr)
         return 2
@@ -393,7 +405,7 @@ def main(argv=None) -> int:
         if a.eval:
             path = write_arena_samples(a.out, load_arena(a.arena), a.n, a.seed, a.width, a.height, a.shard_size)
         else:
-            path = generate(a.out, a.n, a.seed, a.width, a.height, a.shard_size, a.scenes_every)
+            path = generate(a.out, a.n, a.seed, a.width, a.height, a.shard_size, a.scenes_every, a.approach_m)
     except (ArenaError, OSError) as e:
         print(f"{ap.prog}: error: {e}", file=sys.stderr)
         return 2

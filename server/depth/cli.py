@@ -33,6 +33,8 @@ def add_depth_parser(sub, bsub) -> None:
     d.add_argument("--seed", type=int, default=1)
     d.add_argument("--width", type=int, default=160)
     d.add_argument("--height", type=int, default=90)
+    d.add_argument("--approach-m", type=float, nargs=2, metavar=("LO", "HI"),
+                   help="distances of the close-up views of a body (default 0.15 0.9 m)")
     d.set_defaults(func=cmd_dataset)
     t = dsub.add_parser("train", help="train the depth network (safetensors + JSON, loss curve PNG)")
     t.add_argument("--data", required=True, nargs="+", help="dataset folder(s)")
@@ -66,8 +68,9 @@ def _render(out: Path, *args: str) -> int:
 
 
 def cmd_dataset(args) -> int:
+    extra = ["--approach-m", *map(str, args.approach_m)] if args.approach_m else []
     return _render(Path(args.out), "--n", str(args.n), "--seed", str(args.seed),
-                   "--width", str(args.width), "--height", str(args.height))
+                   "--width", str(args.width), "--height", str(args.height), *extra)
 
 
 def cmd_train(args) -> int:

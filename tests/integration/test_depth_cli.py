@@ -13,10 +13,12 @@ def navren(*args, timeout=300):
 
 def test_dataset_then_a_tiny_training_run(tmp_path):
     data = tmp_path / "ds"
-    r = navren("depth", "dataset", "--out", str(data), "--n", "24", "--seed", "3", "--width", "64", "--height", "36")
+    r = navren("depth", "dataset", "--out", str(data), "--n", "24", "--seed", "3", "--width", "64", "--height", "36",
+               "--approach-m", "0.2", "2.5")
     assert r.returncode == 0, r.stderr[-2000:]
     m = read_manifest(data)
     assert (m["n"], m["width"], m["height"], m["seed"]) == (24, 64, 36, 3)
+    assert m["settings"]["approach_m"] == [0.2, 2.5]
     out = tmp_path / "net"
     r = navren("depth", "train", "--data", str(data), "--epochs", "1", "--batch", "8", "--out", str(out))
     assert r.returncode == 0, r.stderr[-2000:]

@@ -154,21 +154,40 @@ def test_shipped_arenas_use_materials_of_the_trained_scales():
         assert tex and all(TILE_M[t.pattern][0] <= t.tile_m <= TILE_M[t.pattern][1] for t in tex), name
 
 
-def test_approach_poses_face_a_body_from_close_up():
-    w = World(load_arena("hallway"))
+@pytest.mark.parametrize("approach_m", [None, (1.5, 2.5)])
+def test_approach_poses_face_a_body_from_the_approach_range(approach_m):
+    room = [[0, 0], [12, 0], [12, 12], [0, 12], [0, 0]]  # open: every direction has room to approach
+    w = World(Arena.model_validate({"name": "room", "flight_height": 0.8, "starts": [{"xy": [6, 6], "yaw_deg": 0}], "walls": [
+        {"from": p0, "to": p1, "height": 2.6, "thickness": 0.12} for p0, p1 in zip(room, room[1:])]}))
     try:
         rng = np.random.default_rng(0)
         cells = dd.free_cells(w.arena)
         old = dict(dd.RANGES)
         dd.RANGES.update(flight_yaw_p=0.0, approach_p=1.0)
         try:
-            near = [dd._ahead_m(w, *dd._pose(w, cells, rng)) for _ in range(30)]
+            kw = {} if approach_m is None else {"approach_m": approach_m}
+            ahead = [dd._ahead_m(w, *dd._pose(w, cells, rng, **kw)) for _ in range(30)]
         finally:
             dd.RANGES.clear(), dd.RANGES.update(old)
-        lo, hi = dd.RANGES["approach_m"]
-        assert np.mean([lo - 0.01 <= d <= hi + 0.01 for d in near]) > 0.8  # the rest had no room to move
+        lo, hi = approach_m or dd.RANGES["approach_m"]
+        assert np.mean([lo - 0.01 <= d <= hi + 0.01 for d in ahead]) > 0.8  # the rest had no room to move
     finally:
         w.close()
+
+
+def test_approach_range_is_recorded_and_checked(tmp_path, capsys):
+    dd.generate(tmp_path / "a", n=2, seed=1, scenes_every=2, approach_m=(0.2, 2.0))
+    assert manifest(tmp_path / "a")["settings"]["approach_m"] == [0.2, 2.0]
+    dd.generate(tmp_path / "d", n=2, seed=1, scenes_every=2)
+    assert manifest(tmp_path / "d")["settings"]["approach_m"] == dd.RANGES["approach_m"]
+    for bad in ((0.9, 0.2), (0.0, 1.0), (0.5, 30.0)):
+        with pytest.raises(ValueError, match="approach_m"):
+            dd.generate(tmp_path / "x", n=1, seed=1, approach_m=bad)
+        assert dd.main(["--out", str(tmp_path / "x"), "--n", "1", "--approach-m", *map(str, bad)]) == 2
+        assert "--approach-m needs 0 < LO < HI" in capsys.readouterr().err
+    assert dd.main(["--out", str(tmp_path / "x"), "--n", "1", "--arena", "hallway", "--eval",
+                    "--approach-m", "0.2", "2"]) == 2
+    assert not (tmp_path / "x").exists()
 
 
 def test_sensor_effects_rgb_only_and_deterministic():
