@@ -17,10 +17,17 @@ import numpy as np
 from protocol.depth_shards import read_manifest, read_shards
 from server.benchio import write_json
 
+# The shipped checkpoint: 4 epochs, 4 more from it, then 2 on a set with farther close-up views
+# (head-on walls at 1-2.5 m had been read as 0.3 m: false virtual crashes in flight).
 REPRODUCE = ("navren depth dataset --out data/depth-train --n 24000 --seed 1 && "
              "navren depth dataset --out data/depth-train2 --n 24000 --seed 2 && "
-             "OMP_NUM_THREADS=2 navren depth train --data data/depth-train data/depth-train2 --epochs 4 --seed 0 "
-             "--out server/depth/weights/depthnet")
+             "navren depth dataset --out data/depth-train3 --n 24000 --seed 3 --approach-m 0.15 2.5 && "
+             "export OMP_NUM_THREADS=2 && "
+             "navren depth train --data data/depth-train data/depth-train2 --epochs 4 --seed 0 --out data/depthnet-a && "
+             "navren depth train --data data/depth-train data/depth-train2 --init data/depthnet-a --epochs 4 "
+             "--lr 1e-3 --seed 0 --out data/depthnet-b && "
+             "navren depth train --data data/depth-train2 data/depth-train3 --init data/depthnet-b --epochs 2 "
+             "--lr 5e-4 --seed 0 --out server/depth/weights/depthnet")
 RANGE_BINS = ((0.1, 0.5), (0.5, 1.0), (1.0, 2.0), (2.0, 4.0), (4.0, 20.0))
 
 
