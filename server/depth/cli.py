@@ -80,17 +80,30 @@ def cmd_dataset(args) -> int:
                    "--width", str(args.width), "--height", str(args.height), *extra)
 
 
+def _load_sets(dirs) -> tuple[np.ndarray, np.ndarray]:
+    """All sets in one pair of arrays, filled set by set: peak memory is the total plus one set."""
+    sizes = [read_manifest(d) for d in dirs]
+    shapes = {(int(m["height"]), int(m["width"])) for m in sizes}
+    if len(shapes) > 1:
+        raise ValueError(f"the sets differ in frame size (height, width): {sorted(shapes)}; train on one size")
+    (h, w), n = shapes.pop(), sum(int(m["n"]) for m in sizes)
+    rgb, depth, at = np.empty((n, h, w, 3), np.uint8), np.empty((n, h, w), np.float32), 0
+    for d in dirs:
+        r, g = read_shards(d)
+        rgb[at:at + len(r)], depth[at:at + len(r)] = r, g
+        at += len(r)
+    return rgb, depth
+
+
 def cmd_train(args) -> int:
     from server.depth.model import DepthNetConfig
     from server.depth.train import train_depth
 
     try:
-        parts = [read_shards(d) for d in args.data]
+        rgb, depth = _load_sets(args.data)
     except ValueError as e:
         print(f"navren depth train: {e}", file=sys.stderr)
         return 2
-    rgb = np.concatenate([p[0] for p in parts])
-    depth = np.concatenate([p[1] for p in parts])
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     command = "navren " + " ".join(sys.argv[1:])
