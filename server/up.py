@@ -58,10 +58,18 @@ def run_up(args) -> int:
         s = json.loads(summary_path.read_text())
         print(f"summary: {s['steps']} steps in {s['arena']} with the {s['policy']} policy "
               f"on {s['depth_estimator']} depth: "
-              f"distance flown {s['distance_m']:.1f} m, virtual crashes {s['virtual_crashes']}, "
+              f"distance flown {s['distance_m']:.1f} m, virtual crashes {s['virtual_crashes']} "
+              f"({crash_rates(s)}), "
               f"collisions {s['collisions']}, episodes {s['episodes']}, rejected messages {s['rejects']}")
         print(json.dumps(s))
     return server_rc if args.steps else 0
+
+
+def crash_rates(s: dict) -> str:
+    """Virtual crashes per 1000 steps and per 100 m: the figures to compare two depth estimators by."""
+    per_step = 1000 * s["virtual_crashes"] / max(1, s["steps"])
+    per_m = f"{100 * s['virtual_crashes'] / s['distance_m']:.1f}" if s["distance_m"] > 0 else "-"
+    return f"{per_step:.1f} per 1000 steps, {per_m} per 100 m"
 
 
 class EarlyExit(RuntimeError):

@@ -29,6 +29,8 @@ def test_up_steps_prints_summary(arena, tmp_path):
     assert s["steps"] == 200 and s["arena"] in ("hallway", "sc_room")
     assert s["distance_m"] > 5.0  # the expert really flies
     assert s["rejects"] == 0
+    rate = 1000 * s["virtual_crashes"] / 200
+    assert f"virtual crashes {s['virtual_crashes']} ({rate:.1f} per 1000 steps, " in r.stdout
     assert (tmp_path / "logs" / "server.log").read_text().count('"event": "step"') == 200
 
 
