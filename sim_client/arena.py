@@ -30,7 +30,8 @@ class Wall(_Strict):
     to: XY
     height: float = Field(gt=0.0, le=20.0)
     thickness: float = Field(default=0.12, gt=0.0, le=2.0)
-    glass: bool = False  # collides but is not rendered
+    glass: bool = False  # collides; the pane is see-through, its frame is drawn (sim_client/glass.py)
+    glass_frames: bool = True  # False: a fully invisible pane (a hard case)
     color: RGB | None = None
     texture: Texture | None = None
 

@@ -139,7 +139,9 @@ def random_arena(rng: np.random.Generator) -> Arena:
 
     def wall(a, b, glass=False):
         walls.append(skin({"from": [float(a[0]), float(a[1])], "to": [float(b[0]), float(b[1])], "height": wall_h,
-                           "thickness": thick, "glass": bool(glass), "color": _color(rng)}))
+                           "thickness": thick, "glass": bool(glass), "color": _color(rng),
+                           # Frameless, as the shipped checkpoint's renders were: datasets still reproduce.
+                           **({"glass_frames": False} if glass else {})}))
 
     for edges, pocket in ((outer, True), (inner, False)):
         for a, b in edges:

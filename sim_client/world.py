@@ -17,6 +17,7 @@ from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from sim_client.arena import Arena, BoxObject
+from sim_client.glass import frame_parts
 from sim_client.materials import box_mesh, cylinder_mesh, texture_key, tile_image, write_tile
 
 HULL = (0.52, 0.45, 0.12)  # AR.Drone 2.0 with indoor hull, metres (length, width, height)
@@ -106,6 +107,13 @@ class World:
             self._visuals.append((body, (1.0, 1.0, 1.0, 1.0) if texture is not None else tuple(rgba)))
         return body
 
+    def _decor(self, half, pos, yaw, rgba) -> int:
+        """A box that is drawn but never collides (a glass wall's frame: the wall itself collides)."""
+        vis = self.pb.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=rgba)
+        body = self.pb.createMultiBody(0, -1, vis, basePosition=pos, baseOrientation=_quat(yaw))
+        self._visuals.append((body, tuple(rgba)))
+        return body
+
     def _texture(self, texture, rgba) -> int:
         """The pybullet texture id of a tile, loaded once per (pattern, colours, seed)."""
         key = texture_key(texture.pattern, rgba[:3], texture.color2, texture.seed)
@@ -138,6 +146,9 @@ class World:
             body = self._body(p.GEOM_BOX, half_ext, [(x0 + x1) / 2, (y0 + y1) / 2, w.height / 2],
                               math.atan2(y1 - y0, x1 - x0), rgba, visible=not w.glass, texture=w.texture)
             self.obstacles.append(body)
+            if w.glass and w.glass_frames:
+                for half, centre, yaw, rgb in frame_parts(w.from_, w.to, w.height, w.thickness):
+                    self._decor(half, centre, yaw, (*rgb, 1.0))
         for o in a.objects:
             if isinstance(o, BoxObject):
                 rgba = tuple(o.color or (0.35, 0.3, 0.3)) + (1.0,)

@@ -19,8 +19,9 @@ def make_arena(walls=(), objects=(), starts=({"xy": [0.0, 0.0]},), flight_height
                                  "objects": list(objects), "starts": list(starts)})
 
 
-def wall(x0, y0, x1, y1, glass=False, height=2.5):
-    return {"from": [x0, y0], "to": [x1, y1], "height": height, "thickness": WALL_T, "glass": glass}
+def wall(x0, y0, x1, y1, glass=False, height=2.5, frames=True):
+    w = {"from": [x0, y0], "to": [x1, y1], "height": height, "thickness": WALL_T, "glass": glass}
+    return w if frames else {**w, "glass_frames": False}
 
 
 @pytest.fixture
@@ -297,10 +298,10 @@ def centre_depth(w) -> float:
     return float(np.median(depth[h // 2 - 5:h // 2 + 5, wd // 2 - 5:wd // 2 + 5]))
 
 
-def test_glass_walls_are_not_rendered(worlds):
+def test_frameless_glass_walls_are_not_rendered(worlds):
     far = wall(6.0, -4.0, 6.0, 4.0)
     plain = worlds(make_arena(walls=[wall(2.0, -3.0, 2.0, 3.0), far]), **EXACT)
-    glass = worlds(make_arena(walls=[wall(2.0, -3.0, 2.0, 3.0, glass=True), far]), **EXACT)
+    glass = worlds(make_arena(walls=[wall(2.0, -3.0, 2.0, 3.0, glass=True, frames=False), far]), **EXACT)
     for w in (plain, glass):
         w.reset(pose=(0.0, 0.0, 0.0))
     assert centre_depth(plain) == pytest.approx(2.0 - WALL_T / 2 - CAMERA_X, abs=0.02)
@@ -394,7 +395,7 @@ def test_hallway_glass_is_seen_through(worlds):
     w = worlds(a, **EXACT)
     glass = set(glass_bodies(w))
     assert glass
-    through = 0
+    through, frame = 0, 0
     for i in range(len(a.starts)):
         w.reset(start=i)
         _, depth = w.render()
@@ -411,9 +412,13 @@ def test_hallway_glass_is_seen_through(worlds):
         if on_glass.any():
             through += int(on_glass.sum())
             beyond = depth[on_glass] - glass_depth[on_glass]
-            assert beyond.min() > -0.01  # never in front of the pane
-            assert np.mean(beyond > 0.1) > 0.7  # and mostly well beyond it (not where floor meets pane)
-    assert through > 100
+            # In front of the pane only where its frame is drawn (1 cm proud of it, oblique views more) ...
+            on_frame = beyond < 0.0
+            assert beyond.min() > -0.08
+            frame += int(on_frame.sum())
+            # ... and elsewhere mostly well beyond it (not where floor meets pane)
+            assert np.mean(beyond[~on_frame] > 0.1) > 0.7
+    assert through > 100 and 0.02 < frame / through < 0.5
 
 
 def test_rendered_depth_of_flat_wall_is_planar(worlds):
