@@ -11,7 +11,7 @@ from pathlib import Path
 
 from server.evaluate import evaluate
 from server.benchio import machine, write_json
-from server.train import add_trunk_options
+from server.train import add_method_options, add_trunk_options
 
 
 def add_bench_train_parser(bsub) -> None:
@@ -24,7 +24,7 @@ def add_bench_train_parser(bsub) -> None:
     b.add_argument("--data-dir", help="default: a fresh temporary folder")
     b.add_argument("--seed", type=int, default=0)
     b.add_argument("--pretrain", type=int, help="pre-training updates m (default: n_expert)")
-    b.add_argument("--gamma", type=float)
+    add_method_options(b)
     b.add_argument("--depth", choices=["oracle", "learned"], default="learned")
     b.add_argument("--lr", type=float)
     b.add_argument("--utd", type=float, help="learner updates per online data point (default 1, the paper's)")
@@ -41,7 +41,10 @@ def bench_train(args) -> int:
     data_dir = Path(args.data_dir or tempfile.mkdtemp(prefix="navren-bench-train-"))
     t0 = time.perf_counter()
     rc = train_session(args.arena, data_dir, "bench", args.seed, args.expert, args.online, args.depth,
-                       pretrain=args.pretrain, preset=args.preset, gamma=args.gamma, lr=args.lr, utd=args.utd,
+                       pretrain=args.pretrain, preset=args.preset, method=args.method, gamma=args.gamma,
+                       turn_cost=args.turn_cost, crash_windows=args.crash_windows,
+                       recover_forward=args.recover_forward, expert_margin=args.expert_margin,
+                       no_reversal=args.no_reversal, lr=args.lr, utd=args.utd,
                        trunk=args.trunk, freeze_trunk=args.freeze_trunk, lockstep=args.lockstep)
     wall = time.perf_counter() - t0
     if rc:
@@ -55,7 +58,7 @@ def bench_train(args) -> int:
                for name, make in (("navren", lambda link: GreedyQ(learner)), ("expert", expert),
                                   ("sl", lambda link: StraightLine()), ("reward-greedy", RewardGreedy))}
     out = {"wall_s": round(wall, 1), "arena": args.arena, "budget": {"expert": args.expert, "online": args.online},
-           "preset": args.preset, "lockstep": args.lockstep, "safe_flight_m": {k: v["safe_flight_mean"] for k, v in results.items()},
+           "preset": args.preset, "method": args.method, "lockstep": args.lockstep, "safe_flight_m": {k: v["safe_flight_mean"] for k, v in results.items()},
            "per_start_m": {k: [f["distance_m"] for f in v["per_start"]] for k, v in results.items()},
            "end": {k: [f["end"] for f in v["per_start"]] for k, v in results.items()},
            "data_dir": str(data_dir), "machine": machine()}

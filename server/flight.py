@@ -101,8 +101,8 @@ class Flight:
                 phase, crash_action, recover_steps = "recover", action, 0
             elif phase == "recover":
                 recover_steps += 1
-                if r.d_c >= self.s.d_recover or recover_steps >= self.s.max_recover_steps:
-                    if r.d_c < self.s.d_recover:
+                if r.clearance >= self.s.d_recover or recover_steps >= self.s.max_recover_steps:
+                    if r.clearance < self.s.d_recover:
                         self.stats.recoveries_failed += 1
                         log.warning("vehicle %s: recovery gave up after %d steps (d_c %.3f)",
                                     self.vid, recover_steps, r.d_c)

@@ -81,10 +81,12 @@ class GreedyQ:
 
     def __init__(self, learner):
         self.learner = learner
+        self.last: int | None = None  # the previous action (the learner may mask its reversal)
 
     def act(self, frame: np.ndarray, depth: np.ndarray | None, mask: frozenset = frozenset()) -> Action:
         masked = {LEARNED_ACTIONS.index(a) for a in mask if a in LEARNED_ACTIONS}
-        return LEARNED_ACTIONS[self.learner.greedy(frame, masked)]
+        self.last = self.learner.greedy(frame, masked | self.learner.reversal(self.last))
+        return LEARNED_ACTIONS[self.last]
 
 
 class RewardGreedy:
@@ -98,10 +100,13 @@ class RewardGreedy:
 
     name = "reward-greedy"
 
-    def __init__(self, link, settings: RewardSettings | None = None):
+    def __init__(self, link, settings: RewardSettings | None = None, method: str = "paper"):
+        from server.method import reward_settings
+
         if not hasattr(link, "preview"):
             raise ValueError("reward-greedy tries each action in the sim first: it needs the in-process env, not --bus")
-        self.link, self.settings = link, settings or RewardSettings()
+        # The paper's reward by default (what maximising Algorithm 1 flies), NAVREN_REWARD__* applied.
+        self.link, self.settings = link, settings or reward_settings(method)
 
     def values(self, depth: np.ndarray, mask: frozenset = frozenset()) -> dict[Action, float]:
         rs = self.settings

@@ -5,32 +5,46 @@ greedy policy from the arena's starts (the same placements and noise seeds for a
 writes reports/REPORT.md (Table II analogue), reports/results.json, Fig. 4 (convergence with and
 without DDQN and clipping) and Fig. 5 (trajectories on the floor plan, one panel per method).
 
-NAVREN-RL learns from the learned depth estimator (camera-only, as in the paper); the row
-`navren-oracle` learns from the sim's true depth, for reference. The row `reward-greedy` trains
-nothing: it tries each action in the sim and takes the best one-step reward, which shows what
-maximising Algorithm 1's reward itself flies in the arena.
+NAVREN-RL appears as two methods (DESIGN §4): `navren` (the default, the paper plus measured
+departures) and `paper` (the method as written), each learning from the learned depth estimator
+(camera-only, as in the paper; the headline) and from the sim's true depth (`-oracle`, a
+reference row). The ablation table turns each `navren` departure back to the paper's value.
+The row `reward-greedy` trains nothing: it tries each action in the sim and takes the best
+one-step reward, which shows what maximising Algorithm 1's reward itself flies in the arena.
+
+Runs go to `--jobs` worker processes, one torch thread each; every learned run is lock-step,
+so a run's numbers do not depend on how many run beside it.
 """
 
 import json
+import os
 import shutil
 import subprocess
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from multiprocessing import get_context
 from pathlib import Path
 
 from tqdm import tqdm
 
 from server.benchio import machine, write_json
+from server.method import DEPARTURES
 
 BUDGETS = {"hallway": (700, 2300), "sc_room": (600, 1400)}  # (expert, online) data points, the paper's
 QUICK_BUDGET = (24, 40)
-METHODS = ["sl", "lrs", "ss", "sb3-dqn", "navren", "navren-oracle", "reward-greedy"]
-LABELS = {"sl": "SL", "lrs": "LRS", "ss": "SS", "sb3-dqn": "SB3 DQN", "navren": "NAVREN-RL",
-          "navren-oracle": "NAVREN-RL (oracle depth)", "expert": "scripted expert",
-          "reward-greedy": "reward-greedy (tries each action)"}
+RL = {"navren": ("navren", "learned"), "navren-oracle": ("navren", "oracle"),
+      "paper": ("paper", "learned"), "paper-oracle": ("paper", "oracle")}  # key: (method, depth)
+METHODS = ["sl", "lrs", "ss", "sb3-dqn", "sb3-dqn-oracle", *RL, "reward-greedy"]
+LABELS = {"sl": "SL", "lrs": "LRS", "ss": "SS", "sb3-dqn": "SB3 DQN", "sb3-dqn-oracle": "SB3 DQN (oracle depth)",
+          "navren": "NAVREN-RL", "navren-oracle": "NAVREN-RL (oracle depth)",
+          "paper": "NAVREN-RL as written (`paper`)", "paper-oracle": "NAVREN-RL as written (`paper`, oracle depth)",
+          "expert": "scripted expert", "reward-greedy": "reward-greedy (tries each action)"}
+# The ablation: `navren` with one departure turned back to the paper's value (server/method.py).
+ABLATION_DEPARTURES = [d for d in DEPARTURES if d.paper != d.navren]
 PAPER = {"hallway": {"sl": 16.1, "lrs": 32.6, "ss": 65.0, "navren": 71.9},
          "sc_room": {"sl": 1.3, "lrs": 2.2, "ss": 5.0, "navren": 5.8}}  # Table II safe flight (m)
-ABLATIONS = {"DDQN + clip": (True, True), "DDQN, no clip": (True, False), "DQN + clip": (False, True),
+FIG4 = {"DDQN + clip": (True, True), "DDQN, no clip": (True, False), "DQN + clip": (False, True),
              "DQN, no clip": (False, False)}
 EVAL_SEED = 1000  # every method flies the same placements and noise
 
@@ -43,7 +57,10 @@ def add_report_parser(sub) -> None:
     p.add_argument("--arena", action="append", choices=sorted(BUDGETS), help="default: both")
     p.add_argument("--method", action="append", choices=METHODS, help="default: all")
     p.add_argument("--max-steps", type=int, help="evaluation step cap (default 1000, quick 60)")
-    p.add_argument("--no-ablation", action="store_true", help="skip the Fig. 4 ablation runs")
+    p.add_argument("--no-ablation", action="store_true", help="skip the Fig. 4 and departure ablation runs")
+    p.add_argument("--ablation-seeds", type=int, help="training seeds of the departure ablation (default 3, quick 1)")
+    p.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1),
+                   help="runs at once, each a process with one torch thread (default: 2 on 2+ cores)")
     p.add_argument("--render", metavar="RUNS_JSON", help="only draw the report again from a report's runs.json")
     p.set_defaults(func=cmd_report)
 
@@ -80,24 +97,49 @@ class Runner:
 
         return run_eval(arena, method, checkpoint, seeds=1, seed=EVAL_SEED, max_steps=self.max_steps, progress=False)
 
-    def _navren(self, arena, d, seed, ne, no, depth, double=True, clip=True) -> Path:
+    def _navren(self, arena, d, seed, ne, no, depth, double=True, clip=True, method="navren", sid=None,
+                **over) -> Path:
         from server.train import train_session
 
-        sid = self.sid(depth, double, clip)
+        sid = sid or self.sid(depth, double, clip, method)
         pretrain = ne if not self.quick else 8
         # Each run gets its own, fresh data folder: a replay store samples every session it holds,
         # and a session refuses an id that exists (an earlier report's).
         shutil.rmtree(d / sid, ignore_errors=True)
         # Lock-step: the same seed trains the same network, so the report can be reproduced.
         rc = train_session(arena, d / sid, sid, seed, ne, no, depth, progress=False, pretrain=pretrain,
-                           double=double, clip=clip, lockstep=True)
+                           double=double, clip=clip, lockstep=True, method=method, **over)
         if rc:
             raise RuntimeError(f"training {sid} in {arena} (seed {seed}) failed with exit code {rc}")
         return d / sid / "sessions" / sid / "metrics.jsonl"
 
     @staticmethod
-    def sid(depth: str, double: bool = True, clip: bool = True) -> str:
-        return f"navren-{depth}" + ("" if (double, clip) == (True, True) else f"-d{int(double)}c{int(clip)}")
+    def sid(depth: str, double: bool = True, clip: bool = True, method: str = "navren") -> str:
+        return f"{method}-{depth}" + ("" if (double, clip) == (True, True) else f"-d{int(double)}c{int(clip)}")
+
+    def curve(self, arena: str, seed: int, budget, double: bool, clip: bool) -> tuple[str, str]:
+        """A Fig. 4 variant of `navren` on learned depth: (its metrics file, a log line)."""
+        t0 = time.perf_counter()
+        d = self.work / arena / f"seed{seed}"
+        d.mkdir(parents=True, exist_ok=True)
+        metrics = self._navren(arena, d, seed, *budget, "learned", double, clip)
+        return str(metrics), f"Fig. 4 variant d{int(double)}c{int(clip)} in {arena}: {time.perf_counter() - t0:.0f} s"
+
+    def departure(self, name: str, arena: str, seed: int, budget, depth: str) -> dict:
+        """`navren` with departure `name` at the paper's value, trained and flown."""
+        from server.method import BY_NAME
+
+        d = self.work / arena / f"seed{seed}"
+        d.mkdir(parents=True, exist_ok=True)
+        t0 = time.perf_counter()
+        sid = f"navren-{depth}-no-{name}"
+        self._navren(arena, d, seed, *budget, depth, sid=sid, **{name: BY_NAME[name].paper})
+        t_train = time.perf_counter() - t0
+        r = self._eval(arena, "navren", str(d / sid / "checkpoints" / sid / "learner"))
+        r.update(method=f"navren-no-{name}", train_seed=seed, train_s=round(t_train, 1),
+                 eval_s=round(time.perf_counter() - t0 - t_train, 1))
+        r["log"] = f"{arena} seed {seed} navren without {name}: safe flight {r['safe_flight_mean']:.2f} m"
+        return r
 
     def run(self, method: str, arena: str, seed: int, budget: tuple[int, int]) -> dict:
         ne, no = budget
@@ -116,29 +158,45 @@ class Runner:
 
             ckpt = str(d / "ss")
             train_ss(arena, ne + no, ckpt, epochs=self.epochs, seed=seed, progress=False)
-        elif method == "sb3-dqn":
+        elif method in ("sb3-dqn", "sb3-dqn-oracle"):
             from server.baselines.sb3_dqn import train_sb3
 
-            ckpt = str(d / "sb3-dqn")
-            train_sb3(arena, ne + no, ckpt, seed=seed, progress=False)
+            ckpt = str(d / method)
+            train_sb3(arena, ne + no, ckpt, seed=seed, depth="oracle" if method.endswith("oracle") else "learned",
+                      progress=False)
             ckpt += ".zip"
         else:
-            depth = "oracle" if method == "navren-oracle" else "learned"
-            self._navren(arena, d, seed, ne, no, depth)
-            sid = self.sid(depth)
+            rl_method, depth = RL[method]
+            self._navren(arena, d, seed, ne, no, depth, method=rl_method)
+            sid = self.sid(depth, method=rl_method)
             ckpt = str(d / sid / "checkpoints" / sid / "learner")
         t_train = time.perf_counter() - t0
-        r = self._eval(arena, "navren" if method.startswith("navren") else method, ckpt)
+        policy = "navren" if method in RL else "sb3-dqn" if method.startswith("sb3-dqn") else method
+        r = self._eval(arena, policy, ckpt)
         r.update(method=method, train_seed=seed, train_s=round(t_train, 1),
                  eval_s=round(time.perf_counter() - t0 - t_train, 1))
-        self.log(f"{arena} seed {seed} {method}: safe flight {r['safe_flight_mean']:.2f} m "
-                 f"(train {t_train:.0f} s, eval {r['eval_s']:.0f} s)")
+        r["log"] = (f"{arena} seed {seed} {method}: safe flight {r['safe_flight_mean']:.2f} m "
+                    f"(train {t_train:.0f} s, eval {r['eval_s']:.0f} s)")
         return r
 
 
+def _worker_init() -> None:
+    # One torch thread per run: two runs on two cores, instead of four threads spinning on two.
+    os.environ["OMP_NUM_THREADS"] = "1"
+    import torch
+
+    torch.set_num_threads(1)
+
+
+def _call(runner: "Runner", what: str, *args):
+    return getattr(runner, what)(*args)
+
+
 def run_report(out: Path, quick: bool = False, seeds: int | None = None, arenas=None, methods=None,
-               max_steps: int | None = None, ablation: bool = True, progress: bool = True) -> dict:
-    seeds = seeds or (1 if quick else 3)
+               max_steps: int | None = None, ablation: bool = True, progress: bool = True,
+               ablation_seeds: int | None = None, jobs: int = 1) -> dict:
+    seeds = seeds or (1 if quick else 5)
+    ablation_seeds = ablation_seeds or (1 if quick else 3)
     arenas = arenas or list(BUDGETS)
     requested = methods or METHODS
     skipped = ["sb3-dqn"] if "sb3-dqn" in requested and not _sb3_available() else []
@@ -153,43 +211,65 @@ def run_report(out: Path, quick: bool = False, seeds: int | None = None, arenas=
         if progress:
             tqdm.write(msg)
 
-    runner = Runner(work, quick, max_steps, log)
+    runner = Runner(work, quick, max_steps, print)
     t_start, commit = time.perf_counter(), _commit(out)  # the code the runs are made with
-    jobs = [(a, s, m) for a in arenas for s in range(seeds) for m in methods]
-    runs: dict[str, dict[str, list[dict]]] = {a: {m: [] for m in methods} for a in arenas}
-    for arena, seed, method in tqdm(jobs, desc="report", unit="run", disable=not progress):
-        budget = QUICK_BUDGET if quick else BUDGETS[arena]
-        runs[arena][method].append(runner.run(method, arena, seed, budget))
 
+    def budget(arena):
+        return QUICK_BUDGET if quick else BUDGETS[arena]
+
+    tasks = {("run", a, m, s): ("run", m, a, s, budget(a)) for a in arenas for s in range(seeds) for m in methods}
+    if ablation and "navren" in methods:
+        for a in arenas:
+            for s in range(ablation_seeds):
+                for d in ABLATION_DEPARTURES:
+                    tasks[("ablation", a, d.name, s)] = ("departure", d.name, a, s, budget(a), "learned")
+        for name, (double, clip) in FIG4.items():
+            if (double, clip) != (True, True):  # the main curve is the navren run of seed 0
+                tasks[("fig4", arenas[0], name, 0)] = ("curve", arenas[0], 0, budget(arenas[0]), double, clip)
+    done: dict[tuple, object] = {}
+    bar = tqdm(total=len(tasks), desc="report", unit="run", disable=not progress)
+    with ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=get_context("spawn"),
+                             initializer=_worker_init) as pool:
+        futures = {pool.submit(_call, runner, *spec): key for key, spec in tasks.items()}
+        for f in as_completed(futures):
+            done[futures[f]] = r = f.result()
+            log(r["log"] if isinstance(r, dict) else r[1])
+            bar.update(1)
+    bar.close()
+    order = sorted(done, key=lambda k: (k[0], arenas.index(k[1]), k[3]))  # seeds in order, whatever finished first
+    runs: dict[str, dict[str, list[dict]]] = {a: {m: [] for m in methods} for a in arenas}
+    abl: dict[str, dict[str, list[dict]]] = {a: {d.name: [] for d in ABLATION_DEPARTURES} for a in arenas}
+    for key in order:
+        kind, a, m, _ = key
+        if kind == "run":
+            runs[a][m].append(done[key])
+        elif kind == "ablation":
+            abl[a][m].append(done[key])
     curves = {}
     if ablation and "navren" in methods:
-        arena = arenas[0]
-        budget = QUICK_BUDGET if quick else BUDGETS[arena]
-        d = work / arena / "seed0"
-        for name, (double, clip) in tqdm(ABLATIONS.items(), desc="Fig. 4 ablations", disable=not progress):
-            t0 = time.perf_counter()
-            main = d / "navren-learned" / "sessions" / "navren-learned" / "metrics.jsonl"
-            metrics = main if (double, clip) == (True, True) else runner._navren(arena, d, 0, *budget, "learned",
-                                                                                 double, clip)
+        main = work / arenas[0] / "seed0" / "navren-learned" / "sessions" / "navren-learned" / "metrics.jsonl"
+        for name in FIG4:
+            metrics = main if FIG4[name] == (True, True) else Path(done[("fig4", arenas[0], name, 0)][0])
             curves[name] = str(metrics.resolve().relative_to(out.resolve()))  # relative: the folder can move
-            log(f"ablation {name} in {arena}: {time.perf_counter() - t0:.0f} s")
 
     wall = time.perf_counter() - t_start
-    record = {"quick": quick, "seeds": seeds, "arenas": arenas, "methods": methods, "skipped": skipped,
+    record = {"quick": quick, "seeds": seeds, "ablation_seeds": ablation_seeds if ablation else 0, "jobs": jobs,
+              "arenas": arenas, "methods": methods, "skipped": skipped,
               "budgets": {a: (QUICK_BUDGET if quick else BUDGETS[a]) for a in arenas}, "eval_seed": EVAL_SEED,
               "max_steps": max_steps, "stuck_after": 10, "lockstep": True, "commit": commit,
               "wall_s": round(wall, 1),
               "command": "navren " + " ".join(sys.argv[1:]), "machine": machine(), "log": lines,
               "curves": curves}
-    write_json(out / "runs.json", {"settings": record, "runs": runs})
-    return _render(out, runs, record)
+    write_json(out / "runs.json", {"settings": record, "runs": runs, "ablation": abl})
+    return _render(out, runs, record, abl)
 
 
-def _render(out: Path, runs: dict, record: dict) -> dict:
+def _render(out: Path, runs: dict, record: dict, ablation: dict | None = None) -> dict:
     """Figures, results.json and REPORT.md from the runs (a report's, or one read back by --render)."""
     from server.report_figures import plot_convergence, plot_trajectories, write_markdown
 
     results = {a: {m: _aggregate(rs) for m, rs in ms.items() if rs} for a, ms in runs.items()}
+    record["ablation"] = {a: {n: _aggregate(rs) for n, rs in v.items() if rs} for a, v in (ablation or {}).items()}
     curves = {k: p for k, v in record.get("curves", {}).items() if (p := _curve_path(out, v))}
     figures = {}
     if curves:
@@ -223,9 +303,9 @@ def render_report(runs_json: Path) -> dict:
     if "curves" not in record:  # runs.json from before curves were recorded: the ablations' usual paths
         d = out / ("work-quick" if record.get("quick") else "work") / arenas[0] / "seed0"
         record["curves"] = {n: str(d / Runner.sid("learned", *dc) / "sessions" / Runner.sid("learned", *dc)
-                                   / "metrics.jsonl") for n, dc in ABLATIONS.items()}
+                                   / "metrics.jsonl") for n, dc in FIG4.items()}
     record["rendered"] = {"commit": _commit(out), "command": "navren " + " ".join(sys.argv[1:])}
-    return _render(out, runs, record)
+    return _render(out, runs, record, saved.get("ablation"))
 
 
 def _aggregate(rs: list[dict]) -> dict:
@@ -239,7 +319,8 @@ def _aggregate(rs: list[dict]) -> dict:
 def cmd_report(args) -> int:
     try:
         r = render_report(Path(args.render)) if args.render else run_report(
-            Path(args.out), args.quick, args.seeds, args.arena, args.method, args.max_steps, not args.no_ablation)
+            Path(args.out), args.quick, args.seeds, args.arena, args.method, args.max_steps, not args.no_ablation,
+            ablation_seeds=args.ablation_seeds, jobs=args.jobs)
     except (RuntimeError, ValueError) as e:
         print(f"navren report: {e}", file=sys.stderr)
         return 2

@@ -94,8 +94,14 @@ def _fmt(r: dict) -> str:
     return f"{r['safe_flight_mean']:.1f} ± {r['safe_flight_std']:.1f}"
 
 
+CLAIMS = (  # (ours, theirs, the goal's ratio): the issue's goals, on oracle depth for the learner comparisons
+    ("navren-oracle", "ss", 1.5), ("navren-oracle", "sb3-dqn-oracle", 2.0),
+    ("navren", "paper", 3.0), ("navren-oracle", "paper-oracle", 3.0),
+    ("navren", "ss", 1.5), ("navren", "sb3-dqn", 2.0))
+
+
 def claims(ms: dict, labels: dict) -> list[str]:
-    """The paper's claims (issue goals) checked on one arena's results: the ordering and two ratios."""
+    """The paper's claims (the issue's goals) checked on one arena's results: the ordering and the ratios."""
     sf = {m: r["safe_flight_mean"] for m, r in ms.items()}
     order = [m for m in ("sl", "lrs", "ss", "navren") if m in sf]
     L = []
@@ -103,10 +109,10 @@ def claims(ms: dict, labels: dict) -> list[str]:
         holds = all(sf[a] < sf[b] for a, b in zip(order, order[1:]))
         found = " < ".join(labels.get(m, m) for m in sorted(order, key=sf.get))
         L.append(f"- SL < LRS < SS < NAVREN-RL: {'holds' if holds else 'does not hold'} (found {found})")
-    for other, goal in (("ss", 1.5), ("sb3-dqn", 2.0)):
-        if "navren" in sf and sf.get(other):
-            ratio = sf["navren"] / sf[other]
-            L.append(f"- NAVREN-RL / {labels.get(other, other)} = {ratio:.2f} (claim ≥ {goal}: "
+    for ours, other, goal in CLAIMS:
+        if ours in sf and sf.get(other):
+            ratio = sf[ours] / sf[other]
+            L.append(f"- {labels.get(ours, ours)} / {labels.get(other, other)} = {ratio:.2f} (claim ≥ {goal}: "
                      f"{'met' if ratio >= goal else 'not met'})")
     if sf.get("reward-greedy") is not None and sf.get("ss"):
         L.append(f"- reward-greedy / SS = {sf['reward-greedy'] / sf['ss']:.2f}: maximising the paper's one-step "
@@ -114,14 +120,35 @@ def claims(ms: dict, labels: dict) -> list[str]:
     return L + [""] if L else []
 
 
+def ablation_table(arena: str, ms: dict, abl: dict) -> list[str]:
+    """`navren` against itself with one departure turned back to the paper's value, and against `paper`."""
+    from server.method import BY_NAME
+
+    if not abl or "navren" not in ms:
+        return []
+    full = ms["navren"]["safe_flight_mean"]
+    L = [f"Ablation of the `navren` departures in {arena} (learned depth; each row turns one back to the paper's "
+         "value; share = the safe flight it costs, over what `navren` gains on `paper`):", "",
+         "| variant | safe flight (m) | seeds | share of the gain |", "|---|---|---|---|",
+         f"| `navren` (all departures) | {_fmt(ms['navren'])} | {ms['navren']['seeds']} | – |"]
+    gain = full - ms["paper"]["safe_flight_mean"] if "paper" in ms else None
+    for name, r in abl.items():
+        d = BY_NAME[name]
+        share = f"{(full - r['safe_flight_mean']) / gain:.0%}" if gain and gain > 0 else "–"
+        L.append(f"| without `{name}` ({d.navren!r} → the paper's {d.paper!r}) | {_fmt(r)} | {r['seeds']} | {share} |")
+    if "paper" in ms:
+        L.append(f"| `paper` (none) | {_fmt(ms['paper'])} | {ms['paper']['seeds']} | 100% |")
+    return L + [""]
+
+
 def write_markdown(path: Path, results: dict, runs: dict, rec: dict, figures: dict, curves: dict,
                    paper: dict, labels: dict) -> Path:
     L = ["# NAVREN-RL reproduction report", ""]
     if rec["quick"]:
         L += ["**Quick smoke run** (`--quick`): tiny budgets, one seed. The numbers say nothing about the methods.", ""]
-    elif rec["seeds"] < 3 or len(rec["arenas"]) < 2:
+    elif rec["seeds"] < 5 or len(rec["arenas"]) < 2:
         L += [f"**Partial run**: {', '.join(rec['arenas'])}, {rec['seeds']} seed(s); the full protocol is both "
-              "arenas with at least 3 seeds (`navren report`).", ""]
+              "arenas with at least 5 seeds (`navren report`).", ""]
     L += ["Table II analogue: greedy flights from each arena start (DESIGN §7), ending at a collision, 10 actions "
           "without a forward move, or the step cap. Safe flight = mean distance over the starts; mean ± spread "
           f"(standard deviation) over {rec['seeds']} training seed(s); total = sum over the starts, mean over seeds. "
@@ -144,6 +171,7 @@ def write_markdown(path: Path, results: dict, runs: dict, rec: dict, figures: di
             L.append(f"| {labels.get(m, m)} | {_fmt(r)} | {r['total_mean']:.1f} | {imp} | {p if p else '–'} | {p_imp} |")
         L.append("")
         L += claims(ms, labels)
+        L += ablation_table(arena, ms, rec.get("ablation", {}).get(arena, {}))
         ends = {m: _ends(rs) for m, rs in runs[arena].items()}
         L += ["Flight ends (collision / stuck / cap) per method: " +
               "; ".join(f"{labels.get(m, m)} {e}" for m, e in ends.items()), ""]
@@ -157,7 +185,10 @@ def write_markdown(path: Path, results: dict, runs: dict, rec: dict, figures: di
     L += ["## Settings", "", f"- commit `{rec['commit']}`; command `{rec['command']}`"
           + (f"; rendered again by `{rec['rendered']['command']}` at commit `{rec['rendered']['commit']}`"
              if rec.get("rendered") else ""),
-          f"- wall time {rec['wall_s'] / 60:.1f} min on {rec['machine']}",
+          f"- wall time {rec['wall_s'] / 60:.1f} min on {rec['machine']}"
+          + (f", {rec['jobs']} runs at once (`--jobs`), one torch thread each" if rec.get("jobs") else ""),
+          f"- ablation of the departures: {rec['ablation_seeds']} seed(s) per arena" if rec.get("ablation_seeds")
+          else "- no ablation of the departures",
           f"- seeds: training 0..{rec['seeds'] - 1}; evaluation base seed {rec['eval_seed']} "
           f"(flight of start i uses seed {rec['eval_seed']} + i) for every method",
           f"- step cap {rec['max_steps']}, stuck after {rec['stuck_after']} actions"

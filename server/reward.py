@@ -5,6 +5,7 @@ Where the paper is silent we document our reading next to the code that makes it
 
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -12,6 +13,8 @@ from pydantic import BaseModel, ConfigDict, Field
 from protocol.messages import Action
 
 Window = tuple[slice, slice]  # (rows, cols), usable as depth[rows, cols]
+# §IV-C: recovery undoes the crash action until d_c >= d_recover (scaled: 0.67 m at the 10 m cap).
+D_RECOVER = 0.05
 
 
 class RewardSettings(BaseModel):
@@ -31,6 +34,14 @@ class RewardSettings(BaseModel):
     # Clamp on the window divisor so the side windows never vanish (the paper's divisor
     # 0.75 g + 0.5 is < 1 for g < 2/3 m, which would make the centre wider than the frame).
     min_divisor: float = Field(default=1.5, ge=1.0)
+    # Not in the paper (0 there): scaled reward charged per 45° turn, as D3QN's -beta|omega|
+    # (Xie et al. 2017). Algorithm 1 pays d_c(s') for a turn that closes in on nothing, and
+    # alpha(d_l - d_r) at both ends of a left-right dither, so its maximiser dithers.
+    turn_cost: float = Field(default=0.0, ge=0.0, le=1.0)
+    # Not in the paper ("centre" there): which windows of s' a virtual crash reads. The centre
+    # window covers less than the hull's width at close range, so a wall met at an angle hit the
+    # hull while d_c still read 0.5-1 m; "all" also crashes on the nearest side window.
+    crash_windows: Literal["centre", "all"] = "centre"
 
 
 @dataclass(frozen=True)
@@ -54,6 +65,7 @@ class Reward:
     d_r: float
     d_m: tuple[float, float, float]  # the same in metres
     windows_next: DepthWindows
+    clearance: float  # SCALED: what the virtual crash compares with d_thresh (clearance() of s')
 
 
 def _sanitize(depth: np.ndarray, cap: float) -> np.ndarray:
@@ -158,6 +170,11 @@ def compute_reward(depth_s: np.ndarray, action: Action | str, depth_s_next: np.n
     return reward_from_windows(depth_values(d0, s), a, depth_values(d1, s), s)
 
 
+def clearance(w: DepthWindows, settings: RewardSettings) -> float:
+    """The scaled distance a virtual crash (and recovery) reads: d_c, or the nearest window."""
+    return min(w.scaled) if settings.crash_windows == "all" else w.scaled[1]
+
+
 def reward_from_windows(w0: DepthWindows, action: Action, w1: DepthWindows,
                         settings: RewardSettings | None = None) -> Reward:
     """Algorithm 1 from the DepthValues of s and s' (a flight loop computes each once)."""
@@ -166,12 +183,13 @@ def reward_from_windows(w0: DepthWindows, action: Action, w1: DepthWindows,
     # Only F/L/R are in the learned action space; any other action (backward, hover,
     # observe, ...) is scored like forward: the reward is just the centre clearance at s'.
     if a is Action.left:
-        value = c1 + s.alpha * (l0 - r0)
+        value = c1 + s.alpha * (l0 - r0) - s.turn_cost
     elif a is Action.right:
-        value = c1 + s.alpha * (r0 - l0)
+        value = c1 + s.alpha * (r0 - l0) - s.turn_cost
     else:
         value = c1
-    crashed = c1 < s.d_thresh
+    clear = clearance(w1, s)
+    crashed = clear < s.d_thresh
     if crashed:
         value = s.r_crash
-    return Reward(value, crashed, l1, c1, r1, (w1.d_l, w1.d_c, w1.d_r), w1)
+    return Reward(value, crashed, l1, c1, r1, (w1.d_l, w1.d_c, w1.d_r), w1, clear)

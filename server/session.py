@@ -36,8 +36,10 @@ from server.agent.worker import LearnerWorker
 from server.depth.estimator import make_estimator
 from server.link import VehicleLink
 from server.policies import ScriptedExpert
-from server.reward import depth_values, reward_from_windows
+from server.reward import clearance, depth_values, reward_from_windows
+from server.method import LEARNER_DEPARTURES
 from server.session_config import SessionConfig, SessionState
+from server.threads import pin_torch_threads
 
 log = logging.getLogger("navren.session")
 
@@ -49,6 +51,7 @@ class TrainingSession:
     def __init__(self, zsession: zenoh.Session, bus: BusSettings, cfg: SessionConfig, vehicle: str,
                  info: VehicleInfo, data_dir: str | Path, resume: bool = False, on_step=None):
         self.cfg, self.vid, self.info, self.on_step = cfg, vehicle, info, on_step
+        pin_torch_threads()  # before the learner and the estimator exist: acting and learning share the cores
         self.sid = cfg.session
         self.dir = Path(data_dir)
         (self.dir / "sessions" / self.sid).mkdir(parents=True, exist_ok=True)
@@ -79,6 +82,7 @@ class TrainingSession:
         self.stop_event = threading.Event()
         self._episode_return, self._episode_len, self._episode_dist = 0.0, 0, 0.0
         self._prev_pose = None
+        self._last: int | None = None  # the previous learned action (no_reversal masks its opposite turn)
 
     # -- setup -------------------------------------------------------------------------
     def _make_learner(self, resume: bool) -> Learner:
@@ -89,8 +93,10 @@ class TrainingSession:
             device = "cuda" if torch.cuda.is_available() else "cpu"
         if resume and self.ckpt.with_suffix(".json").exists():
             return Learner.load(self.ckpt, device=device)
-        over = {k: getattr(self.cfg, k) for k in ("gamma", "lr", "double", "clip", "target_net", "trunk",
+        over = {k: getattr(self.cfg, k) for k in ("lr", "double", "clip", "target_net", "trunk",
                                                   "freeze_trunk") if getattr(self.cfg, k) is not None}
+        for name in LEARNER_DEPARTURES:
+            over[name] = self.cfg.resolved(name)
         if over.get("trunk") == "none":
             over["trunk"] = None
         return Learner(PRESETS[self.cfg.preset].model_copy(update={**over, "seed": self.cfg.seed}), device=device)
@@ -153,6 +159,7 @@ class TrainingSession:
                 if st.phase == "stopped":
                     break
                 action, q, greedy = self._choose(obs, mask)
+                self._last = LEARNED_ACTIONS.index(action) if action in LEARNED_ACTIONS else None
                 mask = frozenset()
                 nxt = self._request(action, obs)
                 st.steps += 1
@@ -239,7 +246,7 @@ class TrainingSession:
         # update of slack, so the last update overlaps this step's acting; none in lock-step).
         self.worker.wait_until(self._update_target() - (0 if self.cfg.lockstep else 1), self.stop_event)
         p = greedy_probability(st.n_online_done + 1, self.cfg.b_eps or max(1, self.cfg.n_online))
-        masked = {LEARNED_ACTIONS.index(a) for a in mask if a in LEARNED_ACTIONS}
+        masked = {LEARNED_ACTIONS.index(a) for a in mask if a in LEARNED_ACTIONS} | self.learner.reversal(self._last)
         with self.worker.lock:
             a, greedy, q = self.learner.act(obs.frame, p, self.rng, masked)
         return LEARNED_ACTIONS[a], q, greedy
@@ -275,19 +282,21 @@ class TrainingSession:
         """Opposite actions until d_c ≥ d_recover; stores the §IV-D.b aggregated data points."""
         st, cfg = self.state, self.cfg
         before, st.phase = st.phase, "recover"
-        states = []
+        states, crashing = [], []
         for _ in range(cfg.max_recover_steps):
-            if w.scaled[1] >= cfg.d_recover or self.stop_event.is_set():
+            if clearance(w, cfg.reward) >= cfg.d_recover or self.stop_event.is_set():
                 break
             obs = self._request(OPPOSITE[crash_action], obs)
             st.steps += 1
             w = depth_values(obs.depth, cfg.reward)
             states.append(self._store_obs(obs))
+            crashing.append(clearance(w, cfg.reward) < cfg.reward.d_thresh)
             self._publish_status(OPPOSITE[crash_action], None)
         else:
             log.warning("session %s: recovery gave up after %d steps", self.sid, cfg.max_recover_steps)
         rows = aggregated_transitions(LEARNED_ACTIONS.index(crash_action), crash_id, states,
-                                      cfg.reward.r_crash, cfg.turn_label)
+                                      cfg.reward.r_crash, cfg.turn_label,
+                                      crashing if cfg.resolved("recover_forward") == "crashing" else None)
         self.store.add_transitions(self.sid, [(s, a, r, s2, True, expert, True, st.episode, st.steps)
                                               for s, a, s2, r in rows])
         st.phase = before
@@ -299,6 +308,7 @@ class TrainingSession:
         self._write({"event": "episode", "episode": st.episode, "return": round(self._episode_return, 4),
                      "length": self._episode_len, "distance_m": round(self._episode_dist, 3), "phase": st.phase})
         st.episode += 1
+        self._last = None
         self._episode_return, self._episode_len, self._episode_dist = 0.0, 0, 0.0
         self._prev_pose = start.pose  # a jump to a restart pose is not distance flown
 

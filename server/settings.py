@@ -5,7 +5,7 @@ from typing import Literal
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-from server.reward import RewardSettings
+from server.reward import D_RECOVER, RewardSettings
 
 
 class FlightSettings(BaseSettings):
@@ -17,7 +17,7 @@ class FlightSettings(BaseSettings):
     depth_estimator: Literal["oracle", "learned", "file"] = "learned"
     depth_model: str | None = Field(default=None, description="checkpoint (learned) or TorchScript file (file)")
     # §IV-C: recover until the centre distance is at least d_recover (scaled units, like d_thresh).
-    d_recover: float = Field(default=0.04, gt=0.0, le=0.75)
+    d_recover: float = Field(default=D_RECOVER, gt=0.0, le=0.75)
     max_recover_steps: int = Field(default=8, ge=1)
     cmd_timeout_s: float = Field(default=2.0, gt=0.0)
     cmd_retries: int = Field(default=3, ge=0)

@@ -31,7 +31,7 @@ def add_train_parser(sub) -> None:
     p.add_argument("--depth", choices=["oracle", "learned", "file"], default="learned",
                    help="depth estimator for the reward")
     p.add_argument("--depth-model", help="depth checkpoint (learned) or TorchScript file (file)")
-    p.add_argument("--gamma", type=float, help="discount (default: the preset's)")
+    add_method_options(p)
     p.add_argument("--lr", type=float, help="learning rate (default: the preset's)")
     add_trunk_options(p)
     p.add_argument("--learn-collisions", action="store_true",
@@ -47,6 +47,22 @@ def add_train_parser(sub) -> None:
     p.set_defaults(func=run_train)
 
 
+def add_method_options(p) -> None:
+    from server.method import DEFAULT_METHOD, METHODS
+
+    p.add_argument("--method", choices=METHODS, default=DEFAULT_METHOD,
+                   help="paper: the method as written; navren: plus the measured departures (server/method.py)")
+    p.add_argument("--gamma", type=float, help="discount (default: the method's)")
+    p.add_argument("--turn-cost", type=float, help="scaled reward charged per turn (default: the method's)")
+    p.add_argument("--crash-windows", choices=["centre", "all"],
+                   help="the windows a virtual crash reads (default: the method's)")
+    p.add_argument("--recover-forward", choices=["every", "crashing"],
+                   help="recovery states labelled forward = crash (default: the method's)")
+    p.add_argument("--expert-margin", type=float, help="DQfD margin on the expert's actions (default: the method's)")
+    p.add_argument("--no-reversal", action=argparse.BooleanOptionalAction, default=None,
+                   help="mask the turn straight back after a turn (default: the method's)")
+
+
 def add_trunk_options(p) -> None:
     p.add_argument("--trunk", help="Q-network conv trunk: shipped, a path (navren trunk) or none (default: the preset's)")
     p.add_argument("--freeze-trunk", action=argparse.BooleanOptionalAction, default=None,
@@ -58,7 +74,15 @@ def run_train(args) -> int:
     bus = BusSettings(**over)
     data_dir = Path(args.data_dir)
     (data_dir / "logs").mkdir(parents=True, exist_ok=True)
+    from server.method import DEFAULT_METHOD, REWARD_DEPARTURES, reward_settings
+
+    method = getattr(args, "method", None) or DEFAULT_METHOD
+    reward = reward_settings(method, **{n: getattr(args, n, None) for n in REWARD_DEPARTURES})
     cfg = SessionConfig(session=args.session, preset=args.preset, n_expert=args.expert, n_online=args.online,
+                        method=method, reward=reward,
+                        recover_forward=getattr(args, "recover_forward", None),
+                        expert_margin=getattr(args, "expert_margin", None),
+                        no_reversal=getattr(args, "no_reversal", None),
                         m_pretrain=args.expert if args.pretrain is None else args.pretrain, seed=args.seed,
                         checkpoint_every=args.checkpoint_every, gamma=args.gamma, lr=args.lr,
                         depth_estimator=args.depth, depth_model=args.depth_model,
@@ -83,8 +107,8 @@ def run_train(args) -> int:
 def train_session(arena: str, data_dir: str | Path, session: str, seed: int = 0, expert: int = 700,
                   online: int = 2300, depth: str = "learned", progress: bool = True, **over) -> int:
     """One headless session on its own router and sim (a free loopback port); the checkpoint
-    lands in data_dir/checkpoints/<session>/learner. `over`: pretrain, preset, gamma, lr, double, clip,
-    utd, trunk, freeze_trunk, lockstep."""
+    lands in data_dir/checkpoints/<session>/learner. `over`: pretrain, preset, method, gamma, turn_cost,
+    crash_windows, recover_forward, expert_margin, no_reversal, lr, double, clip, utd, trunk, freeze_trunk, lockstep."""
     from server.procs import free_port
 
     args = argparse.Namespace(arena=arena, expert=expert, online=online, pretrain=over.pop("pretrain", None),
@@ -94,7 +118,12 @@ def train_session(arena: str, data_dir: str | Path, session: str, seed: int = 0,
                               depth=depth, depth_model=over.pop("depth_model", None), gamma=over.pop("gamma", None),
                               lr=over.pop("lr", None), double=over.pop("double", None), clip=over.pop("clip", None),
                               utd=over.pop("utd", None), trunk=over.pop("trunk", None),
-                              freeze_trunk=over.pop("freeze_trunk", None), lockstep=over.pop("lockstep", False))
+                              freeze_trunk=over.pop("freeze_trunk", None), lockstep=over.pop("lockstep", False),
+                              method=over.pop("method", None), turn_cost=over.pop("turn_cost", None),
+                              crash_windows=over.pop("crash_windows", None),
+                              recover_forward=over.pop("recover_forward", None),
+                              expert_margin=over.pop("expert_margin", None),
+                              no_reversal=over.pop("no_reversal", None))
     if over:
         raise ValueError(f"unknown training options {sorted(over)}")
     return run_train(args)

@@ -76,6 +76,14 @@ class LearnerConfig(BaseModel):
         None, description="conv layers pre-trained on sim renders (server/agent/trunk.py): 'shipped', a path, "
                           "or None for a random init")
     freeze_trunk: bool = Field(False, description="keep the conv layers fixed; RL trains the FC layers only")
+    expert_margin: float = Field(
+        0.0, ge=0.0, le=2.0,
+        description="not in the paper (0): DQfD's large-margin loss on the expert's own actions, "
+                    "max_a [Q(s,a) + m 1(a != a_E)] - Q(s,a_E), so that D_E ranks actions, not only values them")
+    expert_weight: float = Field(1.0, ge=0.0, description="weight of the margin loss beside the TD sum")
+    no_reversal: bool = Field(
+        False, description="not in the paper (False): when acting, mask the turn straight back after a turn; it "
+                           "returns to the view just left, so near-tied Q values loop left-right until stuck")
     seed: int = Field(0, description="seeds the network initialisation")
 
 
@@ -106,10 +114,11 @@ class Batch:
     r: np.ndarray         # float32 [B]
     s2: np.ndarray        # uint8 [B,H,W,3]
     terminal: np.ndarray  # bool [B]
+    demo: np.ndarray | None = None  # bool [B]: the expert's own choice (not aggregated, not a crash)
 
     def __post_init__(self):
         n = len(self.a)
-        for name in ("s", "r", "s2", "terminal"):
+        for name in ("s", "r", "s2", "terminal") + (("demo",) if self.demo is not None else ()):
             if len(getattr(self, name)) != n:
                 raise ValueError(f"Batch.{name} has {len(getattr(self, name))} rows, a has {n}")
 
@@ -172,7 +181,7 @@ class Learner:
         """J_reg = sum over the trained online parameters (weights and biases) of theta^2."""
         return sum((p * p).sum() for p in self._trainable())
 
-    def loss_from_tensors(self, s: torch.Tensor, a, r, s2: torch.Tensor, terminal):
+    def loss_from_tensors(self, s: torch.Tensor, a, r, s2: torch.Tensor, terminal, demo=None):
         """(total, td, reg, q_s) on preprocessed tensors; q_s = Q(s, .; theta) [B, n_actions]."""
         y = self.td_target(r, s2, terminal)
         a = _as(a, torch.int64, self.device)
@@ -180,12 +189,21 @@ class Learner:
         q_sa = q_s.gather(1, a[:, None]).squeeze(1)
         td = ((y - q_sa) ** 2).sum()
         reg = self.regulariser()
-        return td + self.cfg.beta * reg, td, reg, q_s
+        total = td + self.cfg.beta * reg
+        if self.cfg.expert_margin > 0 and demo is not None:
+            total = total + self.cfg.expert_weight * self.margin_loss(q_s, a, _as(demo, torch.bool, self.device))
+        return total, td, reg, q_s
+
+    def margin_loss(self, q_s: torch.Tensor, a: torch.Tensor, demo: torch.Tensor) -> torch.Tensor:
+        """DQfD (Hester et al. 2018): sum over demo rows of max_a [Q(s,a) + m 1(a != a_E)] - Q(s,a_E)."""
+        m = torch.full_like(q_s, self.cfg.expert_margin).scatter(1, a[:, None], 0.0)
+        per_row = (q_s + m).max(dim=1).values - q_s.gather(1, a[:, None]).squeeze(1)
+        return (per_row * demo.to(q_s.dtype)).sum()
 
     def _tensors(self, batch: Batch):
         s = preprocess(batch.s, self.cfg.input_size)
         s2 = preprocess(batch.s2, self.cfg.input_size)
-        return s, batch.a, batch.r, s2, batch.terminal
+        return s, batch.a, batch.r, s2, batch.terminal, batch.demo
 
     def loss(self, batch: Batch):
         """(total, td, reg) of eq. 5: total = sum_i (y_i - Q(s_i,a_i))^2 + beta * sum theta^2."""
@@ -213,6 +231,12 @@ class Learner:
         self.target.load_state_dict(self.online.state_dict())
 
     # ---- acting ----------------------------------------------------------------------------
+    def reversal(self, last: int | None) -> set[int]:
+        """The action masked after `last` when no_reversal is on: the opposite turn (left 1 <-> right 2)."""
+        if not self.cfg.no_reversal or last not in (1, 2):
+            return set()
+        return {3 - last}
+
     def q_values(self, frames: np.ndarray) -> np.ndarray:
         """Q(s, .; theta) for uint8 frames [B,H,W,3] or [H,W,3] -> float32 [B, n_actions]."""
         x = preprocess(frames, self.cfg.input_size).to(self.device)

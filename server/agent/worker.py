@@ -96,4 +96,5 @@ class LearnerWorker(threading.Thread):
         s = self.frames.get([t.s for t in ts])
         s2 = self.frames.get([t.s2 for t in ts])
         return Batch(s=s, a=np.array([t.action for t in ts], np.int64), r=np.array([t.reward for t in ts], np.float32),
-                     s2=s2, terminal=np.array([t.terminal for t in ts], bool))
+                     s2=s2, terminal=np.array([t.terminal for t in ts], bool),
+                     demo=np.array([t.expert and not t.aggregated and not t.terminal for t in ts], bool))

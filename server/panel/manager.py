@@ -164,7 +164,7 @@ class SessionManager:
                                       "pass \"resume\": true to continue it, or choose another id")
             if body.resume and not stored:
                 raise PanelError(404, f"no stored session {sid!r} in {self.data_dir} to resume")
-            cfg = SessionConfig(session=sid, preset=body.preset, n_expert=n_expert,
+            cfg = SessionConfig(session=sid, preset=body.preset, method=body.method, n_expert=n_expert,
                                 n_online=n_online if body.n_online is None else body.n_online,
                                 m_pretrain=n_expert if body.m_pretrain is None else body.m_pretrain,
                                 expert_source=body.expert_source, depth_estimator=body.depth_estimator,

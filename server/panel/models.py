@@ -15,6 +15,8 @@ class CreateSession(BaseModel):
     session: str | None = Field(default=None, pattern=ID, description="session id; default <vehicle>-<n>")
     arena: str | None = Field(default=None, description="sim only: must be the arena the vehicle flies")
     preset: Literal["cpu", "paper"] = "cpu"
+    method: Literal["paper", "navren"] = Field(
+        default="navren", description="paper: NAVREN-RL as written; navren: plus the measured departures")
     n_expert: int | None = Field(default=None, ge=0, le=1_000_000, description="default: the arena's budget")
     n_online: int | None = Field(default=None, ge=0, le=10_000_000, description="default: the arena's budget")
     m_pretrain: int | None = Field(default=None, ge=0, le=10_000_000, description="default: n_expert")

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from server.eval_cli import run_eval
+from server.report import ABLATION_DEPARTURES
 
 
 def navren(*args, timeout=600):
@@ -63,13 +64,25 @@ def test_baseline_cli_trains_a_checkpoint_that_eval_flies(tmp_path):
     assert r.returncode == 0, r.stderr
 
 
+def turn_costs(store) -> float:
+    """The turn cost a session's rewards carry: d_c(s') + α(d_l(s) − d_r(s)) − reward on its left turns."""
+    with sqlite3.connect(store) as db:
+        rows = db.execute("SELECT t.reward, s.d_l, s.d_r, s2.d_c FROM transitions t JOIN observations s ON s.id = t.s_id "
+                          "JOIN observations s2 ON s2.id = t.s2_id WHERE t.action = 1 AND t.terminal = 0").fetchall()
+    assert rows, f"no left turns stored in {store}"
+    costs = {round(c + (dl - dr) / 3 - r, 4) for r, dl, dr, c in rows}
+    assert len(costs) == 1, costs
+    return costs.pop()
+
+
 def test_report_quick(tmp_path):
     out = tmp_path / "reports"
     r = navren("report", "--quick", "--arena", "hallway", "--out", str(out), timeout=900)
     assert r.returncode == 0, r.stderr[-3000:]
     results = json.loads((out / "results.json").read_text())
     methods = set(results["hallway"])
-    assert {"sl", "lrs", "ss", "sb3-dqn", "navren", "navren-oracle", "reward-greedy"} == methods
+    assert {"sl", "lrs", "ss", "sb3-dqn", "sb3-dqn-oracle", "navren", "navren-oracle", "paper", "paper-oracle",
+            "reward-greedy"} == methods
     for m in methods:
         assert set(results["hallway"][m]) == {"safe_flight_mean", "safe_flight_std", "total_mean", "seeds"}
     md = (out / "REPORT.md").read_text()
@@ -79,13 +92,20 @@ def test_report_quick(tmp_path):
         assert (out / png).stat().st_size > 10_000
     # Every NAVREN-RL run trains on its own replay store (a store samples all the sessions it holds).
     seed0 = out / "work-quick" / "hallway" / "seed0"
-    for sid in ("navren-learned", "navren-oracle", "navren-learned-d0c0"):
+    for sid in ("navren-learned", "navren-oracle", "paper-learned", "paper-oracle", "navren-learned-d0c0",
+                "navren-learned-no-turn_cost"):
         with sqlite3.connect(seed0 / sid / "replay.sqlite") as db:
             assert {r[0] for r in db.execute("SELECT DISTINCT session FROM transitions")} == {sid}
     runs = json.loads((out / "runs.json").read_text())
     assert runs["settings"]["budgets"]["hallway"] == [24, 40]
     assert len(runs["runs"]["hallway"]["navren"][0]["per_start"]) == 5
     assert "| DQN, no clip |" in md  # Fig. 4 says in numbers what it shows
+    assert "| without `turn_cost` (0.1 → the paper's 0.0) |" in md and "| `paper` (none) |" in md
+    assert set(runs["ablation"]["hallway"]) == {d.name for d in ABLATION_DEPARTURES} >= {"turn_cost"}
+    assert runs["settings"]["jobs"] >= 1
+    # Each method trained with its own reward: Algorithm 1 as written for paper, a turn cost for navren.
+    for sid, cost in (("paper-learned", 0.0), ("navren-learned", 0.1), ("navren-learned-no-turn_cost", 0.0)):
+        assert turn_costs(seed0 / sid / "replay.sqlite") == pytest.approx(cost, abs=1e-4), sid
 
     # --render draws it all again from runs.json, without training, and says so.
     (out / "REPORT.md").unlink()

@@ -26,3 +26,16 @@ def test_turn_crash_without_recovery_steps_and_a_bad_action():
     assert aggregated_transitions(RIGHT, 1, []) == [(1, FORWARD, 1, -1.0)]
     with pytest.raises(ValueError, match="not in the learned action space"):
         aggregated_transitions(3, 1, [])
+
+
+def test_crashing_flags_keep_forward_labels_off_recovered_states():
+    # s_t --L--> 20 (crash); recovery by R through 21 (still under d_thresh) and 22 (recovered):
+    # forward from 22 is safe, so only 21 gets (r_i, F, r_i, r_crash).
+    assert aggregated_transitions(LEFT, 20, [21, 22], crashing=[True, False]) == [
+        (20, FORWARD, 20, -1.0),
+        (21, LEFT, 20, -1.0), (21, FORWARD, 21, -1.0),
+        (22, LEFT, 21, -1.0),
+    ]
+    assert aggregated_transitions(FORWARD, 10, [11], crashing=[False]) == [(10, FORWARD, 10, -1.0)]
+    with pytest.raises(ValueError, match="2 flags for 1 recovery states"):
+        aggregated_transitions(RIGHT, 1, [2], crashing=[True, True])

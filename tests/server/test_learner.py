@@ -372,3 +372,26 @@ def test_learning_drives_q_toward_the_reward():
     after = err()
     assert before > 0.3
     assert after < 0.05, (before, after)
+
+
+def test_expert_margin_loss_by_hand():
+    # ids 0,1 are s; ids 2,3 are s' (terminal, so only the rewards enter the TD term)
+    online = [[0.5, 0.7, 0.1], [0.2, 0.6, 0.3], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
+    lrn = stub_learner(online, online, beta=0.0, expert_margin=0.2, expert_weight=2.0)
+    a, r, term = torch.tensor([0, 1]), torch.tensor([0.5, 0.6]), torch.tensor([True, True])
+    # row 0, expert chose forward: max(0.5 + 0, 0.7 + 0.2, 0.1 + 0.2) - 0.5 = 0.4
+    # row 1, expert chose left: max(0.2 + 0.2, 0.6 + 0, 0.3 + 0.2) - 0.6 = 0
+    td_hand = (0.5 - 0.5) ** 2 + (0.6 - 0.6) ** 2
+    for demo, margin in (([True, True], 0.4), ([False, True], 0.0), (None, 0.0)):
+        total, td, _, _ = lrn.loss_from_tensors(ids(0, 1), a, r, ids(2, 3), term, demo)
+        assert td.item() == pytest.approx(td_hand, abs=1e-6)
+        assert total.item() == pytest.approx(td_hand + 2.0 * margin, abs=1e-6)
+    off = stub_learner(online, online, beta=0.0)  # the paper: no margin term, whatever the rows
+    assert off.loss_from_tensors(ids(0, 1), a, r, ids(2, 3), term, [True, True])[0].item() == pytest.approx(0.0, abs=1e-6)
+
+
+def test_batch_demo_must_match_its_rows():
+    f = frames(2)
+    with pytest.raises(ValueError, match="demo has 1 rows"):
+        Batch(s=f, a=np.zeros(2, np.int64), r=np.zeros(2, np.float32), s2=f, terminal=np.zeros(2, bool),
+              demo=np.zeros(1, bool))

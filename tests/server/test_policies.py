@@ -115,3 +115,34 @@ def test_reward_greedy_needs_a_link_that_can_preview():
 
     with pytest.raises(ValueError, match="in-process env"):
         RewardGreedy(object())
+
+
+class ScriptedQ:
+    """A learner whose Q values come from a list, one row per call (the mask applied as Learner does)."""
+
+    def __init__(self, rows, no_reversal):
+        from types import SimpleNamespace
+
+        self.rows, self.cfg = iter(rows), SimpleNamespace(no_reversal=no_reversal)
+
+    def reversal(self, last):
+        from server.agent.learner import Learner
+
+        return Learner.reversal(self, last)
+
+    def greedy(self, frame, mask=()):
+        from server.agent.learner import Learner
+
+        return Learner._argmax(np.asarray(next(self.rows)), mask)
+
+
+@pytest.mark.parametrize("no_reversal, second", [(False, Action.right), (True, Action.left)])
+def test_greedy_q_masks_the_turn_straight_back(no_reversal, second):
+    from server.policies import GreedyQ
+
+    rows = [[0.0, 1.0, 0.9], [0.0, 0.5, 0.9], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]  # L, then R is best, F, R
+    p = GreedyQ(ScriptedQ(rows, no_reversal))
+    assert p.act(None, None) == Action.left
+    assert p.act(None, None) == second
+    assert p.act(None, None) == Action.forward
+    assert p.act(None, None) == Action.right  # after a forward move every turn is allowed again
