@@ -40,15 +40,15 @@ DEPARTURES: tuple[Departure, ...] = (
     Departure("crash_windows", "centre", "all",
               "the centre window is narrower than the hull at close range: walls met at an angle hit the hull "
               "while d_c read 0.5-1 m, and a collision teaches nothing; the nearest window crashes too"),
-    Departure("expert_margin", 0.0, 0.0,
+    Departure("expert_margin", 0.0, 0.2,
               "D_E values the expert's actions but does not rank them above the others; DQfD's large-margin "
               "loss (Hester et al. 2018) on the expert's own choices does, so the first greedy flights follow it"),
-    Departure("no_reversal", False, False,
+    Departure("no_reversal", False, True,
               "a turn straight back returns to the view just left, and near-tied Q values loop left-right there "
               "until the stuck rule ends the flight; acting masks that reversal"),
-    Departure("gamma", 0.9, 0.9,
+    Departure("gamma", 0.9, 0.7,
               "with eq. 4's clip at 1 and gamma 0.9 any safe action's target clips to 1 once d_c >= 1.33 m, so the "
-              "safe actions tie; a gamma whose returns fit the clip keeps them apart"),
+              "safe actions tie; at 0.7 the clip binds only from d_c >= 4 m (r / (1 - gamma) = 1)"),
 )
 BY_NAME = {d.name: d for d in DEPARTURES}
 REWARD_DEPARTURES = ("turn_cost", "crash_windows")
