@@ -93,7 +93,7 @@ def test_collision_with_invisible_glass_restarts_the_vehicle(router, tmp_path):
     arena.write_text(json.dumps({
         "name": "glass_box", "flight_height": 0.8,
         "walls": [{"from": a, "to": b, "height": 2.6} for a, b in walls]
-                 + [{"from": [3, 0], "to": [3, 2], "height": 2.6, "glass": True}],
+                 + [{"from": [3, 0], "to": [3, 2], "height": 2.6, "glass": True, "glass_frames": False}],
         "starts": [{"xy": [1.0, 1.0], "yaw_deg": 0}, {"xy": [6.0, 1.0], "yaw_deg": 180}]}))
     sim = start(tmp_path, "sim", "sim_client", "--arena", str(arena), "--router", router, "--prefix", PREFIX,
                 "--no-noise")

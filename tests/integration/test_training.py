@@ -41,7 +41,7 @@ def test_session_stores_the_papers_tuples_and_masks_the_crash_action(router, tmp
     data = tmp_path / "data"
     try:
         r = subprocess.run(train_cmd(router, data, "--expert", "20", "--online", "80", "--pretrain", "10",
-                                     "--learn-collisions"),
+                                     "--learn-collisions", "--method", "paper"),
                            capture_output=True, text=True, timeout=240)
     finally:
         stop_all([sim])
