@@ -45,7 +45,8 @@ def bench_train(args) -> int:
                        turn_cost=args.turn_cost, crash_windows=args.crash_windows,
                        recover_forward=args.recover_forward, expert_margin=args.expert_margin,
                        no_reversal=args.no_reversal, lr=args.lr, utd=args.utd,
-                       trunk=args.trunk, freeze_trunk=args.freeze_trunk, lockstep=args.lockstep)
+                       trunk=args.trunk, freeze_trunk=args.freeze_trunk,
+                       frozen_convs=args.frozen_convs, lockstep=args.lockstep)
     wall = time.perf_counter() - t0
     if rc:
         return rc

@@ -94,7 +94,7 @@ class TrainingSession:
         if resume and self.ckpt.with_suffix(".json").exists():
             return Learner.load(self.ckpt, device=device)
         over = {k: getattr(self.cfg, k) for k in ("lr", "double", "clip", "target_net", "trunk",
-                                                  "freeze_trunk") if getattr(self.cfg, k) is not None}
+                                                  "freeze_trunk", "frozen_convs") if getattr(self.cfg, k) is not None}
         for name in LEARNER_DEPARTURES:
             over[name] = self.cfg.resolved(name)
         if over.get("trunk") == "none":

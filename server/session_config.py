@@ -57,6 +57,7 @@ class SessionConfig(BaseModel):
     target_net: bool | None = None
     trunk: str | None = Field(default=None, description="override the preset's conv trunk: 'shipped', a path, 'none'")
     freeze_trunk: bool | None = None
+    frozen_convs: int | None = Field(default=None, ge=0, le=5, description="keep the first k conv layers fixed")
     seed: int = 0
 
     @model_validator(mode="before")

@@ -67,6 +67,8 @@ def add_trunk_options(p) -> None:
     p.add_argument("--trunk", help="Q-network conv trunk: shipped, a path (navren trunk) or none (default: the preset's)")
     p.add_argument("--freeze-trunk", action=argparse.BooleanOptionalAction, default=None,
                    help="keep the conv trunk fixed during RL (default: the preset's)")
+    p.add_argument("--frozen-convs", type=int, choices=range(6), metavar="K",
+                   help="keep the first K conv layers fixed, train the rest (default: the preset's)")
 
 
 def run_train(args) -> int:
@@ -88,6 +90,7 @@ def run_train(args) -> int:
                         depth_estimator=args.depth, depth_model=args.depth_model,
                         double=getattr(args, "double", None), clip=getattr(args, "clip", None),
                         trunk=getattr(args, "trunk", None), freeze_trunk=getattr(args, "freeze_trunk", None),
+                        frozen_convs=getattr(args, "frozen_convs", None),
                         learn_collisions=getattr(args, "learn_collisions", False),
                         lockstep=getattr(args, "lockstep", False),
                         **({"utd": args.utd} if getattr(args, "utd", None) else {}))
@@ -118,7 +121,8 @@ def train_session(arena: str, data_dir: str | Path, session: str, seed: int = 0,
                               depth=depth, depth_model=over.pop("depth_model", None), gamma=over.pop("gamma", None),
                               lr=over.pop("lr", None), double=over.pop("double", None), clip=over.pop("clip", None),
                               utd=over.pop("utd", None), trunk=over.pop("trunk", None),
-                              freeze_trunk=over.pop("freeze_trunk", None), lockstep=over.pop("lockstep", False),
+                              freeze_trunk=over.pop("freeze_trunk", None),
+                              frozen_convs=over.pop("frozen_convs", None), lockstep=over.pop("lockstep", False),
                               method=over.pop("method", None), turn_cost=over.pop("turn_cost", None),
                               crash_windows=over.pop("crash_windows", None),
                               recover_forward=over.pop("recover_forward", None),

@@ -76,6 +76,9 @@ class LearnerConfig(BaseModel):
         None, description="conv layers pre-trained on sim renders (server/agent/trunk.py): 'shipped', a path, "
                           "or None for a random init")
     freeze_trunk: bool = Field(False, description="keep the conv layers fixed; RL trains the FC layers only")
+    frozen_convs: int = Field(
+        0, ge=0, le=5, description="keep the first k conv layers fixed (freeze_trunk: all 5), as the authors' "
+                                   "train_type last4/last3; their outputs are cached per frame, so updates are cheap")
     expert_margin: float = Field(
         0.0, ge=0.0, le=2.0,
         description="not in the paper (0): DQfD's large-margin loss on the expert's own actions, "
@@ -115,6 +118,7 @@ class Batch:
     s2: np.ndarray        # uint8 [B,H,W,3]
     terminal: np.ndarray  # bool [B]
     demo: np.ndarray | None = None  # bool [B]: the expert's own choice (not aggregated, not a crash)
+    features: bool = False  # s and s2 are frozen-trunk features float32 [B,F] (Learner.features), not frames
 
     def __post_init__(self):
         n = len(self.a)
@@ -143,6 +147,13 @@ class Learner:
             online = net_fn() if net_fn is not None else QNetwork(cfg.input_size, N_ACTIONS, cfg.widths, cfg.fc)
         if net_fn is None:
             apply_trunk(online, cfg.trunk, cfg.freeze_trunk)
+        # The fixed first layers: their outputs stand in for frames in an update (features()).
+        self.n_frozen = 5 if cfg.freeze_trunk else cfg.frozen_convs
+        self._cut = 0
+        if self.n_frozen:
+            self._cut = online.conv_end(self.n_frozen)
+            for p in online.features[:self._cut].parameters():
+                p.requires_grad_(False)
         self.online = online.to(self.device)
         self.target = copy.deepcopy(self.online)
         for p in self.target.parameters():
@@ -153,7 +164,7 @@ class Learner:
         self.updates = 0
 
     # ---- eq. 4 -----------------------------------------------------------------------------
-    def td_target(self, r, s2: torch.Tensor, terminal) -> torch.Tensor:
+    def td_target(self, r, s2: torch.Tensor, terminal, features: bool = False) -> torch.Tensor:
         """Bellman target y [B] (no gradient): eq. 4 with DDQN selection, terminal -> y = r."""
         cfg = self.cfg
         with torch.no_grad():
@@ -161,9 +172,9 @@ class Learner:
             term = _as(terminal, torch.bool, self.device)
             s2 = s2.to(self.device)
             evaluator = self.target if cfg.target_net else self.online
-            q_eval = evaluator(s2)
+            q_eval = self._q(evaluator, s2, features)
             if cfg.double:
-                q_sel = q_eval if evaluator is self.online else self.online(s2)
+                q_sel = q_eval if evaluator is self.online else self._q(self.online, s2, features)
                 a_star = q_sel.argmax(dim=1)
             else:
                 a_star = q_eval.argmax(dim=1)
@@ -181,11 +192,25 @@ class Learner:
         """J_reg = sum over the trained online parameters (weights and biases) of theta^2."""
         return sum((p * p).sum() for p in self._trainable())
 
-    def loss_from_tensors(self, s: torch.Tensor, a, r, s2: torch.Tensor, terminal, demo=None):
-        """(total, td, reg, q_s) on preprocessed tensors; q_s = Q(s, .; theta) [B, n_actions]."""
-        y = self.td_target(r, s2, terminal)
+    def _q(self, net: nn.Module, x: torch.Tensor, features: bool) -> torch.Tensor:
+        return net.head(net.features[self._cut:](x)) if features else net(x)
+
+    def features(self, frames: np.ndarray) -> torch.Tensor:
+        """The frozen first layers' output for uint8 frames: fixed, so computed once per frame, it
+        stands in for the frames in a Batch (features=True) and an update skips those layers."""
+        if not self.n_frozen:
+            raise ValueError("features need a frozen trunk (freeze_trunk or frozen_convs): trained layers change them")
+        with torch.no_grad():
+            x = preprocess(frames, self.cfg.input_size).contiguous(memory_format=torch.channels_last)
+            return self.online.features[:self._cut](x.to(self.device)).contiguous()
+
+    def loss_from_tensors(self, s: torch.Tensor, a, r, s2: torch.Tensor, terminal, demo=None,
+                          features: bool = False):
+        """(total, td, reg, q_s) on preprocessed tensors (or frozen-trunk features);
+        q_s = Q(s, .; theta) [B, n_actions]."""
+        y = self.td_target(r, s2, terminal, features)
         a = _as(a, torch.int64, self.device)
-        q_s = self.online(s.to(self.device))
+        q_s = self._q(self.online, s.to(self.device), features)
         q_sa = q_s.gather(1, a[:, None]).squeeze(1)
         td = ((y - q_sa) ** 2).sum()
         reg = self.regulariser()
@@ -201,9 +226,13 @@ class Learner:
         return (per_row * demo.to(q_s.dtype)).sum()
 
     def _tensors(self, batch: Batch):
-        s = preprocess(batch.s, self.cfg.input_size)
-        s2 = preprocess(batch.s2, self.cfg.input_size)
-        return s, batch.a, batch.r, s2, batch.terminal, batch.demo
+        if batch.features:
+            s, s2 = (_as(x, torch.float32, self.device).contiguous(memory_format=torch.channels_last)
+                     if np.ndim(x) == 4 else _as(x, torch.float32, self.device) for x in (batch.s, batch.s2))
+        else:  # channels-last: CPU max-pooling is ~10x faster on it (docs/architecture.md)
+            s = preprocess(batch.s, self.cfg.input_size).contiguous(memory_format=torch.channels_last)
+            s2 = preprocess(batch.s2, self.cfg.input_size).contiguous(memory_format=torch.channels_last)
+        return s, batch.a, batch.r, s2, batch.terminal, batch.demo, batch.features
 
     def loss(self, batch: Batch):
         """(total, td, reg) of eq. 5: total = sum_i (y_i - Q(s_i,a_i))^2 + beta * sum theta^2."""
@@ -239,7 +268,7 @@ class Learner:
 
     def q_values(self, frames: np.ndarray) -> np.ndarray:
         """Q(s, .; theta) for uint8 frames [B,H,W,3] or [H,W,3] -> float32 [B, n_actions]."""
-        x = preprocess(frames, self.cfg.input_size).to(self.device)
+        x = preprocess(frames, self.cfg.input_size).contiguous(memory_format=torch.channels_last).to(self.device)
         with torch.no_grad():
             return self.online(x).cpu().numpy()
 

@@ -81,6 +81,16 @@ class QNetwork(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.head(self.features(x))
 
+    def conv_end(self, k: int) -> int:
+        """Index in `features` just past the k-th conv layer's block (its ReLU and any pool after it)."""
+        if not 0 <= k <= 5:
+            raise ValueError(f"there are 5 conv layers, not {k}")
+        convs = [i for i, m in enumerate(self.features) if isinstance(m, nn.Conv2d)]
+        if k == 0:
+            return 0
+        end = len(self.features) if k == 5 else convs[k]
+        return end
+
 
 def preprocess(frames: np.ndarray, input_size: int) -> torch.Tensor:
     """uint8 RGB frames [B,H,W,3] or [H,W,3] -> float32 tensor [B,3,S,S].

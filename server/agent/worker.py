@@ -36,11 +36,32 @@ class FrameCache:
         return np.stack([self._cache[i] for i in ids])
 
 
+class FeatureCache:
+    """The frozen first layers' output by observation id (Learner.features): fixed layers give a
+    frame the same output forever, so each is computed once and updates skip those layers."""
+
+    def __init__(self, frames: FrameCache, learner: Learner, floats: int = 50_000_000):
+        self.frames, self.learner, self.floats = frames, learner, floats  # ~200 MB of float32
+        self.size = 1_000
+        self._cache: OrderedDict[int, np.ndarray] = OrderedDict()
+
+    def get(self, ids: list[int]) -> np.ndarray:
+        missing = [i for i in dict.fromkeys(ids) if i not in self._cache]
+        if missing:
+            feats = self.learner.features(self.frames.get(missing)).cpu().numpy()
+            self.size = max(1_000, self.floats // max(1, feats[0].size))
+            self._cache.update(zip(missing, feats))
+            while len(self._cache) > self.size:
+                self._cache.popitem(last=False)
+        return np.stack([self._cache[i] for i in ids])
+
+
 class LearnerWorker(threading.Thread):
     def __init__(self, learner: Learner, store: ReplayStore, seed: int = 0):
         super().__init__(daemon=True, name="navren-learner")
         self.learner, self.store = learner, store
         self.frames = FrameCache(store)
+        self.features = FeatureCache(self.frames, learner) if learner.n_frozen else None
         self.rng = np.random.default_rng(seed)
         self.lock = threading.Lock()  # guards the online network between acting and learning
         self._cv = threading.Condition()
@@ -93,8 +114,10 @@ class LearnerWorker(threading.Thread):
 
     def _batch(self) -> Batch:
         ts = self.store.sample(self.learner.cfg.batch, self.rng, self.expert_only)
-        s = self.frames.get([t.s for t in ts])
-        s2 = self.frames.get([t.s2 for t in ts])
+        src = self.features or self.frames
+        s = src.get([t.s for t in ts])
+        s2 = src.get([t.s2 for t in ts])
         return Batch(s=s, a=np.array([t.action for t in ts], np.int64), r=np.array([t.reward for t in ts], np.float32),
                      s2=s2, terminal=np.array([t.terminal for t in ts], bool),
-                     demo=np.array([t.expert and not t.aggregated and not t.terminal for t in ts], bool))
+                     demo=np.array([t.expert and not t.aggregated and not t.terminal for t in ts], bool),
+                     features=self.features is not None)

@@ -90,3 +90,72 @@ def test_the_shipped_trunk_fits_the_cpu_preset():
     assert not any(p.requires_grad for p in net.features.parameters())
     q = net(torch.zeros(2, 3, cfg.input_size, cfg.input_size))
     assert q.shape == (2, 3) and torch.isfinite(q).all()
+
+
+def _frozen_pair(tmp_path):
+    torch.manual_seed(0)
+    path = save_trunk(QNetwork(16, 24, **{k: v for k, v in TINY.items() if k != "input_size"}), tmp_path / "t", {})
+    cfg = LearnerConfig(**TINY, lr=1e-2, trunk=str(path), freeze_trunk=True)
+    return Learner(cfg), Learner(cfg)
+
+
+def test_an_update_on_cached_features_is_the_update_on_frames(tmp_path):
+    on_frames, on_features = _frozen_pair(tmp_path)
+    rng = np.random.default_rng(1)
+    s, s2 = (rng.integers(0, 256, (6, 16, 16, 3), dtype=np.uint8) for _ in range(2))
+    a, r, term = np.array([0, 1, 2, 0, 1, 2]), np.linspace(-1, 1, 6).astype(np.float32), np.arange(6) % 3 == 0
+    demo = np.array([True, False, True, False, False, True])
+    for _ in range(3):
+        x = on_frames.update(Batch(s, a, r, s2, term, demo))
+        y = on_features.update(Batch(on_features.features(s).numpy(), a, r, on_features.features(s2).numpy(),
+                                     term, demo, features=True))
+        assert math.isclose(x["loss"], y["loss"], rel_tol=1e-5)
+    for k, v in on_frames.online.state_dict().items():
+        assert torch.allclose(v, on_features.online.state_dict()[k], atol=1e-5), k
+
+
+def test_features_need_a_frozen_trunk():
+    with pytest.raises(ValueError, match="frozen trunk"):
+        Learner(LearnerConfig(**TINY)).features(np.zeros((1, 16, 16, 3), np.uint8))
+
+
+def test_the_worker_samples_features_once_per_frame_when_the_trunk_is_frozen(tmp_path):
+    import cv2
+
+    from server.agent.replay import ReplayStore
+    from server.agent.worker import LearnerWorker
+
+    lr, _ = _frozen_pair(tmp_path)
+    store = ReplayStore(tmp_path / "replay.sqlite")
+    rng = np.random.default_rng(2)
+    ids = [store.add_observation("s", cv2.imencode(".jpg", rng.integers(0, 256, (16, 16, 3), np.uint8))[1].tobytes(),
+                                 (1.0, 1.0, 1.0), 0, i) for i in range(5)]
+    store.add_transitions("s", [(ids[i], i % 3, 0.1, ids[i + 1], False, True, False, 0, i) for i in range(4)])
+    w = LearnerWorker(lr, store)
+    b = w._batch()
+    assert b.features and b.s.shape[0] == lr.cfg.batch and b.s[0].size == lr.online.n_flat and b.s2.shape == b.s.shape
+    assert len(w.features._cache) <= 5  # one entry per distinct frame, whatever the batch repeats
+    frame = w.frames.get([ids[0]])
+    assert np.allclose(w.features.get([ids[0]]), lr.features(frame).numpy(), atol=1e-6)
+
+
+@pytest.mark.parametrize("k", [1, 2, 4])
+def test_frozen_first_convs_train_the_rest_and_cached_features_give_the_same_update(tmp_path, k):
+    cfg = LearnerConfig(**TINY, lr=1e-2, frozen_convs=k)
+    on_frames, on_features = Learner(cfg), Learner(cfg)
+    cut = on_frames.online.conv_end(k)
+    assert sum(isinstance(m, torch.nn.Conv2d) for m in on_frames.online.features[:cut]) == k
+    fixed = {n: p.clone() for n, p in on_frames.online.features[:cut].named_parameters()}
+    rng = np.random.default_rng(k)
+    s, s2 = (rng.integers(0, 256, (6, 16, 16, 3), dtype=np.uint8) for _ in range(2))
+    a, r, term = np.array([0, 1, 2, 0, 1, 2]), np.linspace(-1, 1, 6).astype(np.float32), np.zeros(6, bool)
+    for _ in range(3):
+        x = on_frames.update(Batch(s, a, r, s2, term))
+        y = on_features.update(Batch(on_features.features(s).numpy(), a, r, on_features.features(s2).numpy(), term,
+                                     features=True))
+        assert math.isclose(x["loss"], y["loss"], rel_tol=1e-5)
+    assert all(torch.equal(p, fixed[n]) for n, p in on_frames.online.features[:cut].named_parameters())
+    later = [p for p in on_frames.online.features[cut:].parameters()]
+    assert later and all(p.requires_grad for p in later)
+    for n, v in on_frames.online.state_dict().items():
+        assert torch.allclose(v, on_features.online.state_dict()[n], atol=1e-5), n
