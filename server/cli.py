@@ -186,6 +186,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    from server.threads import passive_openmp
+
+    passive_openmp()  # before anything imports torch
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["sim"]:
         exec_sim(argv[1:])

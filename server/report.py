@@ -53,10 +53,10 @@ def add_report_parser(sub) -> None:
     p = sub.add_parser("report", help="train and evaluate every method: REPORT.md, results.json, Fig. 4 and 5")
     p.add_argument("--quick", action="store_true", help="a small smoke version (tiny budgets, 1 seed)")
     p.add_argument("--out", default="reports", help="output folder")
-    p.add_argument("--seeds", type=int, help="training seeds per method (default 3, quick 1)")
+    p.add_argument("--seeds", type=int, help="training seeds per method (default 5, quick 1)")
     p.add_argument("--arena", action="append", choices=sorted(BUDGETS), help="default: both")
     p.add_argument("--method", action="append", choices=METHODS, help="default: all")
-    p.add_argument("--max-steps", type=int, help="evaluation step cap (default 1000, quick 60)")
+    p.add_argument("--max-steps", type=int, help="evaluation step cap (default 1000, quick 30)")
     p.add_argument("--no-ablation", action="store_true", help="skip the Fig. 4 and departure ablation runs")
     p.add_argument("--ablation-seeds", type=int, help="training seeds of the departure ablation (default 3, quick 1)")
     p.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1),

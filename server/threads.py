@@ -28,6 +28,15 @@ def torch_threads() -> int:
     return n
 
 
+def passive_openmp() -> None:
+    """OMP_WAIT_POLICY=PASSIVE unless the user set it. OpenMP's default keeps a finished op's
+    threads spinning for the next one, which on a busy box steals the cores that acting, the
+    sim and the other thread need (an update at 2 threads beside three busy processes: 590-675
+    ms spinning, 196-228 ms passive, 264-269 ms at 1 thread). Read once, when torch loads, so
+    call it before the first import of torch."""
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+
 def pin_torch_threads() -> int:
     import torch
 

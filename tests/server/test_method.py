@@ -1,6 +1,11 @@
 """The two methods (server/method.py): departures, their order of precedence, and the
 NAVREN_REWARD__* variables that training and reward-greedy must honour."""
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -114,3 +119,23 @@ def test_torch_threads_setting(monkeypatch, raw, n):
 
     monkeypatch.setenv("NAVREN_TORCH_THREADS", raw)
     assert torch_threads() == n
+
+
+def test_openmp_waits_passively_unless_the_user_chose(monkeypatch):
+    from server.threads import passive_openmp
+
+    monkeypatch.delenv("OMP_WAIT_POLICY", raising=False)
+    passive_openmp()
+    assert os.environ["OMP_WAIT_POLICY"] == "PASSIVE"
+    monkeypatch.setenv("OMP_WAIT_POLICY", "ACTIVE")
+    passive_openmp()
+    assert os.environ["OMP_WAIT_POLICY"] == "ACTIVE"
+
+
+def test_the_cli_sets_the_wait_policy_before_torch_loads():
+    code = ("import os, sys\nfrom server.cli import main\ntry:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
+            "print(os.environ.get('OMP_WAIT_POLICY'), 'torch' in sys.modules)")
+    env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True,
+                         cwd=Path(__file__).resolve().parents[2]).stdout.split()
+    assert out[-2:] == ["PASSIVE", "False"]
