@@ -46,13 +46,17 @@ DEPARTURES: tuple[Departure, ...] = (
     Departure("no_reversal", False, True,
               "a turn straight back returns to the view just left, and near-tied Q values loop left-right there "
               "until the stuck rule ends the flight; acting masks that reversal"),
+    Departure("frozen_convs", 0, 1,
+              "the authors start the conv layers from ImageNet weights and can keep the first ones fixed "
+              "(train_type); here conv1 comes from the shipped sim-render trunk and stays fixed (the rest "
+              "start from it and train), so its output is cached per frame and an update skips the costliest layer"),
     Departure("gamma", 0.9, 0.7,
               "with eq. 4's clip at 1 and gamma 0.9 any safe action's target clips to 1 once d_c >= 1.33 m, so the "
               "safe actions tie; at 0.7 the clip binds only from d_c >= 4 m (r / (1 - gamma) = 1)"),
 )
 BY_NAME = {d.name: d for d in DEPARTURES}
 REWARD_DEPARTURES = ("turn_cost", "crash_windows")
-LEARNER_DEPARTURES = ("gamma", "expert_margin", "no_reversal")  # LearnerConfig fields
+LEARNER_DEPARTURES = ("gamma", "expert_margin", "no_reversal", "frozen_convs")  # LearnerConfig fields
 
 
 def departure(method: str, name: str):

@@ -94,9 +94,16 @@ class TrainingSession:
         if resume and self.ckpt.with_suffix(".json").exists():
             return Learner.load(self.ckpt, device=device)
         over = {k: getattr(self.cfg, k) for k in ("lr", "double", "clip", "target_net", "trunk",
-                                                  "freeze_trunk", "frozen_convs") if getattr(self.cfg, k) is not None}
+                                                  "freeze_trunk") if getattr(self.cfg, k) is not None}
         for name in LEARNER_DEPARTURES:
             over[name] = self.cfg.resolved(name)
+        if over.get("frozen_convs") and "trunk" not in over:
+            # Fixed random layers are no trunk: they come from the shipped one, which has the cpu
+            # preset's shape; other presets train every layer (docs/architecture.md).
+            if self.cfg.preset == "cpu":
+                over["trunk"] = "shipped"
+            else:
+                over["frozen_convs"] = 0
         if over.get("trunk") == "none":
             over["trunk"] = None
         return Learner(PRESETS[self.cfg.preset].model_copy(update={**over, "seed": self.cfg.seed}), device=device)

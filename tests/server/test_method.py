@@ -139,3 +139,29 @@ def test_the_cli_sets_the_wait_policy_before_torch_loads():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True,
                          cwd=Path(__file__).resolve().parents[2]).stdout.split()
     assert out[-2:] == ["PASSIVE", "False"]
+
+
+@pytest.mark.parametrize("method, preset, trunk, frozen, layers_fixed", [
+    ("navren", "cpu", None, None, 1),     # conv1 from the shipped trunk, fixed
+    ("paper", "cpu", None, None, 0),      # random init, every layer trained
+    ("navren", "cpu", "none", 0, 0),      # the departure turned off
+    ("navren", "paper", None, None, 0),   # no shipped trunk of the paper preset's shape
+])
+def test_the_frozen_conv_departure_takes_its_layers_from_the_shipped_trunk(method, preset, trunk, frozen,
+                                                                          layers_fixed):
+    from types import SimpleNamespace
+
+    import torch
+
+    from server.agent.trunk import SHIPPED, load_trunk
+    from server.session import TrainingSession
+
+    cfg = SessionConfig(method=method, preset=preset, trunk=trunk, frozen_convs=frozen, device="cpu")
+    lrn = TrainingSession._make_learner(SimpleNamespace(cfg=cfg, ckpt=Path("/nonexistent/learner")), False)
+    assert lrn.n_frozen == layers_fixed
+    convs = [m for m in lrn.online.features if isinstance(m, torch.nn.Conv2d)]
+    assert [all(not p.requires_grad for p in c.parameters()) for c in convs] == [i < layers_fixed for i in range(5)]
+    if layers_fixed:
+        ref = type(lrn.online)(lrn.cfg.input_size, 3, lrn.cfg.widths, lrn.cfg.fc)
+        load_trunk(ref, SHIPPED)
+        assert torch.equal(convs[0].weight, ref.features[0].weight)
