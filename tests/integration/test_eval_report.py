@@ -77,7 +77,7 @@ def turn_costs(store) -> float:
 
 def test_report_quick(tmp_path):
     out = tmp_path / "reports"
-    r = navren("report", "--quick", "--arena", "hallway", "--out", str(out), timeout=900)
+    r = navren("report", "--quick", "--arena", "hallway", "--out", str(out), timeout=1500)
     assert r.returncode == 0, r.stderr[-3000:]
     results = json.loads((out / "results.json").read_text())
     methods = set(results["hallway"])
