@@ -75,6 +75,7 @@ def turn_costs(store) -> float:
     return costs.pop()
 
 
+@pytest.mark.timeout(1500)  # it trains every method, 7 departure ablations and the Fig. 4 variants
 def test_report_quick(tmp_path):
     out = tmp_path / "reports"
     r = navren("report", "--quick", "--arena", "hallway", "--out", str(out), timeout=1500)
