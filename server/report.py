@@ -61,6 +61,8 @@ def add_report_parser(sub) -> None:
     p.add_argument("--ablation-seeds", type=int, help="training seeds of the departure ablation (default 3, quick 1)")
     p.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1),
                    help="runs at once, each a process with one torch thread (default: 2 on 2+ cores)")
+    p.add_argument("--fresh", action="store_true",
+                   help="run everything again (by default a report at the same commit keeps the runs it finished)")
     p.add_argument("--render", metavar="RUNS_JSON", help="only draw the report again from a report's runs.json")
     p.set_defaults(func=cmd_report)
 
@@ -123,7 +125,8 @@ class Runner:
         d = self.work / arena / f"seed{seed}"
         d.mkdir(parents=True, exist_ok=True)
         metrics = self._navren(arena, d, seed, *budget, "learned", double, clip)
-        return str(metrics), f"Fig. 4 variant d{int(double)}c{int(clip)} in {arena}: {time.perf_counter() - t0:.0f} s"
+        t = time.perf_counter() - t0
+        return str(metrics), f"Fig. 4 variant d{int(double)}c{int(clip)} in {arena}: {t:.0f} s", round(t, 1)
 
     def departure(self, name: str, arena: str, seed: int, budget, depth: str) -> dict:
         """`navren` with departure `name` at the paper's value, trained and flown."""
@@ -192,9 +195,48 @@ def _call(runner: "Runner", what: str, *args):
     return getattr(runner, what)(*args)
 
 
+def _log_line(r) -> str:
+    return r["log"] if isinstance(r, dict) else r[1]
+
+
+class RunStore:
+    """Each finished run of a report, one JSON file, so that a report cut short resumes where it stopped.
+
+    A run is kept only for the same commit (a clean tree: a dirty one may not be the code that made it)
+    and the same settings (quick, step cap, evaluation seed, budget); `--fresh` keeps none.
+    """
+
+    def __init__(self, folder: Path, commit: str, settings: dict, fresh: bool = False):
+        self.folder, self.fresh = folder, fresh
+        self.stamp = {"commit": commit, **settings}
+        self.usable = not fresh and commit != "unknown" and not commit.endswith("+dirty")
+
+    def _path(self, key: tuple) -> Path:
+        return self.folder / ("-".join(str(k) for k in key).replace(" ", "_").replace(",", "") + ".json")
+
+    def get(self, key: tuple, budget) -> object | None:
+        p = self._path(key)
+        if not self.usable or not p.is_file():
+            return None
+        try:
+            saved = json.loads(p.read_text())
+        except (OSError, ValueError):
+            return None  # half-written by a killed report: run it again
+        if saved.get("stamp") != {**self.stamp, "budget": list(budget)} or saved.get("key") != list(key):
+            return None
+        return saved["result"]
+
+    def put(self, key: tuple, budget, result) -> None:
+        self.folder.mkdir(parents=True, exist_ok=True)
+        tmp = self._path(key).with_suffix(".tmp")
+        tmp.write_text(json.dumps({"key": list(key), "stamp": {**self.stamp, "budget": list(budget)},
+                                   "result": result}))
+        tmp.replace(self._path(key))
+
+
 def run_report(out: Path, quick: bool = False, seeds: int | None = None, arenas=None, methods=None,
                max_steps: int | None = None, ablation: bool = True, progress: bool = True,
-               ablation_seeds: int | None = None, jobs: int = 1) -> dict:
+               ablation_seeds: int | None = None, jobs: int = 1, fresh: bool = False) -> dict:
     seeds = seeds or (1 if quick else 5)
     ablation_seeds = ablation_seeds or (1 if quick else 3)
     arenas = arenas or list(BUDGETS)
@@ -226,14 +268,20 @@ def run_report(out: Path, quick: bool = False, seeds: int | None = None, arenas=
         for name, (double, clip) in FIG4.items():
             if (double, clip) != (True, True):  # the main curve is the navren run of seed 0
                 tasks[("fig4", arenas[0], name, 0)] = ("curve", arenas[0], 0, budget(arenas[0]), double, clip)
-    done: dict[tuple, object] = {}
-    bar = tqdm(total=len(tasks), desc="report", unit="run", disable=not progress)
+    store = RunStore(work / "done", commit, {"quick": quick, "max_steps": max_steps, "eval_seed": EVAL_SEED},
+                     fresh=fresh)
+    done: dict[tuple, object] = {k: r for k in tasks if (r := store.get(k, budget(k[1]))) is not None}
+    for k in done:
+        log(f"{_log_line(done[k])} (kept from an earlier run at this commit)")
+    bar = tqdm(total=len(tasks), initial=len(done), desc="report", unit="run", disable=not progress)
     with ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=get_context("spawn"),
                              initializer=_worker_init) as pool:
-        futures = {pool.submit(_call, runner, *spec): key for key, spec in tasks.items()}
+        futures = {pool.submit(_call, runner, *spec): key for key, spec in tasks.items() if key not in done}
         for f in as_completed(futures):
-            done[futures[f]] = r = f.result()
-            log(r["log"] if isinstance(r, dict) else r[1])
+            key = futures[f]
+            done[key] = r = f.result()
+            store.put(key, budget(key[1]), r)  # a report cut short resumes from here
+            log(_log_line(r))
             bar.update(1)
     bar.close()
     order = sorted(done, key=lambda k: (k[0], arenas.index(k[1]), k[3]))  # seeds in order, whatever finished first
@@ -253,8 +301,10 @@ def run_report(out: Path, quick: bool = False, seeds: int | None = None, arenas=
             curves[name] = str(metrics.resolve().relative_to(out.resolve()))  # relative: the folder can move
 
     wall = time.perf_counter() - t_start
+    run_s = sum(r["train_s"] + r["eval_s"] if isinstance(r, dict) else r[2] for r in done.values())
     record = {"quick": quick, "seeds": seeds, "ablation_seeds": ablation_seeds if ablation else 0, "jobs": jobs,
-              "arenas": arenas, "methods": methods, "skipped": skipped,
+              "arenas": arenas, "methods": methods, "skipped": skipped, "kept": len(tasks) - len(futures),
+              "runs": len(tasks), "run_s": round(run_s, 1),
               "budgets": {a: (QUICK_BUDGET if quick else BUDGETS[a]) for a in arenas}, "eval_seed": EVAL_SEED,
               "max_steps": max_steps, "stuck_after": 10, "lockstep": True, "commit": commit,
               "wall_s": round(wall, 1),
@@ -320,7 +370,7 @@ def cmd_report(args) -> int:
     try:
         r = render_report(Path(args.render)) if args.render else run_report(
             Path(args.out), args.quick, args.seeds, args.arena, args.method, args.max_steps, not args.no_ablation,
-            ablation_seeds=args.ablation_seeds, jobs=args.jobs)
+            ablation_seeds=args.ablation_seeds, jobs=args.jobs, fresh=args.fresh)
     except (RuntimeError, ValueError) as e:
         print(f"navren report: {e}", file=sys.stderr)
         return 2

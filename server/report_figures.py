@@ -186,7 +186,10 @@ def write_markdown(path: Path, results: dict, runs: dict, rec: dict, figures: di
           + (f"; rendered again by `{rec['rendered']['command']}` at commit `{rec['rendered']['commit']}`"
              if rec.get("rendered") else ""),
           f"- wall time {rec['wall_s'] / 60:.1f} min on {rec['machine']}"
-          + (f", {rec['jobs']} runs at once (`--jobs`), one torch thread each" if rec.get("jobs") else ""),
+          + (f", {rec['jobs']} runs at once (`--jobs`), one torch thread each" if rec.get("jobs") else "")
+          + (f"; {rec['kept']} of {rec['runs']} runs kept from earlier invocations at this commit, the {rec['runs']} "
+             f"runs took {rec['run_s'] / 60:.1f} min in all ({rec['run_s'] / 60 / max(1, rec['jobs']):.1f} min "
+             f"at {rec['jobs']} at once)" if rec.get("kept") else ""),
           f"- ablation of the departures: {rec['ablation_seeds']} seed(s) per arena" if rec.get("ablation_seeds")
           else "- no ablation of the departures",
           f"- seeds: training 0..{rec['seeds'] - 1}; evaluation base seed {rec['eval_seed']} "

@@ -125,8 +125,31 @@ def test_report_quick(tmp_path):
     r = navren("report", "--render", str(moved / "runs.json"), timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
     assert (moved / "fig4-convergence.png").stat().st_size > 10_000 and "| DQN, no clip |" in (moved / "REPORT.md").read_text()
-    # A second report over the same folder trains afresh (its sessions existed already).
-    r = navren("report", "--quick", "--arena", "hallway", "--method", "navren", "--no-ablation", "--out", str(out))
+    # A second report over the same folder trains afresh when asked (its sessions existed already).
+    r = navren("report", "--quick", "--arena", "hallway", "--method", "navren", "--no-ablation", "--fresh",
+               "--out", str(out))
     assert r.returncode == 0, r.stderr[-3000:]
     r = navren("report", "--render", str(tmp_path / "missing.json"))
     assert r.returncode == 2 and "not a report's runs.json" in r.stderr
+
+
+def test_a_report_cut_short_resumes_at_the_same_commit_only(tmp_path, monkeypatch):
+    import server.report as report
+
+    def sl_report(commit, **kw):
+        monkeypatch.setattr(report, "_commit", lambda out=None: commit)
+        return report.run_report(tmp_path, quick=True, arenas=["sc_room"], methods=["sl"], seeds=2, ablation=False,
+                                 progress=False, **kw)["settings"]
+
+    first = sl_report("abc")
+    assert (first["kept"], first["runs"]) == (0, 2) and len(list((tmp_path / "work-quick" / "done").glob("*.json"))) == 2
+    (tmp_path / "work-quick" / "done" / "run-sc_room-sl-1.json").unlink()  # as if killed before seed 1 finished
+    again = sl_report("abc")
+    assert again["kept"] == 1 and sum("kept from an earlier run" in x for x in again["log"]) == 1
+    assert json.loads((tmp_path / "runs.json").read_text())["runs"]["sc_room"]["sl"][0]["per_start"] == \
+        json.loads((tmp_path / "work-quick" / "done" / "run-sc_room-sl-0.json").read_text())["result"]["per_start"]
+    assert sl_report("def")["kept"] == 0  # other code: everything runs again
+    assert sl_report("def+dirty")["kept"] == 0  # a dirty tree is not the code of any commit
+    assert sl_report("def", fresh=True)["kept"] == 0
+    assert sl_report("def", max_steps=20)["kept"] == 0  # other settings
+    assert sl_report("def", max_steps=20)["kept"] == 2  # the same code and settings again
