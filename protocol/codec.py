@@ -17,6 +17,7 @@ from protocol.errors import ProtocolError
 from protocol.messages import MESSAGE_TYPES, PROTOCOL_VERSION, Observation
 
 DEFAULT_MAX_BYTES = 8 * 1024 * 1024
+MAX_HEADER_BYTES = 64 * 1024  # a real header is under 1 KB; a big one is an attack on the JSON parser
 FRAME_ENCODINGS = ("jpeg", "rgb8")
 DEPTH_ENCODING = "png-u16-mm"  # uint16 millimetres in a 16-bit PNG; 0 means no return
 DEPTH_MAX_M = 65.535
@@ -43,8 +44,13 @@ def encode(msg: BaseModel, *, frame_encoding: str = "jpeg", jpeg_quality: int = 
 
 
 def decode(payload: bytes, attachment: bytes | None, expect: type[M] | None = None,
-           max_bytes: int = DEFAULT_MAX_BYTES) -> M:
-    """Decodes one message or raises ProtocolError naming why it cannot be trusted."""
+           max_bytes: int = DEFAULT_MAX_BYTES, *, camera: tuple[int, int] | None = None) -> M:
+    """Decodes one message or raises ProtocolError naming why it cannot be trusted.
+
+    `camera` (width, height): the camera size an Observation must have, checked before any image
+    is decoded. Each image's own header must match the message's before it is decoded, so a
+    small file cannot unpack into a huge one.
+    """
     size = len(payload) + len(attachment or b"")
     if size > max_bytes:
         raise ProtocolError("oversize", f"message is {size} bytes, the cap is {max_bytes}")
@@ -68,6 +74,9 @@ def decode(payload: bytes, attachment: bytes | None, expect: type[M] | None = No
     except ValidationError as e:
         raise ProtocolError("value", _describe(name, e)) from None
     if isinstance(msg, Observation):
+        if camera is not None and (msg.width, msg.height) != tuple(camera):
+            raise ProtocolError("image", f"observation is {msg.width}x{msg.height}, this vehicle's camera is "
+                                         f"{camera[0]}x{camera[1]}")
         _attach_images(msg, parts)
     elif parts:
         raise ProtocolError("parts", f"{name} carries no binary parts, got {sorted(parts)}")
@@ -77,8 +86,12 @@ def decode(payload: bytes, attachment: bytes | None, expect: type[M] | None = No
 def _header(attachment: bytes | None) -> dict:
     if not attachment:
         raise ProtocolError("header", "no header in the attachment")
+    if len(attachment) > MAX_HEADER_BYTES:
+        raise ProtocolError("oversize", f"header is {len(attachment)} bytes, the cap is {MAX_HEADER_BYTES}")
     try:
         header = json.loads(bytes(attachment).decode("utf-8"))
+    except RecursionError:
+        raise ProtocolError("header", "header JSON is nested too deep") from None
     except UnicodeDecodeError as e:
         raise ProtocolError("header", f"header is not UTF-8: {e.reason} at byte {e.start}") from None
     except json.JSONDecodeError as e:
@@ -156,6 +169,7 @@ def _attach_images(obs: Observation, parts: dict[str, tuple[str, memoryview]]) -
     h, w = obs.height, obs.width
     enc, data = parts["frame"]
     if enc == "jpeg":
+        _check_size("frame", jpeg_size(data), w, h)
         img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR) if len(data) else None
         if img is None:
             raise ProtocolError("image", f"frame is not a decodable JPEG ({len(data)} bytes)")
@@ -173,9 +187,57 @@ def _attach_images(obs: Observation, parts: dict[str, tuple[str, memoryview]]) -
         enc, data = parts["depth"]
         if enc != DEPTH_ENCODING:
             raise ProtocolError("image", f"unknown depth encoding {enc!r}")
+        pw, ph, bits, channels = png_header(data)
+        if (bits, channels, ph, pw) != (16, 1, h, w):  # checked before decoding, worded as the decoded check
+            shape = (ph, pw) if channels == 1 else (ph, pw, channels)
+            raise ProtocolError("image", f"depth is {'uint16' if bits == 16 else 'uint8'} {shape}, "
+                                         f"expected uint16 ({h}, {w})")
         mm = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED) if len(data) else None
         if mm is None:
             raise ProtocolError("image", f"depth is not a decodable PNG ({len(data)} bytes)")
         if mm.dtype != np.uint16 or mm.shape != (h, w):
             raise ProtocolError("image", f"depth is {mm.dtype} {mm.shape}, expected uint16 ({h}, {w})")
         obs.depth = mm.astype(np.float32) / 1000.0
+
+
+def _check_size(part: str, found: tuple[int, int], w: int, h: int) -> None:
+    if found != (w, h):
+        raise ProtocolError("image", f"{part} image header says {found[0]}x{found[1]}, the message says {w}x{h}")
+
+
+_SOF = {0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF}  # frame headers
+
+
+def jpeg_size(data) -> tuple[int, int]:
+    """(width, height) from a JPEG's frame header, read without decoding; ProtocolError if there is none."""
+    b = bytes(data)
+    if b[:2] != b"\xff\xd8":
+        raise ProtocolError("image", f"frame is not a decodable JPEG ({len(data)} bytes): no start-of-image marker")
+    i = 2
+    while i + 4 <= len(b):
+        if b[i] != 0xFF:
+            break
+        marker = b[i + 1]
+        if marker == 0xFF:  # fill byte
+            i += 1
+            continue
+        if marker == 0x01 or 0xD0 <= marker <= 0xD7:  # markers without a length
+            i += 2
+            continue
+        if marker == 0xDA:
+            break  # start of scan before any frame header
+        if marker in _SOF and i + 9 <= len(b):
+            return int.from_bytes(b[i + 7:i + 9], "big"), int.from_bytes(b[i + 5:i + 7], "big")
+        i += 2 + int.from_bytes(b[i + 2:i + 4], "big")
+    raise ProtocolError("image", f"frame is not a decodable JPEG ({len(data)} bytes): no frame header")
+
+
+_PNG_CHANNELS = {0: 1, 2: 3, 3: 1, 4: 2, 6: 4}  # by colour type: grey, RGB, palette, grey+alpha, RGBA
+
+
+def png_header(data) -> tuple[int, int, int, int]:
+    """(width, height, bit depth, channels) from a PNG's IHDR chunk, read without decoding."""
+    b = bytes(data[:26])
+    if len(b) < 26 or b[:8] != b"\x89PNG\r\n\x1a\n" or b[12:16] != b"IHDR" or b[25] not in _PNG_CHANNELS:
+        raise ProtocolError("image", f"depth is not a decodable PNG ({len(data)} bytes): no valid IHDR header")
+    return int.from_bytes(b[16:20], "big"), int.from_bytes(b[20:24], "big"), b[24], _PNG_CHANNELS[b[25]]

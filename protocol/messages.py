@@ -13,7 +13,10 @@ from pydantic import BaseModel, ConfigDict, Field
 PROTOCOL_VERSION = 1
 
 _U64 = 2**64 - 1
-_VID = r"^[A-Za-z0-9_.\-]{1,64}$"
+# Vehicle and session ids: they name Zenoh keys and folders, so no wildcards, no slashes, and no
+# leading dot ("." and ".." would be folders outside their parent).
+ID_PATTERN = r"^[A-Za-z0-9_\-][A-Za-z0-9_.\-]{0,63}$"
+_VID = ID_PATTERN
 
 
 class Action(str, Enum):

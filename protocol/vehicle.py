@@ -14,7 +14,7 @@ from contextlib import contextmanager
 import zenoh
 
 from protocol.codec import decode
-from protocol.errors import ProtocolError
+from protocol.errors import ProtocolError, Rejects
 from protocol.keys import Keys
 from protocol.messages import Command
 
@@ -38,14 +38,21 @@ def vehicle_endpoints(session: zenoh.Session, keys: Keys, vid: str, inbox: queue
 
 
 def serve(inbox: queue.Queue, handle: Callable[[str, object], None], stop: threading.Event,
-          poll_s: float = 0.2) -> None:
-    """Hands each inbox item to `handle(kind, item)` in arrival order until `stop` is set."""
+          rejects: Rejects, poll_s: float = 0.2) -> None:
+    """Hands each inbox item to `handle(kind, item)` in arrival order until `stop` is set.
+
+    No message ends the loop: whatever a handler raises is counted (`internal` unless it is a
+    ProtocolError) and logged with the message's key.
+    """
     while not stop.is_set():
         try:
             kind, item = inbox.get(timeout=poll_s)
         except queue.Empty:
             continue
-        handle(kind, item)
+        try:
+            handle(kind, item)
+        except Exception as e:  # noqa: BLE001 - one bad message must not stop a vehicle
+            rejects.error(e, getattr(item, "key_expr", kind))
 
 
 def attachment(sample) -> bytes | None:

@@ -78,7 +78,8 @@ class BusLink:
         if info.kind != "sim":
             raise ValueError(f"vehicle {vehicle} is a {info.kind}; evaluation resets need a sim vehicle")
         self.n_starts, self.hfov_deg, self.vfov_deg = info.starts, info.hfov_deg, info.vfov_deg
-        self.link = VehicleLink(zsession, bus, vehicle, f"eval-{uuid.uuid4().hex[:8]}")
+        self.link = VehicleLink(zsession, bus, vehicle, f"eval-{uuid.uuid4().hex[:8]}",
+                                camera=(info.camera_width, info.camera_height))
         self.last = None
 
     def _view(self, obs) -> FlightView:

@@ -39,13 +39,15 @@ class FlightStats:
     recoveries_failed: int = 0
     distance_m: float = 0.0
     rejects: int = 0
+    rejects_by_reason: dict[str, int] = field(default_factory=dict)
     rtt_ns: list[int] = field(default_factory=list)
     step_ns: list[int] = field(default_factory=list)
 
     def summary(self) -> dict:
         return {"steps": self.steps, "episodes": self.episodes, "distance_m": round(self.distance_m, 2),
                 "virtual_crashes": self.virtual_crashes, "collisions": self.collisions,
-                "recoveries_failed": self.recoveries_failed, "rejects": self.rejects}
+                "recoveries_failed": self.recoveries_failed, "rejects": self.rejects,
+                "rejects_by_reason": dict(sorted(self.rejects_by_reason.items()))}
 
 
 class Flight:
@@ -63,7 +65,7 @@ class Flight:
         self.stats = FlightStats()
         self.on_step = on_step
         self.link = VehicleLink(session, bus, vehicle, self.sid, settings.cmd_timeout_s, settings.cmd_retries,
-                                need_depth=self.depth.name == "oracle")
+                                need_depth=self.depth.name == "oracle", camera=(info.camera_width, info.camera_height))
 
     def close(self) -> None:
         self.link.close()
@@ -123,6 +125,7 @@ class Flight:
             t_step = now
             if done:
                 self.stats.rejects, self.stats.rtt_ns = self.link.rejects, self.link.rtt_ns
+                self.stats.rejects_by_reason = dict(self.link.rejected.by_reason)
                 return self.stats
             obs, action, w_obs = nxt, nxt_action, w_nxt
 

@@ -9,6 +9,7 @@ import zenoh
 
 from protocol import Action, Command, Observation, Pose, ProtocolError, ResetRequest, VehicleInfo, decode, encode
 from protocol.bus import BusSettings, put
+from protocol.errors import Rejects
 
 log = logging.getLogger("navren.server")
 
@@ -57,20 +58,60 @@ class VehicleLink:
     its bookkeeping while the vehicle moves; `reply()` then waits for the answer.
     """
 
+    INBOX = 8  # observations held between replies; a flood beyond it is dropped and counted
+
     def __init__(self, session: zenoh.Session, bus: BusSettings, vehicle: str, sid: str,
-                 cmd_timeout_s: float = 2.0, cmd_retries: int = 3, need_depth: bool = True):
+                 cmd_timeout_s: float = 2.0, cmd_retries: int = 3, need_depth: bool = True,
+                 camera: tuple[int, int] | None = None):
         self.bus, self.vid, self.sid = bus, vehicle, sid
         self.cmd_timeout_s, self.cmd_retries, self.need_depth = cmd_timeout_s, cmd_retries, need_depth
+        self.camera = camera  # (width, height) from the vehicle's info: a frame of another size is refused
         self.seq = 0
-        self.rejects = 0
+        self.rejected = Rejects(log, f"vehicle {vehicle}")
         self.rtt_ns: list[int] = []
-        self._inbox: queue.Queue = queue.Queue()
+        self._inbox: queue.Queue = queue.Queue(self.INBOX)
         k = bus.keys
-        self._sub = session.declare_subscriber(k.obs(vehicle), lambda s: self._inbox.put(s))
+        self._sub = session.declare_subscriber(k.obs(vehicle), self._on_obs)
         self._cmd = session.declare_publisher(k.cmd(vehicle), congestion_control=zenoh.CongestionControl.BLOCK,
                                               express=True)
         self.status = session.declare_publisher(k.session_status(sid))
         self._token = session.liveliness().declare_token(k.alive_server(sid))
+
+    @property
+    def rejects(self) -> int:
+        return self.rejected.total
+
+    def _on_obs(self, sample) -> None:
+        try:
+            self._inbox.put_nowait(sample)
+        except queue.Full:  # nobody asked for these: a stuck or hostile publisher
+            self.rejected.add("overflow", sample.key_expr, f"inbox full ({self.INBOX}), observation dropped")
+
+    def _drain(self) -> None:
+        """Drops what arrived while no command was pending: it answers nothing we asked."""
+        while True:
+            try:
+                sample = self._inbox.get_nowait()
+            except queue.Empty:
+                return
+            if self._decode(sample) is not None:
+                self.rejected.add("unrequested", sample.key_expr, "observation arrived with no command pending",
+                                  logging.INFO)
+
+    def _decode(self, sample) -> Observation | None:
+        """The observation in a sample, or None once its fault is counted and logged (never stored)."""
+        try:
+            att = sample.attachment.to_bytes() if sample.attachment is not None else None
+            obs = decode(sample.payload.to_bytes(), att, Observation, self.bus.max_payload_bytes, camera=self.camera)
+            if self.need_depth and obs.depth is None:
+                raise ProtocolError("parts", "observation has no depth part, which the oracle estimator needs")
+        except Exception as e:  # noqa: BLE001 - a ProtocolError by its reason, anything else as internal
+            self.rejected.error(e, sample.key_expr)
+            return None
+        if obs.vehicle != self.vid:
+            self.rejected.add("value", sample.key_expr, f"observation from {obs.vehicle!r} on {self.vid!r}'s key")
+            return None
+        return obs
 
     def close(self) -> None:
         for x in (self._token, self._sub, self._cmd, self.status):
@@ -81,6 +122,7 @@ class VehicleLink:
         return self.reply()
 
     def publish(self, action: Action, last: Observation | None) -> None:
+        self._drain()
         self.seq += 1
         self._pending = Command(vehicle=self.vid, seq=self.seq, action=action,
                                 obs_seq=last.seq if last else 0, obs_t_send_ns=last.t_send_ns if last else 0,
@@ -108,16 +150,13 @@ class VehicleLink:
                 sample = self._inbox.get(timeout=left)
             except queue.Empty:
                 return None
-            try:
-                att = sample.attachment.to_bytes() if sample.attachment is not None else None
-                obs = decode(sample.payload.to_bytes(), att, Observation, self.bus.max_payload_bytes)
-                if self.need_depth and obs.depth is None:
-                    raise ProtocolError("parts", "observation has no depth part, which the oracle estimator needs")
-            except ProtocolError as e:
-                self.rejects += 1  # counted, logged, never stored
-                log.warning("vehicle %s: rejected observation (%d so far): %s", self.vid, self.rejects, e)
+            obs = self._decode(sample)
+            if obs is None:
                 continue
             if obs.cmd_seq == seq:
                 return obs
+            else:  # a late answer to a resent command, or one nobody sent
+                self.rejected.add("unrequested", sample.key_expr, f"observation answers command {obs.cmd_seq}, "
+                                  f"the pending one is {seq}", logging.INFO)
         return None
 

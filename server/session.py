@@ -16,6 +16,7 @@ every transition committed since is still in the replay store.
 
 import json
 import logging
+import os
 import queue
 import threading
 import time
@@ -33,6 +34,7 @@ from server.agent.learner import PRESETS, Learner
 from server.agent.replay import ReplayStore
 from server.agent.schedule import greedy_probability
 from server.agent.worker import LearnerWorker
+from server.commands import CommandQueue
 from server.depth.estimator import make_estimator
 from server.link import VehicleLink
 from server.policies import ScriptedExpert
@@ -54,6 +56,9 @@ class TrainingSession:
         pin_torch_threads()  # before the learner and the estimator exist: acting and learning share the cores
         self.sid = cfg.session
         self.dir = Path(data_dir)
+        for sub in ("sessions", "checkpoints"):  # an id never leaves its folder (ID_PATTERN forbids "..", "/")
+            if os.path.dirname(os.path.abspath(self.dir / sub / self.sid)) != os.path.abspath(self.dir / sub):
+                raise ValueError(f"session id {self.sid!r} would write outside {self.dir / sub}")
         (self.dir / "sessions" / self.sid).mkdir(parents=True, exist_ok=True)
         self.ckpt = self.dir / "checkpoints" / self.sid / "learner"
         self.ckpt.parent.mkdir(parents=True, exist_ok=True)
@@ -69,7 +74,7 @@ class TrainingSession:
         if self.state.rng:
             self.rng.bit_generator.state = self.state.rng
         self.expert = ScriptedExpert(info.hfov_deg, info.vfov_deg, cap_m=cfg.reward.depth_cap_m)
-        self.expert_commands: queue.Queue[Action] = queue.Queue()
+        self.expert_commands = CommandQueue()  # bounded; land and emergency go first
         # Hooks for a live view (the panel): each SessionStatus and metrics record as it happens.
         self.on_status = None  # callable(session, SessionStatus)
         self.on_record = None  # callable(session, dict)
@@ -77,7 +82,8 @@ class TrainingSession:
         self.recording = True  # teleop: learned moves are stored as D_E only while on
         self._new_episode = threading.Event()
         self.depth = make_estimator(cfg.depth_estimator, cfg.depth_model)
-        self.link = VehicleLink(zsession, bus, vehicle, self.sid, need_depth=self.depth.name == "oracle")
+        self.link = VehicleLink(zsession, bus, vehicle, self.sid, need_depth=self.depth.name == "oracle",
+                                camera=(info.camera_width, info.camera_height))
         self.metrics = open(self.dir / "sessions" / self.sid / "metrics.jsonl", "a", buffering=1)
         self.stop_event = threading.Event()
         self._episode_return, self._episode_len, self._episode_dist = 0.0, 0, 0.0

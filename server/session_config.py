@@ -8,6 +8,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from protocol.messages import ID_PATTERN
 from server.method import DEFAULT_METHOD, REWARD_DEPARTURES, Method, departure, reward_settings
 from server.reward import D_RECOVER, RewardSettings
 
@@ -16,7 +17,7 @@ Phase = Literal["expert", "pretrain", "online", "recover", "stopped"]
 
 class SessionConfig(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    session: str = Field(default="train", pattern=r"^[A-Za-z0-9_.\-]{1,64}$")
+    session: str = Field(default="train", pattern=ID_PATTERN)
     preset: Literal["cpu", "paper"] = "cpu"
     # paper: the method as written; navren: plus the measured departures (server/method.py).
     method: Method = DEFAULT_METHOD

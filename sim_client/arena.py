@@ -102,6 +102,8 @@ def load_arena(name_or_path: str | Path) -> Arena:
         raise ArenaError(f"{path}: cannot read arena file ({e.strerror or e})") from None
     except (UnicodeDecodeError, json.JSONDecodeError) as e:
         raise ArenaError(f"{path}: not valid JSON ({e})") from None
+    except RecursionError:
+        raise ArenaError(f"{path}: JSON nested too deep to be an arena") from None
     try:
         return Arena.model_validate(raw)
     except ValidationError as e:

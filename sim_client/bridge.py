@@ -14,6 +14,7 @@ import numpy as np
 from protocol import (Action, Command, FlightState, Observation, Pose, ProtocolError, ResetRequest,
                       Telemetry, VehicleInfo, decode, encode)
 from protocol.bus import BusSettings, open_session, put
+from protocol.errors import Rejects
 from protocol.vehicle import attachment, decode_command, serve, vehicle_endpoints
 from sim_client.world import World
 
@@ -39,10 +40,14 @@ class SimBridge:
         self.inbox: queue.Queue = queue.Queue()
         self.seq = 0
         self.last_cmd = 0
-        self.rejects = 0
+        self.rejected = Rejects(log, f"vehicle {vehicle}")
         self.executed = 0
         self.t0 = time.monotonic()
         self._lock = threading.Lock()  # guards `state` between the main and telemetry threads
+
+    @property
+    def rejects(self) -> int:
+        return self.rejected.total
 
     def info(self) -> VehicleInfo:
         s = self.world.s
@@ -64,7 +69,7 @@ class SimBridge:
             tele.start()
             log.info("sim vehicle %s up in arena %s on %s", vid, self.world.arena.name, self.bus.router)
             try:
-                serve(self.inbox, self._handle, stop)
+                serve(self.inbox, self._handle, stop, self.rejected)
             finally:
                 tele.join(timeout=1.0)
 
@@ -74,8 +79,7 @@ class SimBridge:
             try:
                 cmd = decode_command(item, self.vid, self.bus.max_payload_bytes)
             except ProtocolError as e:
-                self.rejects += 1
-                log.warning("vehicle %s rejected command #%d: %s", self.vid, self.rejects, e)
+                self.rejected.error(e, item.key_expr)
                 return
             self._execute(cmd, t_recv)
             return
@@ -97,8 +101,11 @@ class SimBridge:
             payload, att = encode(reply)
             item.reply(item.key_expr, payload, attachment=att)
         except (ProtocolError, ValueError) as e:
-            log.warning("vehicle %s refused %s query: %s", self.vid, kind, e)
+            self.rejected.add(e.reason if isinstance(e, ProtocolError) else "value", item.key_expr, e)
             item.reply_err(str(e).encode())
+        except Exception as e:  # noqa: BLE001 - answer, then let serve() count it as internal
+            item.reply_err(f"internal error: {type(e).__name__}".encode())
+            raise
         finally:
             item.drop()
 

@@ -131,6 +131,7 @@ class World:
         pts = [w.from_ for w in a.walls] + [w.to for w in a.walls] + [o.center[:2] for o in a.objects]
         pts += [s.xy for s in a.starts]
         lo, hi = np.min(pts, axis=0) - 2.0, np.max(pts, axis=0) + 2.0
+        self.bounds = (tuple(float(v) for v in lo), tuple(float(v) for v in hi))  # the floor: where a hull may be
         mid, half = (lo + hi) / 2, (hi - lo) / 2
         top = max([w.height for w in a.walls], default=3.0)
         floor = tuple(a.floor_color or (0.55, 0.5, 0.45)) + (1.0,)
@@ -174,6 +175,10 @@ class World:
                 raise ValueError(f"start {i} out of range: arena {self.arena.name!r} has {len(self.arena.starts)} starts")
             st = self.arena.starts[i]
             pose = (st.xy[0], st.xy[1], st.yaw_deg)
+        (x0, y0), (x1, y1) = self.bounds
+        if not (x0 <= pose[0] <= x1 and y0 <= pose[1] <= y1 and math.isfinite(pose[2])):
+            raise ValueError(f"pose ({pose[0]:g}, {pose[1]:g}, {pose[2]:g}°) is off arena {self.arena.name!r}: "
+                             f"its floor spans x {x0:g}..{x1:g}, y {y0:g}..{y1:g} m")
         self.x, self.y, self.yaw = float(pose[0]), float(pose[1]), math.radians(pose[2])
         self.distance_m = 0.0
         self._place(self.x, self.y, self.yaw)

@@ -762,3 +762,45 @@ def test_protocol_error_reasons():
     assert e.reason == "value" and e.detail == "x is bad" and str(e) == "value: x is bad"
     with pytest.raises(AssertionError):
         ProtocolError("nonsense", "x")
+
+
+# --------------------------------------------------------------------------- hostile headers and bombs
+
+def test_reject_a_header_nested_too_deep():
+    payload, att = encode(make_obs())
+    deep = b"[" * 30_000 + b"]" * 30_000  # under the header cap, past Python's recursion limit
+    reject(payload, deep, "header", "nested too deep")
+    h = header_of(att)
+    h["body"]["extra"] = json.loads("[" * 40 + "]" * 40)
+    reject(payload, rebuild(h), "value")  # nesting the parser survives ends at validation
+
+
+def test_reject_an_oversize_header_before_parsing_it():
+    payload, _ = encode(make_obs())
+    reject(payload, b" " * (64 * 1024 + 1), "oversize", "header is 65537 bytes")
+
+
+def test_a_jpeg_whose_own_header_disagrees_is_refused_before_decoding():
+    big = jpeg(np.zeros((1200, 1600, 3), np.uint8), quality=10)  # tiny file, 1600x1200 pixels inside
+    payload, att = with_part(make_obs(), "frame", "jpeg", big)
+    reject(payload, att, "image", "frame image header says 1600x1200", f"message says {W}x{H}")
+
+
+def test_a_depth_png_bomb_is_refused_before_decoding():
+    bomb = png(np.zeros((4000, 4000), np.uint16))  # 32 MB once decoded, a few KB on the wire
+    payload, att = with_part(make_obs(depth=np.ones((H, W), np.float32)), "depth", DEPTH_ENCODING, bomb)
+    reject(payload, att, "image", "depth is uint16 (4000, 4000)", f"expected uint16 ({H}, {W})")
+
+
+def test_the_camera_size_is_checked_before_any_image_is_decoded():
+    payload, att = encode(make_obs())
+    assert decode(payload, att, Observation, camera=(W, H)).frame.shape == (H, W, 3)
+    reject(payload, att, "image", f"observation is {W}x{H}", "camera is 640x360", camera=(640, 360))
+
+
+@pytest.mark.parametrize("quality", [30, 95])
+def test_jpeg_size_reads_the_frame_header_of_real_encodings(quality):
+    from protocol.codec import jpeg_size
+
+    for h, w in ((48, 64), (360, 640), (227, 227)):
+        assert jpeg_size(jpeg(noise_frame(h, w), quality)) == (w, h)
