@@ -20,6 +20,7 @@ from drone_client.primitives import Pilot, PrimitiveSettings
 from drone_client.safety import Safety, SafetySettings
 from protocol import Action, Command, FlightState, Observation, ProtocolError, Telemetry, VehicleInfo, encode
 from protocol.bus import BusSettings, open_session, put
+from protocol.errors import Rejects
 from protocol.vehicle import decode_command, serve, vehicle_endpoints
 
 log = logging.getLogger("navren.drone")
@@ -65,9 +66,13 @@ class DroneBridge:
         self.inbox: queue.Queue = queue.Queue()
         self.seq = 0
         self.last_cmd = 0
-        self.rejects = 0
+        self.rejected = Rejects(log, f"vehicle {vehicle}")
         self.executed = 0
         self.no_frame = 0
+
+    @property
+    def rejects(self) -> int:
+        return self.rejected.total
 
     def info(self) -> VehicleInfo:
         w, h = self.size
@@ -85,12 +90,12 @@ class DroneBridge:
             tele.start()
             log.info("ardrone vehicle %s up (drone %s) on %s", vid, self.drone.host, self.bus.router)
             try:
-                serve(self.inbox, self._handle, stop)
+                serve(self.inbox, self._handle, stop, self.rejected)
             finally:
                 servers.undeclare()
                 tele.join(timeout=1.0)
                 self.safety.close()
-                if self.drone.flying():
+                if not self.drone.landed():
                     log.warning("bridge stopping: landing")
                     self.drone.land(timeout_s=5.0)
 
@@ -109,8 +114,7 @@ class DroneBridge:
         try:
             cmd = decode_command(item, self.vid, self.bus.max_payload_bytes)
         except ProtocolError as e:
-            self.rejects += 1
-            log.warning("vehicle %s rejected command #%d: %s", self.vid, self.rejects, e)
+            self.rejected.error(e, item.key_expr)
             return
         self.safety.command_seen(executing=True)
         try:

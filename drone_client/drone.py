@@ -23,6 +23,7 @@ log = logging.getLogger("navren.drone")
 
 H264_360P = 0x81
 FLYING_STATES = {CtrlState.FLYING, CtrlState.HOVERING, CtrlState.TRANS_GOTOFIX}
+STALE_S = 0.5  # navdata older than this says nothing about the drone now (it streams at 15-200 Hz)
 
 
 class DroneError(RuntimeError):
@@ -92,6 +93,12 @@ class Drone:
     def flying(self) -> bool:
         nav = self.navdata.latest()
         return bool(nav and nav.demo and nav.demo.major in FLYING_STATES)
+
+    def landed(self, max_age_s: float = STALE_S) -> bool:
+        """Known to be on the ground: fresh navdata says so. Old or no navdata is unknown, never landed,
+        so that the safety rules treat it as flying."""
+        nav = self.navdata.latest()
+        return bool(self.link_ok(max_age_s) and nav and nav.demo and nav.demo.major not in FLYING_STATES)
 
     def _on_navdata(self, nav: Navdata) -> None:
         # The drone raises the watchdog bit after 50 ms without traffic; COMWDG resets it.

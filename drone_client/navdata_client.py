@@ -1,9 +1,10 @@
 """Navdata receiver (UDP 5554): asks for navdata, keeps the newest valid packet.
 
-The drone answers the 4-byte request 01 00 00 00 at the sender's address; the request is
+The drone answers a request (any datagram; we send 01 00 00 00) at the sender's address; the request is
 repeated whenever the stream goes quiet (in bootstrap the drone answers each request
 with one packet, so the request doubles as a poll). Packets older than the last one are dropped,
-except after a restart of the drone's counter (watchdog or bootstrap bit set).
+except after a restart of the drone's counter (watchdog or bootstrap bit set). Only packets from
+the drone's address count: anyone on the Wi-Fi can send a valid-looking one.
 """
 
 import logging
@@ -25,6 +26,10 @@ class NavdataClient(Worker):
                  on_packet: Callable[[Navdata], None] | None = None):
         super().__init__("navdata")
         self.addr, self.resend_s, self.on_packet = (host, port), resend_s, on_packet
+        try:  # the drone's own address: a packet from anywhere else is not navdata
+            self.peer = (socket.gethostbyname(host), port)
+        except OSError as e:
+            raise ValueError(f"cannot resolve the drone's address {host!r}: {e}") from None
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.bind(("", 0))
         self._sock.settimeout(resend_s)
@@ -33,6 +38,7 @@ class NavdataClient(Worker):
         self._t_last = 0.0
         self.received = 0
         self.rejected = 0
+        self.foreign = 0  # packets from another address than the drone's
         self.out_of_order = 0
 
     def close(self) -> None:
@@ -69,7 +75,7 @@ class NavdataClient(Worker):
         self._request()
         while not self._stop.is_set():
             try:
-                data, _ = self._sock.recvfrom(8192)
+                data, src = self._sock.recvfrom(8192)
             except socket.timeout:
                 self._request()
                 continue
@@ -77,6 +83,12 @@ class NavdataClient(Worker):
                 log.debug("navdata receive: %s", e)
                 self._stop.wait(self.resend_s)
                 self._request()
+                continue
+            if src[:2] != self.peer:
+                self.foreign += 1
+                if self.foreign <= 10 or self.foreign % 100 == 0:
+                    log.warning("navdata from %s:%d ignored (%d so far): the drone is %s:%d", *src[:2], self.foreign,
+                                *self.peer)
                 continue
             try:
                 nav = parse(data)

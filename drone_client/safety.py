@@ -1,6 +1,6 @@
 """Link and battery safety for the drone bridge.
 
-Rules, checked every tick while the drone flies:
+Rules, checked every tick unless fresh navdata says the drone is landed:
 - no server command for `hover_after_s`: hover (stop whatever motion is set);
 - no server command for `land_after_s`, or the server's liveliness token vanished: land;
 - the drone reports low battery: land, refuse further takeoffs, say so.
@@ -75,9 +75,10 @@ class Safety(Worker):
             self.low_battery = True
             pct = nav.demo.battery_pct if nav.demo else "?"
             log.warning("battery low (%s %%): landing, takeoffs refused", pct)
-            if self.drone.flying():
+            if not self.drone.landed():
                 return self._land(f"battery low ({pct} %)")
-        if not self.drone.flying() or time.monotonic() < self._quiet_until:
+        # Stale or missing navdata is "unknown", and unknown is treated as flying.
+        if self.drone.landed() or time.monotonic() < self._quiet_until:
             return None
         with self._lock:
             silence = time.monotonic() - self._last_cmd

@@ -97,12 +97,12 @@ class Emulator:
         while not self._stop.is_set():
             try:
                 data, addr = self._nav.recvfrom(64)
-                if data == REQUEST:
-                    self._add_navdata_client(addr)
-                    if self.drone.bootstrap:
-                        self._nav.sendto(self.drone.navdata(), addr)
-                else:
-                    log.warning("navdata port: unexpected %d-byte datagram from %s:%d", len(data), *addr)
+                # The drone takes any datagram as the wake-up (node-ar-drone sends one byte, 01).
+                self._add_navdata_client(addr)
+                if self.drone.bootstrap:
+                    self._nav.sendto(self.drone.navdata(), addr)
+                if data != REQUEST:
+                    log.debug("navdata port: a %d-byte wake-up from %s:%d", len(data), *addr)
             except (socket.timeout, BlockingIOError):
                 pass
             except OSError as e:

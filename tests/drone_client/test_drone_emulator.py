@@ -127,3 +127,48 @@ def test_safety_hovers_then_lands_on_command_silence():
         safety.close()
         drone.close()
         emu.close()
+
+
+def test_forged_landed_navdata_from_another_address_does_not_hold_off_a_landing():
+    import socket
+    import threading
+
+    from drone_client.navdata import Demo, build, demo_body
+
+    emu = start_emulator(takeoff_s=0.3)
+    drone = drone_for(emu, video=False).start()
+    safety = Safety(drone, SafetySettings(hover_after_s=0.3, land_after_s=1.0)).start()
+    landed = Demo(ctrl_state=int(CtrlState.LANDED) << 16, battery_pct=80, theta_mdeg=0.0, phi_mdeg=0.0,
+                  psi_mdeg=0.0, altitude_mm=0, vx_mms=0.0, vy_mms=0.0, vz_mms=0.0, num_frames=0)
+    forged = build(1 << State.NAVDATA_DEMO, 10 ** 9, [(0, demo_body(landed))], vision=1)  # valid checksum
+    forger, stop = socket.socket(socket.AF_INET, socket.SOCK_DGRAM), threading.Event()
+    target = ("127.0.0.1", drone.navdata._sock.getsockname()[1])
+
+    def spoof():
+        while not stop.wait(0.01):
+            forger.sendto(forged, target)
+    try:
+        assert drone.takeoff(timeout_s=5.0)
+        safety.command_seen(executing=False)
+        threading.Thread(target=spoof, daemon=True).start()
+        wait_until(lambda: emu.drone.major == CtrlState.TRANS_LANDING, 4.0, "the silence landing despite the forger")
+        assert drone.navdata.foreign > 10 and drone.navdata.latest().sequence < 10 ** 9
+    finally:
+        stop.set()
+        safety.close()
+        drone.close()
+        emu.close()
+
+
+def test_stale_navdata_is_unknown_and_the_safety_rules_treat_it_as_flying():
+    emu = start_emulator(takeoff_s=0.3)
+    drone = drone_for(emu, video=False).start()
+    try:
+        wait_until(lambda: drone.landed(), 5.0, "fresh landed navdata")
+        emu.close()  # the drone's Wi-Fi goes: the last packet said "landed"
+        wait_until(lambda: not drone.landed(), 2.0, "the landed state to go stale")
+        assert drone.navdata.latest().demo.major == CtrlState.LANDED  # old news, no longer trusted
+        assert not drone.link_ok()
+    finally:
+        drone.close()
+        emu.close()

@@ -89,3 +89,18 @@ def test_com_watchdog_bit_and_landing_on_silence():
         assert not d.com_wdg
     finally:
         emu.close()
+
+
+def test_any_datagram_wakes_navdata_as_on_the_drone():
+    import socket
+
+    emu = start_emulator()
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.settimeout(2.0)
+    try:
+        s.sendto(b"\x01", ("127.0.0.1", emu.ports.navdata))  # node-ar-drone's wake-up: one byte
+        data, src = s.recvfrom(8192)
+        assert src[1] == emu.ports.navdata and int.from_bytes(data[:4], "little") == 0x55667788  # navdata header
+    finally:
+        s.close()
+        emu.close()
