@@ -18,7 +18,7 @@ from protocol.bus import BusSettings, open_session
 from server.panel import api, teleop
 from server.panel.events import EventHub
 from server.panel.manager import PanelError, SessionManager
-from server.panel.security import Guard
+from server.panel.security import Guard, InputGuard
 from server.panel.settings import PanelSettings
 from server.panel.vehicles import VehicleDirectory
 
@@ -50,6 +50,8 @@ def create_app(settings: PanelSettings | None = None, bus: BusSettings | None = 
     if settings.cors_origins:  # closed unless origins are named
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["*"],
                            allow_headers=["Authorization", "Content-Type"])
+    app.add_middleware(InputGuard, bind=settings.host, names=settings.allowed_hosts,
+                       max_body=settings.max_body_bytes)  # outermost: before CORS and every endpoint
     app.add_exception_handler(PanelError, _panel_error)
     app.add_exception_handler(RequestValidationError, _validation_error)
     app.add_exception_handler(HTTPException, _http_error)
@@ -85,5 +87,6 @@ def run_panel(settings: PanelSettings, bus: BusSettings) -> int:
     if guard.token and guard.generated:
         print(f"navren panel: exposed on {settings.host}: mutating calls need 'Authorization: Bearer {guard.token}'",
               file=sys.stderr, flush=True)
-    uvicorn.run(app, host=settings.host, port=settings.port, log_level="warning")
+    # WebSocket messages (teleop commands are a few bytes) are capped like bodies.
+    uvicorn.run(app, host=settings.host, port=settings.port, log_level="warning", ws_max_size=settings.max_body_bytes)
     return 0

@@ -13,6 +13,7 @@ from protocol import Action
 from protocol.bus import BusSettings
 from protocol.messages import LEARNED_ACTIONS
 from server.agent.replay import ReplayStore
+from server.commands import QueueFull
 from server.link import FlightError
 from server.panel.events import EventHub, episode_event, episode_stats, status_event, window_boxes
 from server.panel.images import depth_png, frame_jpeg
@@ -250,7 +251,11 @@ class SessionManager:
             if a in LEARNED_ACTIONS and ts.state.phase != "expert":
                 raise PanelError(409, f"session {sid} is in the {ts.state.phase} phase, the agent flies: only "
                                       "hover, takeoff, land and emergency are accepted")
-            ts.submit_expert(a)
+            try:
+                ts.submit_expert(a)
+            except QueueFull as e:
+                raise PanelError(429, f"session {sid}: {e}; wait for the vehicle, or send land/emergency, "
+                                      "which clear the queue") from None
         return {"type": "ack", "cmd": cmd.cmd, "recording": ts.recording, "phase": ts.state.phase}
 
     def datasets(self) -> list[dict]:

@@ -4,7 +4,9 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-ID = r"^[A-Za-z0-9_.\-]{1,64}$"
+from protocol.messages import ID_PATTERN
+
+ID = ID_PATTERN
 # The paper's data budgets per arena (DESIGN §7): expert, online.
 BUDGETS = {"hallway": (700, 2300), "sc_room": (600, 1400)}
 

@@ -20,6 +20,9 @@ class PanelSettings(BaseSettings):
     token: str | None = Field(default=None, min_length=8,
                               description="bearer token for mutating calls; generated when exposed and unset")
     cors_origins: list[str] = Field(default_factory=list, description="origins allowed cross-origin (none: closed)")
+    allowed_hosts: list[str] = Field(default_factory=list, description="host names the panel answers to besides "
+                                     "localhost and its address (a page on any other name is refused: DNS rebinding)")
+    max_body_bytes: int = Field(default=64 * 1024, ge=1024, description="the largest request body accepted")
     data_dir: Path = Field(default=Path("data"), description="replay store, checkpoints and metrics")
     arena_dirs: list[Path] = Field(default_factory=lambda: [SHIPPED_ARENAS] if SHIPPED_ARENAS.is_dir() else [],
                                    description="folders of arena JSON files, for the floor plan on the page")

@@ -20,10 +20,30 @@ from server.panel.security import websocket_problem
 router = APIRouter()
 
 
+MAX_MESSAGE = 4096  # a command is a few dozen bytes
+
+
+class BadCommand(ValueError):
+    pass
+
+
 def parse(text: str) -> TeleopCommand:
+    """The command in one text message; BadCommand naming what is wrong with it."""
+    if len(text) > MAX_MESSAGE:
+        raise BadCommand(f"message of {len(text)} characters, a command has at most {MAX_MESSAGE}")
     text = text.strip()
-    raw = json.loads(text) if text.startswith("{") else {"cmd": text}
-    return TeleopCommand.model_validate(raw)
+    try:
+        raw = json.loads(text) if text.startswith("{") else {"cmd": text}
+    except json.JSONDecodeError as e:
+        raise BadCommand(f"not JSON: {e}") from None
+    except RecursionError:
+        raise BadCommand("not a command: JSON nested too deep") from None
+    try:
+        return TeleopCommand.model_validate(raw)
+    except ValidationError as e:
+        err = e.errors()[0]
+        field = ".".join(str(x) for x in err["loc"]) or "(message)"
+        raise BadCommand(f"{field}: {err['msg']}") from None
 
 
 @router.websocket("/sessions/{sid}/teleop")
@@ -53,17 +73,21 @@ async def teleop(ws: WebSocket, sid: str):
         sender = asyncio.create_task(_forward(send, q))
         try:
             while True:
-                text = await ws.receive_text()
+                msg = await ws.receive()
+                if msg["type"] == "websocket.disconnect":
+                    break
+                text = msg.get("text")
                 try:
-                    cmd = parse(text)
-                    reply = m.teleop(sid, cmd)  # only queues the command: never blocks
-                except (json.JSONDecodeError, ValidationError) as e:
-                    reply = {"type": "error", "status": 422, "error": _why(e), "received": text[:200]}
+                    if text is None:
+                        raise BadCommand("a binary frame is not a command: send text (JSON or a bare word)")
+                    reply = m.teleop(sid, parse(text))  # only queues the command: never blocks
+                except BadCommand as e:
+                    reply = {"type": "error", "status": 422, "error": str(e), "received": (text or "")[:200]}
                 except PanelError as e:
                     reply = {"type": "error", "status": e.status, "error": e.reason}
                 await send(reply)
-        except WebSocketDisconnect:
-            pass
+        except (WebSocketDisconnect, RuntimeError):
+            pass  # the client went away mid-reply
         finally:
             sender.cancel()
 
@@ -74,11 +98,3 @@ async def _forward(send, q: asyncio.Queue) -> None:
             await send(await q.get())
     except (WebSocketDisconnect, RuntimeError):
         pass  # the client went away; the reader sees it too
-
-
-def _why(e: Exception) -> str:
-    if isinstance(e, ValidationError):
-        err = e.errors()[0]
-        field = ".".join(str(x) for x in err["loc"]) or "(message)"
-        return f"{field}: {err['msg']}"
-    return f"not JSON: {e}"

@@ -2,6 +2,7 @@
 
 import json
 import re
+import socket
 
 import httpx
 from websockets.sync.client import connect
@@ -55,3 +56,27 @@ def test_loopback_panel_refuses_foreign_origins_and_sends_no_cors_headers(stack)
         with connect(ws_url, origin="http://evil.example") as ws:
             assert json.loads(ws.recv(timeout=10))["status"] == 403
         stop_and_delete(c, "csrf")
+
+
+def test_dns_rebinding_oversize_bodies_and_dotted_ids_are_refused(stack):
+    with stack.client() as c:
+        # A page on evil.example whose name now resolves to 127.0.0.1: its Origin matches its Host.
+        evil = {"Host": "evil.example:8000", "Origin": "http://evil.example:8000"}
+        r = c.post("/sessions", json={"vehicle": "sim0", "session": "rebound"}, headers=evil)
+        assert r.status_code == 403 and "evil.example" in r.json()["detail"]
+        assert c.get("/sessions", headers={"Host": "evil.example"}).status_code == 403  # reads too
+        assert c.get("/health", headers={"Host": "localhost:1234"}).status_code == 200
+        host, port = stack.url.removeprefix("http://").split(":")
+        with socket.create_connection((host, int(port)), timeout=10) as sock:  # a WebSocket handshake by hand
+            sock.sendall(b"GET /api/v1/sessions/x/teleop HTTP/1.1\r\nHost: evil.example\r\nUpgrade: websocket\r\n"
+                         b"Connection: Upgrade\r\nSec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n"
+                         b"Sec-WebSocket-Version: 13\r\n\r\n")
+            assert sock.recv(4096).split(b"\r\n")[0].split()[1] == b"403"
+        # A 30 MB body is refused after 64 KB, unparsed; the panel goes on.
+        r = c.post("/sessions", content=b'{"vehicle": "' + b"x" * 30_000_000 + b'"}',
+                   headers={"Content-Type": "application/json"})
+        assert r.status_code == 413 and "65536" in r.json()["detail"]
+        for sid in (".", "..", ".hidden", "a/b"):
+            r = c.post("/sessions", json={"vehicle": "sim0", "session": sid})
+            assert r.status_code == 422 and "session" in r.json()["detail"], sid
+        assert c.get("/health").status_code == 200

@@ -66,10 +66,12 @@ def test_websocket_teleop_moves_the_vehicle_and_records_expert_transitions(stack
             ws.send("forward")
             recv_until(ws, lambda m: m["type"] == "episode")  # the closed episode, before the next move
 
-            for bad, why in (("{oops", "not JSON"), ('{"cmd": "backflip"}', "cmd"), ('{"cmd": "record", "on": 3}', "on")):
+            for bad, why in (("{oops", "not JSON"), ('{"cmd": "backflip"}', "cmd"), ('{"cmd": "record", "on": 3}', "on"),
+                             (b"\x00binary", "binary frame"), ("{" + '"a":[' * 5000 + "]" * 5000 + "}", "at most 4096"),
+                             ('{"cmd":' + "[" * 1500 + "]" * 1500 + "}", "nested too deep")):
                 ws.send(bad)
                 err = recv_until(ws, lambda m: m["type"] == "error")
-                assert err["status"] == 422 and why in err["error"]
+                assert err["status"] == 422 and why in err["error"], err
             ws.send("hover")
             assert recv_until(ws, lambda m: m["type"] in ("ack", "error"))["type"] == "ack"  # still open
         stop_and_delete(c, "tele")
