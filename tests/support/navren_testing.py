@@ -1,3 +1,5 @@
+"""Fixtures shared by the test packages (a pytest plugin, `-p navren_testing`): a real Zenoh router."""
+
 import subprocess
 import sys
 
