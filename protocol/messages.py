@@ -127,7 +127,8 @@ class ResetRequest(Message):
 class SessionStatus(Message):
     session: str = Field(pattern=_VID)
     vehicle: str = Field(pattern=_VID)
-    phase: Literal["idle", "expert", "pretrain", "online", "recover", "stopped", "fly"]
+    # `waiting`: the vehicle is gone (or stopped executing) and the session waits for it.
+    phase: Literal["idle", "expert", "pretrain", "online", "recover", "stopped", "fly", "waiting"]
     step: int = Field(ge=0, le=_U64)
     episode: int = Field(default=0, ge=0, le=_U64)
     # Probability of the greedy action (the paper's ε, §IV-G); None outside learning.

@@ -19,7 +19,8 @@ import zenoh
 
 from protocol import Action, Observation, SessionStatus, VehicleInfo
 from protocol.bus import BusSettings, put
-from server.link import FlightError, VehicleLink, query_info, wait_for_vehicle  # noqa: F401 (re-exported)
+from server.link import (FlightError, VehicleLink, VehicleLost, VehicleNotExecuting, query_info,  # noqa: F401
+                         wait_for_vehicle)  # FlightError, query_info and wait_for_vehicle: re-exported
 from server.depth.estimator import make_estimator
 from server.policies import make_policy
 from server.reward import depth_values, reward_from_windows
@@ -84,7 +85,18 @@ class Flight:
         t_step = time.perf_counter_ns()
         w_obs = depth_values(obs.depth, self.s.reward)
         while True:
-            nxt = self._estimated(self.link.reply())
+            try:
+                nxt = self._estimated(self.link.reply())
+            except VehicleLost as e:  # wait for it; then a new episode from where it is
+                obs = self._wait_for_vehicle(e, stop)
+                if obs is None:
+                    return self._final()
+                self.stats.episodes += 1
+                phase, mask = "fly", frozenset()
+                action = self.policy.act(obs.frame, obs.depth, mask)
+                self.link.publish(action, obs)
+                w_obs = depth_values(obs.depth, self.s.reward)
+                continue
             w_nxt = depth_values(nxt.depth, self.s.reward)  # each frame's windows once
             r = reward_from_windows(w_obs, action, w_nxt, self.s.reward)
             self.stats.steps += 1
@@ -124,10 +136,32 @@ class Flight:
             self.stats.step_ns.append(now - t_step)
             t_step = now
             if done:
-                self.stats.rejects, self.stats.rtt_ns = self.link.rejects, self.link.rtt_ns
-                self.stats.rejects_by_reason = dict(self.link.rejected.by_reason)
-                return self.stats
+                return self._final()
             obs, action, w_obs = nxt, nxt_action, w_nxt
+
+    def _final(self) -> FlightStats:
+        self.stats.rejects, self.stats.rtt_ns = self.link.rejects, self.link.rtt_ns
+        self.stats.rejects_by_reason = dict(self.link.rejected.by_reason)
+        return self.stats
+
+    def _wait_for_vehicle(self, why: VehicleLost, stop: threading.Event) -> Observation | None:
+        """Hovers the loop (status `waiting`) until the vehicle answers again; None if stopped."""
+        log.warning(json.dumps({"event": "waiting", "vehicle": self.vid, "why": str(why)}))
+        arrivals = self.link.arrivals if isinstance(why, VehicleNotExecuting) else -1  # wait for it anew
+        while not stop.is_set():
+            put(self.link.status, SessionStatus(session=self.sid, vehicle=self.vid, phase="waiting",
+                                                step=self.stats.steps, episode=self.stats.episodes))
+            if self.link.arrivals <= arrivals:
+                stop.wait(1.0)
+                continue
+            try:
+                if self.link.present.wait(1.0):
+                    obs = self._estimated(self.link.request(Action.observe))
+                    log.info(json.dumps({"event": "vehicle back", "vehicle": self.vid}))
+                    return obs
+            except VehicleLost as e:
+                log.info("vehicle %s: still waiting: %s", self.vid, e)
+        return None
 
     def _estimated(self, obs: Observation) -> Observation:
         # From here on `obs.depth` is the selected estimator's output (for oracle, the sim's).

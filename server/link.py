@@ -18,6 +18,20 @@ class FlightError(RuntimeError):
     pass
 
 
+class VehicleLost(FlightError):
+    """The vehicle stopped answering, its liveliness token went, or it stopped executing moves:
+    a session can wait for it to come back instead of ending."""
+
+
+class VehicleNotExecuting(VehicleLost):
+    """The vehicle answers, but its moves change nothing (an emergency state, a frozen camera):
+    a session waits until the vehicle comes back anew (its liveliness token declared again)."""
+
+
+MOVES = {Action.forward, Action.backward, Action.left, Action.right}
+STILL_LIMIT = 5  # moves in a row answered by the very same frame: the vehicle is not executing them
+
+
 def wait_for_vehicle(session: zenoh.Session, bus: BusSettings, vehicle: str | None, timeout_s: float,
                      stop: threading.Event | None = None) -> str:
     """The id of `vehicle` (or of the first vehicle) once its liveliness token is seen."""
@@ -76,6 +90,26 @@ class VehicleLink:
                                               express=True)
         self.status = session.declare_publisher(k.session_status(sid))
         self._token = session.liveliness().declare_token(k.alive_server(sid))
+        self.present = threading.Event()  # the vehicle's liveliness token is on the bus
+        self.present.set()  # it was, to be found: the history below confirms or clears it
+        self.arrivals = 0  # liveliness tokens seen: a restarted vehicle declares a new one
+        self._last_seen = None  # pose (sim) or frame of the last answer to a move
+        self.still = 0  # consecutive moves that changed nothing
+        self._presence = session.liveliness().declare_subscriber(k.alive_vehicle(vehicle), self._on_token,
+                                                                 history=True)  # calls back at once
+
+    def _on_token(self, sample) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            self.arrivals += 1
+            self.present.set()
+        else:
+            self.present.clear()
+            log.warning("vehicle %s: its liveliness token is gone", self.vid)
+
+    def watch(self) -> None:
+        """Raises VehicleLost if the vehicle's token has gone (for callers that wait on something else)."""
+        if not self.present.is_set():
+            raise VehicleLost(f"vehicle {self.vid} left the bus (its liveliness token is gone)")
 
     @property
     def rejects(self) -> int:
@@ -114,7 +148,7 @@ class VehicleLink:
         return obs
 
     def close(self) -> None:
-        for x in (self._token, self._sub, self._cmd, self.status):
+        for x in (self._token, self._presence, self._sub, self._cmd, self.status):
             x.undeclare()
 
     def request(self, action: Action, last: Observation | None = None) -> Observation:
@@ -141,8 +175,24 @@ class VehicleLink:
             obs = self._await(self.seq, time.monotonic() + self.cmd_timeout_s)
             if obs is not None:
                 self.rtt_ns.append(max(0, time.perf_counter_ns() - self._t_pending - obs.exec_ns))
+                self._check_executing(obs)
                 return obs
-        raise FlightError(f"vehicle {self.vid} stopped answering (command {self.seq})")
+        raise VehicleLost(f"vehicle {self.vid} stopped answering (command {self.seq})")
+
+    def _check_executing(self, obs: Observation) -> None:
+        """A vehicle whose moves change nothing is not executing them (frozen by an emergency, a stuck
+        video stream). A sim says where it is; a real camera's frames always differ, by sensor noise
+        (a sim's do not: a plain wall renders the same from 1 m and 2 m)."""
+        if self._pending.action not in MOVES or obs.collided:  # a contact stops a move, and says so
+            self.still = 0
+            return
+        now = (obs.pose.x, obs.pose.y, obs.pose.yaw_deg) if obs.pose is not None else obs.frame.tobytes()
+        self.still = self.still + 1 if now == self._last_seen else 0
+        self._last_seen = now
+        if self.still >= STILL_LIMIT:
+            self.still = 0
+            raise VehicleNotExecuting(f"vehicle {self.vid} is not executing: {STILL_LIMIT} moves in a row left it where "
+                                      "it was (an emergency state, or a frozen camera?)")
 
     def _await(self, seq: int, deadline: float) -> Observation | None:
         while (left := deadline - time.monotonic()) > 0:

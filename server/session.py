@@ -36,7 +36,7 @@ from server.agent.schedule import greedy_probability
 from server.agent.worker import LearnerWorker
 from server.commands import CommandQueue
 from server.depth.estimator import make_estimator
-from server.link import VehicleLink
+from server.link import VehicleLink, VehicleLost, VehicleNotExecuting
 from server.policies import ScriptedExpert
 from server.reward import clearance, depth_values, reward_from_windows
 from server.method import LEARNER_DEPARTURES
@@ -160,9 +160,13 @@ class TrainingSession:
                              "preset": cfg.preset, "depth_estimator": self.depth.name,
                              "camera_only": self.depth.camera_only, "resume_at": st.n_online_done}))
         try:
-            obs = self._request(Action.observe)
-            s_id, w_s = self._store_obs(obs), depth_values(obs.depth, cfg.reward)
-            mask: frozenset = frozenset()
+            try:
+                obs = self._request(Action.observe)
+            except VehicleLost as e:
+                obs = self._wait_for_vehicle(e)
+                if obs is None:
+                    return st
+            here = (obs, self._store_obs(obs), depth_values(obs.depth, cfg.reward), frozenset())
             while not self.stop_event.is_set():
                 if st.phase in ("expert", "pretrain") and st.n_expert_done >= cfg.n_expert:
                     self._pretrain()
@@ -171,48 +175,18 @@ class TrainingSession:
                     break
                 if st.phase == "stopped":
                     break
-                action, q, greedy = self._choose(obs, mask)
-                self._last = LEARNED_ACTIONS.index(action) if action in LEARNED_ACTIONS else None
-                mask = frozenset()
-                nxt = self._request(action, obs)
-                st.steps += 1
-                w_n = depth_values(nxt.depth, cfg.reward)
-                r = reward_from_windows(w_s, action, w_n, cfg.reward)
-                expert = st.phase == "expert"
-                if nxt.collided:
-                    # A physical collision (what the virtual crash failed to prevent, e.g. glass the
-                    # camera cannot see). The vehicle restarted, so there is no s'; the action that
-                    # hit is stored as a crash of s (terminal: s' is never read), as SS learns from it.
-                    st.collisions += 1
-                    if cfg.learn_collisions and action in LEARNED_ACTIONS and not (expert and not self.recording):
-                        self.store.add_transitions(self.sid, [(s_id, LEARNED_ACTIONS.index(action), cfg.reward.r_crash,
-                                                               s_id, True, expert, False, st.episode, st.steps)])
-                        self._count_data_point(expert)
-                    self._end_episode(nxt)
-                    obs, w_s, s_id = nxt, w_n, self._store_obs(nxt)
-                    continue
-                if action not in LEARNED_ACTIONS or (expert and not self.recording):
-                    # A teleop control, or teleop with recording off: the vehicle acted, nothing is stored.
-                    self._publish_status(action, r)
-                    if action in (Action.land, Action.emergency) and not self._teleop_expert():
+                try:
+                    here = self._step(*here)
+                except VehicleLost as e:
+                    # Everything committed stays; the pending move is dropped and a new episode
+                    # starts where the vehicle is when it answers again.
+                    obs = self._wait_for_vehicle(e)
+                    if obs is None:
                         break
-                    obs, w_s, s_id = nxt, w_n, self._store_obs(nxt)
-                    continue
-                s2_id = self._store_obs(nxt)
-                a_idx = LEARNED_ACTIONS.index(action)
-                self.store.add_transitions(self.sid, [(s_id, a_idx, r.value, s2_id, r.crashed, expert, False,
-                                                       st.episode, st.steps)])
-                self._count_data_point(expert)
-                self._log_step(action, r, q, greedy, nxt)
-                self._episode_return += r.value
-                if r.crashed:
-                    st.crashes += 1
-                    nxt, w_n, s2_id = self._recover(action, s2_id, nxt, w_n, expert)
-                    mask = frozenset({action})
-                    self._end_episode(nxt)
-                obs, w_s, s_id = nxt, w_n, s2_id
-                if (st.n_expert_done + st.n_online_done) % cfg.checkpoint_every == 0:
-                    self.checkpoint()
+                    self._end_episode(obs)
+                    here = (obs, self._store_obs(obs), depth_values(obs.depth, cfg.reward), frozenset())
+                if here is None:
+                    break
         finally:
             self.worker.stop()
             st.resume_phase = "online" if st.phase == "recover" else st.phase
@@ -224,6 +198,71 @@ class TrainingSession:
 
     def stop(self) -> None:
         self.stop_event.set()
+
+    def _step(self, obs: Observation, s_id: int, w_s, mask: frozenset):
+        """One command of Algorithm 2: act, observe, reward, store; a virtual crash recovers.
+        Returns the next (observation, its id, its windows, mask), or None when the session ends."""
+        st, cfg = self.state, self.cfg
+        action, q, greedy = self._choose(obs, mask)
+        self._last = LEARNED_ACTIONS.index(action) if action in LEARNED_ACTIONS else None
+        nxt = self._request(action, obs)
+        st.steps += 1
+        w_n = depth_values(nxt.depth, cfg.reward)
+        r = reward_from_windows(w_s, action, w_n, cfg.reward)
+        expert = st.phase == "expert"
+        if nxt.collided:
+            # A physical collision (what the virtual crash failed to prevent, e.g. glass the
+            # camera cannot see). The vehicle restarted, so there is no s'; the action that
+            # hit is stored as a crash of s (terminal: s' is never read), as SS learns from it.
+            st.collisions += 1
+            if cfg.learn_collisions and action in LEARNED_ACTIONS and not (expert and not self.recording):
+                self.store.add_transitions(self.sid, [(s_id, LEARNED_ACTIONS.index(action), cfg.reward.r_crash,
+                                                       s_id, True, expert, False, st.episode, st.steps)])
+                self._count_data_point(expert)
+            self._end_episode(nxt)
+            return nxt, self._store_obs(nxt), w_n, frozenset()
+        if action not in LEARNED_ACTIONS or (expert and not self.recording):
+            # A teleop control, or teleop with recording off: the vehicle acted, nothing is stored.
+            self._publish_status(action, r)
+            if action in (Action.land, Action.emergency) and not self._teleop_expert():
+                return None
+            return nxt, self._store_obs(nxt), w_n, frozenset()
+        s2_id = self._store_obs(nxt)
+        self.store.add_transitions(self.sid, [(s_id, LEARNED_ACTIONS.index(action), r.value, s2_id, r.crashed,
+                                               expert, False, st.episode, st.steps)])
+        self._count_data_point(expert)
+        self._log_step(action, r, q, greedy, nxt)
+        self._episode_return += r.value
+        mask = frozenset()
+        if r.crashed:
+            st.crashes += 1
+            nxt, w_n, s2_id = self._recover(action, s2_id, nxt, w_n, expert)
+            mask = frozenset({action})
+            self._end_episode(nxt)
+        if (st.n_expert_done + st.n_online_done) % cfg.checkpoint_every == 0:
+            self.checkpoint()
+        return nxt, s2_id, w_n, mask
+
+    def _wait_for_vehicle(self, why: VehicleLost) -> Observation | None:
+        """Pauses (status `waiting`) until the vehicle answers again; None if stopped meanwhile."""
+        st = self.state
+        log.warning(json.dumps({"event": "waiting", "session": self.sid, "vehicle": self.vid, "why": str(why),
+                                "phase": st.phase}))
+        self._publish_status(None, None, phase="waiting")
+        # A vehicle that does not execute answers all the same: wait for it to come back anew.
+        arrivals = self.link.arrivals if isinstance(why, VehicleNotExecuting) else -1
+        while not self.stop_event.is_set():
+            try:
+                if self.link.arrivals > arrivals and self.link.present.wait(1.0):
+                    obs = self._request(Action.observe)
+                    log.info(json.dumps({"event": "vehicle back", "session": self.sid, "vehicle": self.vid}))
+                    return obs
+            except VehicleLost as e:
+                log.info("session %s: still waiting for %s: %s", self.sid, self.vid, e)
+            else:
+                self.stop_event.wait(1.0)
+            self._publish_status(None, None, phase="waiting")
+        return None
 
     def _request(self, action: Action, last: Observation | None = None) -> Observation:
         obs = self.link.request(action, last)
@@ -257,7 +296,8 @@ class TrainingSession:
             return self.expert.act(obs.frame, obs.depth, mask), None, None
         # Acting waits only while the learner is behind the update-to-data ratio (one
         # update of slack, so the last update overlaps this step's acting; none in lock-step).
-        self.worker.wait_until(self._update_target() - (0 if self.cfg.lockstep else 1), self.stop_event)
+        self.worker.wait_until(self._update_target() - (0 if self.cfg.lockstep else 1), self.stop_event,
+                               watch=self.link.watch)
         p = greedy_probability(st.n_online_done + 1, self.cfg.b_eps or max(1, self.cfg.n_online))
         masked = {LEARNED_ACTIONS.index(a) for a in mask if a in LEARNED_ACTIONS} | self.learner.reversal(self._last)
         with self.worker.lock:
@@ -275,7 +315,7 @@ class TrainingSession:
             st.n_online_done += 1
             self.worker.allow(self._update_target())
             if self.cfg.lockstep:  # the updates sample the store as it is now, whatever the timing
-                self.worker.wait_until(self._update_target(), self.stop_event)
+                self.worker.wait_until(self._update_target(), self.stop_event, watch=self.link.watch)
 
     def _pretrain(self) -> None:
         st = self.state
@@ -299,7 +339,11 @@ class TrainingSession:
         for _ in range(cfg.max_recover_steps):
             if clearance(w, cfg.reward) >= cfg.d_recover or self.stop_event.is_set():
                 break
-            obs = self._request(OPPOSITE[crash_action], obs)
+            try:
+                obs = self._request(OPPOSITE[crash_action], obs)
+            except VehicleLost:
+                st.phase = before  # the crash is stored; a recovery cut short stores nothing more
+                raise
             st.steps += 1
             w = depth_values(obs.depth, cfg.reward)
             states.append(self._store_obs(obs))
@@ -364,10 +408,10 @@ class TrainingSession:
         if self.on_step:
             self.on_step(self)
 
-    def _publish_status(self, action, r, q=None, p_greedy=None) -> None:
+    def _publish_status(self, action, r, q=None, p_greedy=None, phase: str | None = None) -> None:
         st = self.state
         status = SessionStatus(
-            session=self.sid, vehicle=self.vid, phase=st.phase, step=st.steps, episode=st.episode,
+            session=self.sid, vehicle=self.vid, phase=phase or st.phase, step=st.steps, episode=st.episode,
             p_greedy=p_greedy, loss=self.worker.last.get("loss"), action=action,
             reward=None if r is None else r.value, q_values=[] if q is None else [float(x) for x in q],
             d_l=None if r is None else r.d_l, d_c=None if r is None else r.d_c, d_r=None if r is None else r.d_r,

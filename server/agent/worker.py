@@ -80,11 +80,14 @@ class LearnerWorker(threading.Thread):
             self._budget = max(self._budget, total_updates)
             self._cv.notify_all()
 
-    def wait_until(self, updates: int, stop: threading.Event | None = None) -> None:
-        """Blocks until the learner has done `updates` updates (or failed, or `stop`)."""
+    def wait_until(self, updates: int, stop: threading.Event | None = None, watch=None) -> None:
+        """Blocks until the learner has done `updates` updates (or failed, or `stop`). `watch()` is
+        called while waiting (it may raise: the trainer keeps an eye on its vehicle meanwhile)."""
         with self._cv:
             while self.learner.updates < updates and self.error is None and not (stop and stop.is_set()):
                 self._cv.wait(0.2)
+                if watch is not None:
+                    watch()
         if self.error is not None:
             raise RuntimeError("the learner thread failed") from self.error
 

@@ -1,0 +1,161 @@
+"""Faults a night of training meets: the sim killed, the router killed. The session waits, goes on,
+and loses no committed transition."""
+
+import json
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+
+from server.procs import free_port, stop_all, wait_port
+
+PREFIX = "tfault"
+
+
+def start(tmp_path, name, *args):
+    return subprocess.Popen([sys.executable, "-m", *args], stdout=open(tmp_path / f"{name}.log", "ab"),
+                            stderr=subprocess.STDOUT)
+
+
+def start_router(tmp_path, port):
+    proc = start(tmp_path, "router", "server", "router", "--listen", f"tcp/127.0.0.1:{port}")
+    wait_port("127.0.0.1", port, proc=proc)
+    return proc
+
+
+def start_sim(tmp_path, router):
+    return start(tmp_path, "sim", "sim_client", "--arena", "sc_room", "--router", router, "--prefix", PREFIX)
+
+
+def train(tmp_path, router, data):
+    return subprocess.Popen([sys.executable, "-m", "server", "train", "--attach", "--router", router, "--prefix",
+                             PREFIX, "--data-dir", str(data), "--no-progress", "--checkpoint-every", "20", "--depth",
+                             "oracle", "--expert", "20", "--online", "100", "--pretrain", "10", "--lockstep"],
+                            stdout=open(tmp_path / "train.out", "wb"), stderr=open(tmp_path / "train.log", "wb"))
+
+
+def rows(data):
+    with sqlite3.connect(data / "replay.sqlite") as db:
+        return db.execute("SELECT id, s_id, action, reward, s2_id FROM transitions ORDER BY id").fetchall()
+
+
+def online(data) -> int:
+    try:
+        with sqlite3.connect(data / "replay.sqlite") as db:
+            return db.execute("SELECT COUNT(*) FROM transitions WHERE aggregated=0 AND expert=0").fetchone()[0]
+    except sqlite3.OperationalError:
+        return 0  # not created yet
+
+
+def wait_until(pred, timeout_s, what):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if pred():
+            return
+        time.sleep(0.1)
+    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+
+
+def finish(tmp_path, proc, data, before):
+    assert proc.wait(240) == 0, (tmp_path / "train.log").read_text()[-3000:]
+    after = rows(data)
+    assert after[:len(before)] == before  # every committed transition is still there, unchanged
+    assert online(data) == 100
+    log = (tmp_path / "train.log").read_text()
+    assert '"event": "waiting"' in log and '"event": "vehicle back"' in log
+    summary = json.loads((tmp_path / "train.out").read_text().strip().splitlines()[-1])
+    assert summary["online"] == 100 and summary["phase"] == "stopped"
+
+
+def test_the_sim_killed_mid_online_and_restarted(router, tmp_path):
+    data = tmp_path / "data"
+    sim = start_sim(tmp_path, router)
+    proc = train(tmp_path, router, data)
+    try:
+        wait_until(lambda: online(data) >= 30 or proc.poll() is not None, 180, "30 online data points")
+        sim.send_signal(signal.SIGKILL)
+        sim.wait()
+        before = rows(data)
+        wait_until(lambda: '"event": "waiting"' in (tmp_path / "train.log").read_text(), 20,
+                   "the session to notice the vehicle is gone")
+        assert proc.poll() is None
+        sim = start_sim(tmp_path, router)
+        finish(tmp_path, proc, data, before)
+    finally:
+        stop_all([proc, sim])
+
+
+def test_the_router_killed_mid_online_and_restarted(tmp_path):
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    data = tmp_path / "data"
+    router = start_router(tmp_path, port)
+    sim = start_sim(tmp_path, endpoint)
+    proc = train(tmp_path, endpoint, data)
+    try:
+        wait_until(lambda: online(data) >= 30 or proc.poll() is not None, 180, "30 online data points")
+        router.send_signal(signal.SIGKILL)
+        router.wait()
+        before = rows(data)
+        time.sleep(3.0)  # an outage longer than one command's resend budget
+        assert proc.poll() is None and sim.poll() is None
+        router = start_router(tmp_path, port)
+        finish(tmp_path, proc, data, before)
+    finally:
+        stop_all([proc, sim, router])
+
+
+def test_a_flight_survives_a_router_restart(tmp_path):
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    router = start_router(tmp_path, port)
+    sim = start_sim(tmp_path, endpoint)
+    summary = tmp_path / "summary.json"
+    server = start(tmp_path, "server", "server", "server", "--router", endpoint, "--prefix", PREFIX, "--policy", "sl",
+                   "--depth", "oracle", "--steps", "600", "--summary-json", str(summary))
+    try:
+        log = tmp_path / "server.log"
+        wait_until(lambda: log.exists() and log.read_text().count('"event": "step"') >= 50, 60, "50 steps flown")
+        router.send_signal(signal.SIGKILL)
+        router.wait()
+        time.sleep(3.0)
+        assert server.poll() is None
+        router = start_router(tmp_path, port)
+        assert server.wait(120) == 0, log.read_text()[-3000:]
+    finally:
+        stop_all([server, sim, router])
+    assert json.loads(summary.read_text())["steps"] == 600
+    assert '"event": "vehicle back"' in log.read_text()
+
+
+def test_a_strangers_emergency_pauses_the_flight_until_the_vehicle_comes_back(tmp_path):
+    from protocol import Command, encode
+    from protocol.bus import BusSettings, open_session
+
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    router = start_router(tmp_path, port)
+    sim = start_sim(tmp_path, endpoint)
+    summary = tmp_path / "summary.json"
+    server = start(tmp_path, "server", "server", "server", "--router", endpoint, "--prefix", PREFIX, "--policy", "sl",
+                   "--depth", "oracle", "--steps", "300", "--summary-json", str(summary))
+    log = tmp_path / "server.log"
+    try:
+        wait_until(lambda: log.exists() and log.read_text().count('"event": "step"') >= 20, 60, "20 steps flown")
+        bus = BusSettings(router=endpoint, prefix=PREFIX)
+        with open_session(bus) as zs:  # anyone on the router may publish on a vehicle's command key
+            p, a = encode(Command(vehicle="sim0", seq=10**6, action="emergency"))
+            zs.put(bus.keys.cmd("sim0"), p, attachment=a)
+        wait_until(lambda: "is not executing" in log.read_text(), 30, "the server to notice the frozen vehicle")
+        steps = log.read_text().count('"event": "step"')
+        time.sleep(2.0)
+        assert log.read_text().count('"event": "step"') == steps  # paused: no more moves into the void
+        sim.send_signal(signal.SIGKILL)
+        sim.wait()
+        sim = start_sim(tmp_path, endpoint)  # the vehicle comes back anew
+        assert server.wait(120) == 0, log.read_text()[-3000:]
+    finally:
+        stop_all([server, sim, router])
+    assert json.loads(summary.read_text())["steps"] == 300
+    assert '"event": "vehicle back"' in log.read_text()
