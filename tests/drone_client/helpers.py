@@ -5,6 +5,8 @@ from drone_client.drone import Drone, Ports
 from drone_client.emulator.flight import EmulatedDrone
 from drone_client.emulator.server import Emulator, EmulatorPorts
 
+from navren_testing import wait_until  # noqa: F401 (re-exported: one copy for every test package)
+
 
 def start_emulator(**drone_kwargs) -> Emulator:
     """A real emulator on loopback, on ports the OS picks free."""
@@ -15,14 +17,6 @@ def drone_for(emu: Emulator, video: bool = True) -> Drone:
     p = emu.ports
     return Drone("127.0.0.1", Ports(navdata=p.navdata, video=p.video, at=p.at), video=video)
 
-
-def wait_until(pred, timeout_s: float, what: str):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if pred():
-            return
-        time.sleep(0.02)
-    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
 
 
 class RawAT:

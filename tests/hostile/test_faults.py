@@ -8,6 +8,7 @@ import subprocess
 import sys
 import time
 
+from navren_testing import wait_until
 from server.procs import free_port, stop_all, wait_port
 
 PREFIX = "tfault"
@@ -47,14 +48,6 @@ def online(data) -> int:
     except sqlite3.OperationalError:
         return 0  # not created yet
 
-
-def wait_until(pred, timeout_s, what):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if pred():
-            return
-        time.sleep(0.1)
-    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
 
 
 def finish(tmp_path, proc, data, before):

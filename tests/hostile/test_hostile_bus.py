@@ -9,7 +9,6 @@ import json
 import signal
 import subprocess
 import sys
-import time
 
 import cv2
 import numpy as np
@@ -18,6 +17,7 @@ import zenoh
 from protocol import Command, Observation, Pose, ResetRequest, encode
 from protocol.bus import BusSettings, open_session
 from server.link import query_info
+from navren_testing import wait_until
 from server.procs import stop_all
 
 PREFIX = "hostile"
@@ -35,14 +35,6 @@ def rss_mb(pid: int, field: str = "VmRSS") -> float:
             return int(line.split()[1]) / 1024
     raise AssertionError(f"no {field} for {pid}")
 
-
-def wait_until(pred, timeout_s, what):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if pred():
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
 
 
 def hostile_observations(w: int, h: int) -> list[tuple[bytes, bytes]]:

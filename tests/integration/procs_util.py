@@ -3,7 +3,8 @@
 import json
 import subprocess
 import sys
-import time
+
+from navren_testing import wait_until  # noqa: F401 (re-exported: one copy for every test package)
 
 
 def start(tmp_path, name, *args):
@@ -23,12 +24,3 @@ def json_lines(path, event):
             if d.get("event") == event:
                 out.append(d)
     return out
-
-
-def wait_until(pred, timeout_s=20.0, what="condition"):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if pred():
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"timed out waiting for {what}")

@@ -1,7 +1,8 @@
-"""Fixtures shared by the test packages (a pytest plugin, `-p navren_testing`): a real Zenoh router."""
+"""Shared by the test packages (a pytest plugin, `-p navren_testing`): a real Zenoh router, and waiting."""
 
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -19,3 +20,12 @@ def router(tmp_path):
     wait_port("127.0.0.1", port, proc=proc)
     yield endpoint
     stop_all([proc])
+
+
+def wait_until(pred, timeout_s: float = 20.0, what: str = "condition", poll_s: float = 0.05) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if pred():
+            return
+        time.sleep(poll_s)
+    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
