@@ -27,3 +27,18 @@ def read_pair_json(path, fmt: str, what: str) -> tuple[dict, Path]:
         got = info.get("format") if isinstance(info, dict) else None
         raise ValueError(f"{js} is not a {fmt} checkpoint (format {got!r})")
     return info, st
+
+
+def previous(path) -> Path:
+    """Where the checkpoint before `path` is kept: <path>.prev (a pair like it)."""
+    p = Path(path)
+    return p.with_name(p.name + ".prev")
+
+
+def keep_previous(path) -> None:
+    """Moves the pair at `path` to previous(path) before a new save, so that a save torn by a crash
+    (or a file damaged later) leaves the one before it to restore."""
+    old, new = pair_paths(path), pair_paths(previous(path))
+    if all(f.is_file() for f in old):
+        for a, b in zip(old, new):
+            a.replace(b)

@@ -1,4 +1,4 @@
-"""`navren data stats|export|import`: inspect and move the replay store of a server data directory."""
+"""`navren data stats|export|import|check`: inspect and move the replay store of a server data directory."""
 
 import json
 import sqlite3
@@ -70,9 +70,55 @@ def cmd_import(args) -> int:
     return 0
 
 
+def cmd_check(args) -> int:
+    """Reads every file of a data dir the way a resume would; names each one that fails."""
+    d = Path(args.data_dir)
+    if not d.is_dir():
+        print(f"navren data: data dir {d} does not exist", file=sys.stderr)
+        return 2
+    results = [_check_store(d / STORE)] if (d / STORE).exists() else []
+    for js in sorted((d / "checkpoints").glob("*/*.json")):
+        results.append(_check_checkpoint(js.with_suffix("")))
+    bad = [(f, why) for f, why in results if why]
+    for f, why in results:
+        print(f"  {'BAD' if why else 'ok ':<4} {f}" + (f": {why}" if why else ""))
+    if not results:
+        print(f"no replay store and no checkpoints in {d}")
+    if bad:
+        print(f"{len(bad)} damaged file(s). A learner checkpoint's previous save is kept beside it as "
+              "<name>.prev.*: copy its two files over the damaged pair. A damaged replay store: restore it "
+              "from a backup, or train in a new --data-dir.", file=sys.stderr)
+        return 2
+    return 0
+
+
+def _check_store(path: Path) -> tuple[Path, str | None]:
+    try:
+        db = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True)
+        try:
+            ok = db.execute("PRAGMA integrity_check").fetchone()[0]
+            for session, state in db.execute("SELECT session, state FROM sessions"):
+                json.loads(state)
+        finally:
+            db.close()
+    except (sqlite3.Error, ValueError) as e:
+        return path, f"{type(e).__name__}: {e}"
+    return path, None if ok == "ok" else f"integrity check: {ok}"
+
+
+def _check_checkpoint(path: Path) -> tuple[Path, str | None]:
+    from server.agent.learner import Learner
+
+    try:
+        Learner.load(path)
+    except Exception as e:  # noqa: BLE001 - any failure to load is what this reports
+        return path, f"{type(e).__name__}: {str(e)[:200]}"
+    return path, None
+
+
 def add_data_parser(subparsers) -> None:
     p = subparsers.add_parser("data", help="replay store: stats, export / import the expert set")
-    sub = p.add_subparsers(dest="data", required=True, metavar="{stats,export,import}")
+    sub = p.add_subparsers(dest="data", required=True, metavar="{stats,export,import,check}")
 
     s = sub.add_parser("stats", help="transition counts (print a table, write JSON)")
     s.add_argument("--data-dir", required=True)
@@ -91,3 +137,7 @@ def add_data_parser(subparsers) -> None:
     s.add_argument("--session", required=True)
     s.add_argument("file", metavar="FILE")
     s.set_defaults(func=cmd_import)
+
+    s = sub.add_parser("check", help="read the replay store and every checkpoint as a resume would; name what is damaged")
+    s.add_argument("--data-dir", required=True)
+    s.set_defaults(func=cmd_check)

@@ -31,7 +31,8 @@ from protocol.bus import BusSettings, put
 from protocol.messages import LEARNED_ACTIONS
 from server.agent.aggregation import aggregated_transitions
 from server.agent.learner import PRESETS, Learner
-from server.agent.replay import ReplayStore
+from server.agent.replay import open_store
+from server.checkpoint_files import keep_previous, previous
 from server.agent.schedule import greedy_probability
 from server.agent.worker import LearnerWorker
 from server.commands import CommandQueue
@@ -62,7 +63,7 @@ class TrainingSession:
         (self.dir / "sessions" / self.sid).mkdir(parents=True, exist_ok=True)
         self.ckpt = self.dir / "checkpoints" / self.sid / "learner"
         self.ckpt.parent.mkdir(parents=True, exist_ok=True)
-        self.store = ReplayStore(self.dir / "replay.sqlite", cfg.online_capacity)
+        self.store = open_store(self.dir, cfg.online_capacity)
         if not resume and self.store.load_state(self.sid) is not None:
             raise ValueError(f"session {self.sid!r} already exists in {self.dir}: use --resume or another name")
         self.learner = self._make_learner(resume)
@@ -98,7 +99,14 @@ class TrainingSession:
         if device == "auto":
             device = "cuda" if torch.cuda.is_available() else "cpu"
         if resume and self.ckpt.with_suffix(".json").exists():
-            return Learner.load(self.ckpt, device=device)
+            try:
+                return Learner.load(self.ckpt, device=device)
+            except Exception as e:  # noqa: BLE001 - torn or damaged files: say which, and what to do
+                prev = previous(self.ckpt)
+                raise ValueError(
+                    f"checkpoint {self.ckpt} (.json/.safetensors) cannot be read ({type(e).__name__}: {e}). "
+                    f"`navren data check --data-dir {self.dir}` tests every file; the checkpoint before it is "
+                    f"kept at {prev}.*: copy both files over {self.ckpt}.* to resume from there") from None
         over = {k: getattr(self.cfg, k) for k in ("lr", "double", "clip", "target_net", "trunk",
                                                   "freeze_trunk") if getattr(self.cfg, k) is not None}
         for name in LEARNER_DEPARTURES:
@@ -159,6 +167,7 @@ class TrainingSession:
         log.info(json.dumps({"event": "session", "session": self.sid, "vehicle": self.vid, "phase": st.phase,
                              "preset": cfg.preset, "depth_estimator": self.depth.name,
                              "camera_only": self.depth.camera_only, "resume_at": st.n_online_done}))
+        self._save_state()  # resumable (with its config) even if killed before the first checkpoint
         try:
             try:
                 obs = self._request(Action.observe)
@@ -379,11 +388,16 @@ class TrainingSession:
         st = self.state
         st.rng = self.rng.bit_generator.state
         with self.worker.lock:
+            keep_previous(self.ckpt)
             self.learner.save(self.ckpt)
-        self.store.save_state(self.sid, {"state": st.model_dump(), "config": self.cfg.model_dump(mode="json"),
-                                         "vehicle": self.vid, "arena": self.info.arena, "t": time.time()})
+        self._save_state()
         if final:
             log.info(json.dumps({"event": "checkpoint", "session": self.sid, "final": True, "path": str(self.ckpt)}))
+
+    def _save_state(self) -> None:
+        st = self.state
+        self.store.save_state(self.sid, {"state": st.model_dump(), "config": self.cfg.model_dump(mode="json"),
+                                         "vehicle": self.vid, "arena": self.info.arena, "t": time.time()})
 
     def _write(self, record: dict) -> None:
         self.metrics.write(json.dumps({"t": round(time.time(), 3), **record}) + "\n")

@@ -17,7 +17,7 @@ from server.procs import endpoint_port, spawn, stop_all, wait_port
 from server.session_config import SessionConfig
 
 
-def add_train_parser(sub) -> None:
+def add_train_parser(sub) -> argparse.ArgumentParser:
     p = sub.add_parser("train", help="train NAVREN-RL on a sim vehicle (expert, pretrain, online)")
     p.add_argument("--arena", default="hallway", help="arena name or JSON path (sim)")
     p.add_argument("--expert", type=int, default=700, help="expert data points n_expert")
@@ -45,6 +45,7 @@ def add_train_parser(sub) -> None:
     p.add_argument("--checkpoint-every", type=int, default=200)
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=run_train)
+    return p
 
 
 def add_method_options(p) -> None:
@@ -94,6 +95,12 @@ def run_train(args) -> int:
                         learn_collisions=getattr(args, "learn_collisions", False),
                         lockstep=getattr(args, "lockstep", False),
                         **({"utd": args.utd} if getattr(args, "utd", None) else {}))
+    if getattr(args, "resume", False):
+        try:
+            cfg = _stored_config(args, cfg, data_dir)
+        except ValueError as e:
+            print(f"navren train: {e}", file=sys.stderr)
+            return 2
     procs = []
     try:
         if not args.attach:
@@ -105,6 +112,55 @@ def run_train(args) -> int:
         return _train(bus, cfg, args, data_dir)
     finally:
         stop_all(procs)
+
+
+# SessionConfig fields a `navren train` flag sets: (field, flag). A resume keeps the stored values.
+FLAGS = [("n_expert", "expert"), ("n_online", "online"), ("m_pretrain", "pretrain"), ("preset", "preset"),
+         ("seed", "seed"), ("depth_estimator", "depth"), ("depth_model", "depth_model"), ("lr", "lr"),
+         ("checkpoint_every", "checkpoint_every"), ("learn_collisions", "learn_collisions"),
+         ("lockstep", "lockstep"), ("method", "method"), ("gamma", "gamma"), ("recover_forward", "recover_forward"),
+         ("expert_margin", "expert_margin"), ("no_reversal", "no_reversal"), ("double", "double"), ("clip", "clip"),
+         ("utd", "utd"), ("trunk", "trunk"), ("freeze_trunk", "freeze_trunk"), ("frozen_convs", "frozen_convs")]
+
+
+def _stored_config(args, cfg: SessionConfig, data_dir: Path) -> SessionConfig:
+    """The config a resumed session was made with. A flag given now that disagrees with it is refused,
+    naming both values: a resume that silently changed the budgets would not be the same session."""
+    from server.agent.replay import open_store
+    from server.method import REWARD_DEPARTURES as REWARD_FIELDS  # reward departures: flags of their own
+
+    if not (data_dir / "replay.sqlite").is_file():
+        raise ValueError(f"nothing to resume: no replay store in {data_dir}")
+    with open_store(data_dir) as store:
+        raw = store.load_state(cfg.session)
+    if raw is None:
+        raise ValueError(f"no session {cfg.session!r} to resume in {data_dir}")
+    stored = SessionConfig.model_validate(raw["config"])
+    given = _given_flags()
+    def value(c: SessionConfig, field: str):
+        return getattr(c.reward, field) if field in REWARD_FIELDS else getattr(c, field)
+
+    conflicts = [f"--{flag.replace('_', '-')} {getattr(args, flag)} (stored: {value(stored, field)})"
+                 for field, flag in FLAGS + [(f, f) for f in REWARD_FIELDS]
+                 if flag in given and value(cfg, field) != value(stored, field)]
+    arena = raw.get("arena")
+    if arena and not args.attach and "arena" not in given:  # the sim this command starts flies the session's arena
+        from server.panel.settings import SHIPPED_ARENAS  # the sim's files, read as data (no client import)
+
+        if not (SHIPPED_ARENAS / f"{arena}.json").is_file():
+            raise ValueError(f"session {cfg.session!r} flew arena {arena!r}, which is not shipped: pass --arena PATH")
+        args.arena = arena
+    if conflicts:
+        raise ValueError(f"session {cfg.session!r} was made with other settings: {'; '.join(conflicts)}. "
+                         "Resume without those flags, or train a new --session")
+    return stored
+
+
+def _given_flags() -> set[str]:
+    """The train options on this command line (argparse alone cannot tell a default from a value given)."""
+    train = add_train_parser(argparse.ArgumentParser().add_subparsers())
+    words = {w.split("=", 1)[0] for w in sys.argv[1:] if w.startswith("--")}
+    return {a.dest for a in train._actions if words & set(a.option_strings)}
 
 
 def train_session(arena: str, data_dir: str | Path, session: str, seed: int = 0, expert: int = 700,

@@ -312,3 +312,16 @@ def _read_dataset(path: Path) -> tuple[list, list]:
         if t[3] not in known or t[6] not in known:
             raise ValueError(f"{path}: transition {t[0]} references a missing observation")
     return obs, trs
+
+
+def open_store(data_dir: str | Path, online_capacity: int = 50_000) -> ReplayStore:
+    """The data dir's store, or a ValueError that names a damaged file and what to do about it."""
+    path = Path(data_dir) / "replay.sqlite"
+    try:
+        store = ReplayStore(path, online_capacity)
+        store.load_state("")  # reads the schema: a damaged file fails here, not mid-session
+        return store
+    except sqlite3.DatabaseError as e:
+        raise ValueError(f"replay store {path} is damaged ({e}): `navren data check --data-dir {data_dir}` "
+                         "says what can still be read; restore the file from a backup, or train in a new "
+                         "--data-dir") from None
