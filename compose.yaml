@@ -12,6 +12,9 @@ x-bus: &bus
   NAVREN_ROUTER: tcp/router:7447
   NAVREN_PREFIX: ${NAVREN_PREFIX:-navren}
 
+# The bus has access control: `access` makes the credentials once (into the navren-bus volume)
+# and the router's configuration; each service connects as its role (server/access.py).
+
 x-client: &client
   build:
     context: .
@@ -25,12 +28,32 @@ x-health: &health
   start_period: 20s
 
 services:
+  access:
+    image: navren-server:0.1.0
+    # One shot: credentials for the server, the sims and the drone (kept once made), and the
+    # router's authentication and access-control configuration.
+    command: ["access", "--dir", "/bus", "--vehicles", "drone0"]
+    environment:
+      NAVREN_PREFIX: ${NAVREN_PREFIX:-navren}
+    volumes:
+      - navren-bus:/bus
+    healthcheck:
+      test: ["CMD", "navren", "probe", "fresh", "/bus/router.json5", "--max-age", "31536000"]
+      <<: *health
+    restart: "no"
+
   router:
     # The zenoh version the project's eclipse-zenoh (pyproject: 1.10.*) speaks.
     image: eclipse/zenoh:1.10.2
     # Containers do not pass multicast, and endpoints are explicit anyway. The REST API
     # stays inside the container, for the healthcheck only.
-    command: ["-l", "tcp/0.0.0.0:7447", "--no-multicast-scouting", "--rest-http-port", "127.0.0.1:8000"]
+    command: ["-c", "/bus/router.json5", "-l", "tcp/0.0.0.0:7447", "--no-multicast-scouting",
+              "--rest-http-port", "127.0.0.1:8000"]
+    volumes:
+      - navren-bus:/bus:ro
+    depends_on:
+      access:
+        condition: service_completed_successfully
     ports:
       # On the host's loopback: the drone profile (host network) and native tools reach it here.
       - "${ROUTER_PUBLISH:-127.0.0.1:7447}:7447"
@@ -52,13 +75,17 @@ services:
     command: ["panel", "--host", "0.0.0.0", "--port", "8000", "--data-dir", "/data"]
     environment:
       <<: *bus
+      NAVREN_USER: server
+      NAVREN_PASSWORD_FILE: /bus/server.password
       NAVREN_PANEL_TOKEN:
       NAVREN_PANEL_TOKEN_FILE: /data/panel-token
       NAVREN_PANEL_CORS_ORIGINS:
+      NAVREN_PANEL_ALLOWED_HOSTS:
     ports:
       - "${PANEL_PUBLISH:-127.0.0.1:8000}:8000"
     volumes:
       - navren-data:/data
+      - navren-bus:/bus:ro
     # Vehicles start first so that they stop last: on the way down the server ends its
     # sessions (a final checkpoint) while the vehicles still answer.
     depends_on:
@@ -84,9 +111,13 @@ services:
     command: ["sim", "--arena", "hallway", "--vehicle", "sim-{hostname}"]
     environment:
       <<: *bus
+      NAVREN_USER: sims
+      NAVREN_PASSWORD_FILE: /bus/sims.password
       NAVREN_SIM_WIDTH:
       NAVREN_SIM_HEIGHT:
       NAVREN_SIM_RANDOMIZE_COLORS:
+    volumes:
+      - navren-bus:/bus:ro
     depends_on:
       router:
         condition: service_healthy
@@ -134,6 +165,10 @@ services:
     environment:
       NAVREN_ROUTER: tcp/127.0.0.1:7447
       NAVREN_PREFIX: ${NAVREN_PREFIX:-navren}
+      NAVREN_USER: vehicle-drone0
+      NAVREN_PASSWORD_FILE: /bus/vehicle-drone0.password
+    volumes:
+      - navren-bus:/bus:ro
     depends_on:
       router:
         condition: service_healthy
@@ -144,3 +179,4 @@ services:
 
 volumes:
   navren-data:
+  navren-bus:

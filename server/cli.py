@@ -27,7 +27,25 @@ def _stop_event() -> threading.Event:
 def cmd_router(args) -> int:
     from server.router import run_router
 
-    run_router([args.listen or BusSettings().router], _stop_event())
+    bus = BusSettings(**({"prefix": args.prefix} if args.prefix else {}))
+    vehicles = [v for v in (args.vehicles or "").split(",") if v]
+    try:
+        run_router([args.listen or bus.router], _stop_event(), Path(args.access) if args.access else None, bus.prefix,
+                   vehicles, Path(args.config) if args.config else None)
+    except ValueError as e:
+        print(f"navren router: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def cmd_access(args) -> int:
+    from server.access import write_router_config
+
+    prefix = args.prefix or BusSettings().prefix
+    out = write_router_config(Path(args.dir), prefix, [v for v in args.vehicles.split(",") if v], [args.listen],
+                              args.dictionary_path)
+    print(f"navren access: credentials and {out} written (users: server, sims"
+          + "".join(f", vehicle-{v}" for v in args.vehicles.split(",") if v) + ")")
     return 0
 
 
@@ -108,7 +126,20 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("router", help="run the Zenoh router (eclipse-zenoh, router mode)")
     p.add_argument("--listen", help="endpoint to listen on (default NAVREN_ROUTER or tcp/127.0.0.1:7447)")
+    p.add_argument("--access", metavar="DIR", help="authentication and access control: credentials in DIR "
+                   "(made on first use); clients then need NAVREN_USER and NAVREN_PASSWORD(_FILE)")
+    p.add_argument("--vehicles", help="named vehicles with their own credentials, comma-separated (e.g. drone0)")
+    p.add_argument("--prefix", help="key prefix the access rules cover (default NAVREN_PREFIX or navren)")
+    p.add_argument("--config", help="a router.json5 from `navren access`: its authentication and access control")
     p.set_defaults(func=cmd_router)
+
+    p = sub.add_parser("access", help="write credentials and a zenohd configuration with access control")
+    p.add_argument("--dir", required=True, help="folder for the credentials and router.json5")
+    p.add_argument("--vehicles", default="", help="named vehicles, comma-separated (the sims share one role)")
+    p.add_argument("--listen", default="tcp/0.0.0.0:7447")
+    p.add_argument("--prefix", help="key prefix (default NAVREN_PREFIX or navren)")
+    p.add_argument("--dictionary-path", help="users.txt as the router will see it (another mount point)")
+    p.set_defaults(func=cmd_access)
 
     p = sub.add_parser("server", help="fly a vehicle over the bus (server v0)")
     bus_opts(p)

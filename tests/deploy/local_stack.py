@@ -91,6 +91,8 @@ class LocalStack:
             if name == "router":
                 listen = svc["command"][svc["command"].index("-l") + 1]
                 argv = ["server", "router", "--listen", self.rewrite(listen, name, mounts)]
+                if "-c" in svc["command"]:  # zenohd's configuration: the access control `access` wrote
+                    argv += ["--config", self.rewrite(svc["command"][svc["command"].index("-c") + 1], name, mounts)]
             else:
                 argv = ["server", *self._argv(svc["command"], name, mounts)]
             out.append(Replica(name, i, argv, env, self.root / "logs" / f"{name}-{i}.log"))
@@ -122,7 +124,7 @@ class LocalStack:
     def wait_healthy(self, name: str, timeout_s: float = 120.0) -> None:
         for rep in (r for r in self.replicas if r.service == name):
             if name == "router":  # zenohd's own check (its REST API) has no stand-in: its port
-                host, port = endpoint_port(rep.argv[-1])
+                host, port = endpoint_port(rep.argv[rep.argv.index("--listen") + 1])
                 wait_port(host, port, timeout_s=timeout_s, proc=rep.proc)
                 continue
             deadline, last = time.monotonic() + timeout_s, None
@@ -145,6 +147,9 @@ class LocalStack:
             for dep, cond in self.services[name].get("depends_on", {}).items():
                 if dep in self.services and cond.get("condition") == "service_healthy":
                     self.wait_healthy(dep)
+                if dep in self.services and cond.get("condition") == "service_completed_successfully":
+                    for rep in (r for r in self.replicas if r.service == dep):
+                        assert rep.proc.wait(120) == 0, f"{dep} failed:\n{self.tail(rep)}"
             for rep in self._replicas(name):
                 rep.proc = subprocess.Popen([sys.executable, "-m", *rep.argv], env=self._process_env(rep),
                                             stdout=open(rep.log, "wb"), stderr=subprocess.STDOUT,

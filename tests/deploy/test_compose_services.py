@@ -46,8 +46,9 @@ def test_every_navren_command_and_healthcheck_parses(services):
         test = svc["healthcheck"]["test"]
         assert test[0] == "CMD" and test[1] == "navren", f"{name}: healthcheck {test}"
         parse_navren(test[2:])
-    assert set(parsed) == {"server", "sim", "trainer", "drone"}
+    assert set(parsed) == {"access", "server", "sim", "trainer", "drone"}
     assert parsed["server"].command == "panel" and parsed["trainer"].command == "autotrain"
+    assert parsed["access"].command == "access" and parsed["access"].vehicles == "drone0"
     assert parsed["sim"].arena == "hallway"
 
 
@@ -155,3 +156,15 @@ def test_client_image_runs_its_verbs_without_the_server_dependencies():
             "build_parser().parse_args(['autotrain', '--panel', 'http://server:8000'])\n")
     r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
+
+
+def test_the_bus_has_access_control_and_each_service_its_role(services):
+    router = services["router"]
+    assert router["command"][:2] == ["-c", "/bus/router.json5"]
+    assert router["depends_on"]["access"]["condition"] == "service_completed_successfully"
+    roles = {"server": "server", "sim": "sims", "drone": "vehicle-drone0"}
+    for name, user in roles.items():
+        env = services[name]["environment"]
+        assert env["NAVREN_USER"] == user and env["NAVREN_PASSWORD_FILE"] == f"/bus/{user}.password", name
+        assert "navren-bus:/bus:ro" in services[name]["volumes"], name
+    assert "NAVREN_USER" not in services["trainer"]["environment"]  # it speaks HTTP to the panel only

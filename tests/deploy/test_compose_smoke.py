@@ -45,7 +45,7 @@ def stack(tmp_path):
 @pytest.mark.timeout(240)
 def test_compose_stack_trains_50_steps_and_stops_cleanly(stack, tmp_path):
     stack.up()
-    assert [r.service for r in stack.replicas] == ["router", "sim", "server", "trainer"]
+    assert [r.service for r in stack.replicas] == ["access", "router", "sim", "server", "trainer"]
     stack.wait_healthy("trainer")
     panel = "http://" + stack.loopback("server", 8000)
     health = get(panel + "/api/v1/health")
@@ -63,13 +63,16 @@ def test_compose_stack_trains_50_steps_and_stops_cleanly(stack, tmp_path):
     assert e.value.code == 401
     data = stack.volumes["navren-data"]
     assert (data / "panel-token").exists()
+    bus = stack.volumes["navren-bus"]  # the bus had access control: every service signed in as its role
+    assert {"users.txt", "server.password", "sims.password", "router.json5"} <= {f.name for f in bus.iterdir()}
+    assert "access control from" in next(r for r in stack.replicas if r.service == "router").log.read_text()
 
     codes = stack.down()
     server_log = next(r for r in stack.replicas if r.service == "server").log.read_text()
     stack.replicas.clear()
     # uvicorn ends its graceful shutdown by re-raising the SIGTERM it caught (Docker: exit 143).
     assert codes.pop("server-1") in (0, -signal.SIGTERM)
-    assert codes == {"trainer-1": 0, "sim-1": 0, "router-1": 0}, codes
+    assert codes == {"trainer-1": 0, "sim-1": 0, "router-1": 0, "access-1": 0}, codes
     assert '"final": true' in server_log and '"state": "stopped"' in server_log and "Traceback" not in server_log
     assert (data / "replay.sqlite").exists()
     ckpt = data / "checkpoints" / s["id"]
