@@ -7,7 +7,7 @@ import sys
 from importlib.metadata import version
 
 import pytest
-from compose_file import COMPOSE, ROOT, environment, interpolate, load
+from compose_file import ROOT, environment, interpolate, load
 
 import drone_client.__main__ as drone_main
 import sim_client.__main__ as sim_main
