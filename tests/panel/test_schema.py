@@ -1,9 +1,14 @@
 """schemathesis: requests generated from the panel's OpenAPI spec never get a 5xx."""
 
+import re
+
 import schemathesis
 from schemathesis import GenerationMode
 from hypothesis import HealthCheck, given, settings
 from hypothesis.errors import Unsatisfiable
+
+from panel_util import start_panel, wait_for
+from server.procs import stop_all
 
 
 def test_generated_requests_get_no_server_errors(stack):
@@ -28,3 +33,26 @@ def test_generated_requests_get_no_server_errors(stack):
     assert seen.get(404) and sum(seen.values()) >= 2 * len(ops)
     with stack.client() as c:
         assert c.get("/health").json()["ok"]
+
+
+def test_an_exposed_panel_gives_no_server_errors_with_or_without_its_token(stack):
+    log = stack.logs / "panel-schema-exposed.log"
+    proc, port = start_panel(stack.router, stack.logs / "data-schema-exposed", log, "--host", "0.0.0.0")
+    try:
+        token = wait_for(lambda: re.search(r"Bearer (\S+)'", log.read_text()), 30, "the printed token").group(1)
+        url = f"http://127.0.0.1:{port}"
+        schema = schemathesis.openapi.from_url(url + "/api/v1/openapi.json")
+        ops = [r.ok() for r in schema.exclude(path_regex="/events$").get_all_operations()]
+        seen: dict[tuple, int] = {}
+        for op, headers in [(op, h) for op in ops for h in ({}, {"Authorization": f"Bearer {token}"})]:
+            @given(case=op.as_strategy(GenerationMode.POSITIVE))
+            @settings(max_examples=5, deadline=None, database=None, suppress_health_check=list(HealthCheck))
+            def check(case):
+                r = case.call(base_url=url, headers=headers, timeout=60)
+                seen[(bool(headers), r.status_code)] = seen.get((bool(headers), r.status_code), 0) + 1
+                assert r.status_code < 500, (case.method, case.formatted_path, r.text[:500])
+
+            check()
+        assert seen.get((False, 401)) and any(s < 400 for (auth, s) in seen if auth), seen
+    finally:
+        stop_all([proc])
