@@ -108,6 +108,7 @@ def test_hostile_messages_end_no_process_and_leave_memory_bounded(router, tmp_pa
     finally:
         stop_all([server, sim])
     by_reason = json.loads(summary.read_text())["rejects_by_reason"]
+    print(f"server RSS {rss0:.0f} MB before the flood, peak {peak:.0f} MB; refused by reason: {by_reason}")
     assert {"unrequested", "value", "image", "header", "version", "overflow"} <= set(by_reason), by_reason
     assert by_reason.get("internal", 0) == 0, by_reason
     assert sum(by_reason.values()) >= 9_900, by_reason  # each decoded and refused, or dropped by the full inbox
