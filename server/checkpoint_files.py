@@ -42,3 +42,16 @@ def keep_previous(path) -> None:
     if all(f.is_file() for f in old):
         for a, b in zip(old, new):
             a.replace(b)
+
+
+def resolve_learner(given: str | Path, data_dir: str | Path = "data") -> Path:
+    """A learner checkpoint from what a user is likely to type: the pair's stem (…/S/learner), either
+    of its files, the folder holding it (data/checkpoints/S), or a session id (S)."""
+    p = Path(given)
+    stem = p.with_suffix("") if p.suffix in (".json", ".safetensors") else p
+    for c in (stem, p / "learner", Path(data_dir) / "checkpoints" / str(given) / "learner"):
+        if all(f.is_file() for f in pair_paths(c)):
+            return c
+    raise MissingCheckpoint(f"no learner checkpoint at {str(given)!r}: give the pair's stem "
+                            "(data/checkpoints/S/learner, for learner.json + learner.safetensors), the folder "
+                            f"that holds it, or a session id with a checkpoint in {Path(data_dir) / 'checkpoints'}")

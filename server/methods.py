@@ -22,8 +22,9 @@ def policy_factory(method: str, checkpoint: str | None = None) -> Callable:
         return lambda link: RewardGreedy(link)
     if method == "navren":
         from server.agent.learner import Learner
+        from server.checkpoint_files import resolve_learner
 
-        learner = Learner.load(checkpoint)
+        learner = Learner.load(resolve_learner(checkpoint))
         return lambda link: GreedyQ(learner)
     if method == "sb3-dqn":
         from server.baselines.sb3_dqn import SB3Policy

@@ -30,8 +30,10 @@ def wait_port(host: str, port: int, timeout_s: float = 15.0, proc: subprocess.Po
 def spawn(module: str, *args: str, log_path=None, env: dict | None = None) -> subprocess.Popen:
     """`python -m module args`, its output to log_path (or inherited)."""
     out = open(log_path, "wb") if log_path else None
-    return subprocess.Popen([sys.executable, "-m", module, *args], stdout=out, stderr=subprocess.STDOUT if out else None,
+    proc = subprocess.Popen([sys.executable, "-m", module, *args], stdout=out, stderr=subprocess.STDOUT if out else None,
                             env={**os.environ, **(env or {})}, start_new_session=True)
+    proc.log_path = log_path  # where to look when it fails
+    return proc
 
 
 def stop_all(procs: list[subprocess.Popen], timeout_s: float = 5.0) -> None:

@@ -101,6 +101,9 @@ def run_train(args) -> int:
         except ValueError as e:
             print(f"navren train: {e}", file=sys.stderr)
             return 2
+    if not args.attach and (bad := _arena_problem(args.arena)):
+        print(f"navren train: {bad}", file=sys.stderr)
+        return 2
     procs = []
     try:
         if not args.attach:
@@ -109,9 +112,44 @@ def run_train(args) -> int:
             wait_port(host, port, proc=procs[0])
             procs.append(spawn("sim_client", "--arena", str(args.arena), "--router", bus.router, "--prefix", bus.prefix,
                                "--seed", str(args.seed), log_path=data_dir / "logs" / "sim.log"))
-        return _train(bus, cfg, args, data_dir)
+        return _train(bus, cfg, args, data_dir, procs)
     finally:
         stop_all(procs)
+
+
+def _arena_problem(arena: str) -> str | None:
+    """Why the sim would refuse `arena`, found before starting it (the sim's files, read as data)."""
+    from server.panel.settings import SHIPPED_ARENAS
+
+    p = Path(arena)
+    if p.suffix == ".json" or p.exists():
+        return None if p.is_file() else f"no such arena file {arena}"
+    if (SHIPPED_ARENAS / f"{arena}.json").is_file():
+        return None
+    names = sorted(f.stem for f in SHIPPED_ARENAS.glob("*.json"))
+    return f"unknown arena {arena!r}: not a file, and not one of {names}"
+
+
+def _watch_children(procs, stop: threading.Event) -> list:
+    """Sets `stop` as soon as a child (router, sim) exits; returns the list it fills with them."""
+    dead: list = []
+
+    def run():
+        while not stop.wait(0.2):
+            if gone := [p for p in procs if p.poll() is not None]:
+                dead.extend(gone)
+                stop.set()
+                return
+    threading.Thread(target=run, daemon=True).start()
+    return dead
+
+
+def _child_failure(proc) -> str:
+    log = getattr(proc, "log_path", None)
+    tail = Path(log).read_text(errors="replace").splitlines()[-8:] if log and Path(log).is_file() else []
+    name = "the router" if proc.args[3:4] == ["router"] else "the sim" if proc.args[2] == "sim_client" else proc.args[2]
+    return (f"{name} exited with code {proc.returncode} before the session started"
+            + (f"; the end of {log}:\n  " + "\n  ".join(tail) if tail else ""))
 
 
 # SessionConfig fields a `navren train` flag sets: (field, flag). A resume keeps the stored values.
@@ -189,7 +227,7 @@ def train_session(arena: str, data_dir: str | Path, session: str, seed: int = 0,
     return run_train(args)
 
 
-def _train(bus: BusSettings, cfg, args, data_dir: Path) -> int:
+def _train(bus: BusSettings, cfg, args, data_dir: Path, procs=()) -> int:
     from tqdm import tqdm
 
     from server.curves import plot_curves
@@ -198,13 +236,15 @@ def _train(bus: BusSettings, cfg, args, data_dir: Path) -> int:
 
     with open_session(bus) as zs:
         stop = threading.Event()
+        dead = _watch_children(procs, stop)
         try:
             vid = wait_for_vehicle(zs, bus, args.vehicle, 60.0, stop)
             info = query_info(zs, bus, vid)
             ts = TrainingSession(zs, bus, cfg, vid, info, data_dir, resume=args.resume)
         except (FlightError, ValueError) as e:
-            print(f"navren train: {e}", file=sys.stderr)
+            print(f"navren train: {_child_failure(dead[0]) if dead else e}", file=sys.stderr)
             return 2
+        stop.set()  # the watcher's job ends here: the session watches its vehicle itself
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, lambda *_: ts.stop())
         bars = {} if args.no_progress else {

@@ -52,6 +52,8 @@ def test_eval_cli_refuses_a_missing_checkpoint(tmp_path):
     assert r.returncode == 2 and "needs --checkpoint" in r.stderr
     r = navren("eval", "--method", "lrs", "--checkpoint", str(tmp_path / "none"), "--json", str(tmp_path / "x.json"))
     assert r.returncode == 2 and "none.json" in r.stderr
+    r = navren("eval", "--method", "navren", "--checkpoint", str(tmp_path), "--json", str(tmp_path / "x.json"))
+    assert r.returncode == 2 and "no learner checkpoint at" in r.stderr and "session id" in r.stderr, r.stderr
 
 
 def test_baseline_cli_trains_a_checkpoint_that_eval_flies(tmp_path):

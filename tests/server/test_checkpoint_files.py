@@ -20,3 +20,20 @@ def test_each_kind_of_bad_pair_is_named(tmp_path):
     (tmp_path / "c.json").write_text('{"format": "x/1", "k": 2}')
     info, st = read_pair_json(p, "x/1", "trunk")
     assert info["k"] == 2 and st == tmp_path / "c.safetensors"
+
+
+def test_a_learner_checkpoint_is_found_from_what_a_user_types(tmp_path):
+    from server.checkpoint_files import resolve_learner
+
+    folder = tmp_path / "checkpoints" / "S"
+    folder.mkdir(parents=True)
+    for name in ("learner.json", "learner.safetensors", "learner.prev.json", "learner.prev.safetensors"):
+        (folder / name).write_text("{}")
+    stem = folder / "learner"
+    for given in (stem, str(stem) + ".json", str(stem) + ".safetensors", folder, "S"):
+        assert resolve_learner(given, data_dir=tmp_path) == stem, given
+    assert resolve_learner(str(folder / "learner.prev.json"), data_dir=tmp_path) == folder / "learner.prev"
+    with pytest.raises(MissingCheckpoint, match="no learner checkpoint at 'T'.*session id"):
+        resolve_learner("T", data_dir=tmp_path)
+    with pytest.raises(ValueError, match="the folder that holds it"):  # a ValueError too, for the CLIs
+        resolve_learner(tmp_path / "nowhere", data_dir=tmp_path)

@@ -45,3 +45,24 @@ def test_navren_drone_verbs_run_the_drone_client_modules(verb, option):
     r = subprocess.run([sys.executable, "-m", "server", *verb, "--no-such-option"], capture_output=True, text=True,
                        timeout=60)
     assert r.returncode == 2 and "unrecognized arguments: --no-such-option" in r.stderr
+
+
+def test_train_names_a_bad_arena_at_once_and_a_sim_that_fails_with_its_log(tmp_path):
+    import subprocess
+    import sys
+    import time
+
+    from server.procs import free_port
+
+    t0 = time.monotonic()
+    r = subprocess.run([sys.executable, "-m", "server", "train", "--arena", "hallwy", "--data-dir", str(tmp_path),
+                        "--no-progress"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "unknown arena 'hallwy'" in r.stderr and "'hallway'" in r.stderr
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"name": "x"}')
+    r = subprocess.run([sys.executable, "-m", "server", "train", "--arena", str(bad), "--data-dir", str(tmp_path),
+                        "--no-progress", "--router", f"tcp/127.0.0.1:{free_port()}"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "the sim exited with code 2" in r.stderr and "flight_height" in r.stderr, r.stderr
+    assert str(tmp_path / "logs" / "sim.log") in r.stderr
+    assert time.monotonic() - t0 < 30  # not the 60 s vehicle wait
