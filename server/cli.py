@@ -141,7 +141,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dictionary-path", help="users.txt as the router will see it (another mount point)")
     p.set_defaults(func=cmd_access)
 
-    p = sub.add_parser("server", help="fly a vehicle over the bus (server v0)")
+    p = sub.add_parser("server", help="fly a vehicle over the bus with a policy (sl, expert or navren)")
     bus_opts(p)
     p.add_argument("--vehicle", help="vehicle id (default: the first one alive)")
     p.add_argument("--policy", choices=["expert", "sl", "navren"], help="flight policy (default expert)")

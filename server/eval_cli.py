@@ -5,6 +5,7 @@
     navren baseline lrs --arena hallway --frames 700 --out data/baselines/lrs-hallway
 """
 
+import argparse
 import sys
 from contextlib import closing, contextmanager
 from pathlib import Path
@@ -15,7 +16,8 @@ from server.benchio import write_json
 def add_eval_parser(sub) -> None:
     from server.methods import METHODS
 
-    p = sub.add_parser("eval", help="greedy flights from each arena start: safe flight and total distance")
+    p = sub.add_parser("eval", help="greedy flights from each arena start: safe flight and total distance",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--arena", default="hallway", help="arena name or JSON path")
     p.add_argument("--method", required=True, choices=METHODS)
     p.add_argument("--checkpoint", help="the method's checkpoint (lrs, ss, navren, sb3-dqn)")
@@ -24,7 +26,7 @@ def add_eval_parser(sub) -> None:
     p.add_argument("--max-steps", type=int, default=1000, help="step cap per flight")
     p.add_argument("--stuck-after", type=int, default=10, help="actions without a forward move that end a flight")
     p.add_argument("--bus", action="store_true", help="fly a sim client over Zenoh instead of the in-process env")
-    p.add_argument("--json", required=True, help="write the results here")
+    p.add_argument("--json", metavar="PATH", help="also write the results as JSON here")
     p.set_defaults(func=cmd_eval)
 
     b = sub.add_parser("baseline", help="train a baseline: lrs, ss (supervised) or sb3-dqn (stable-baselines3)")
@@ -98,7 +100,8 @@ def cmd_eval(args) -> int:
         print(f"{f['start']:>5} {f['seed']:>6} {f['distance_m']:>11.2f} {f['steps']:>6}  {f['end']}")
     print(f"{r['method']} in {r['arena']}: safe flight {r['safe_flight_mean']:.2f} ± {r['safe_flight_std']:.2f} m, "
           f"total {r['total_mean']:.2f} m ({r['flights']} flights, {r['link']})")
-    write_json(args.json, r)
+    if args.json:
+        write_json(args.json, r)
     return 0
 
 

@@ -18,16 +18,21 @@ from server.session_config import SessionConfig
 
 
 def add_train_parser(sub) -> argparse.ArgumentParser:
-    p = sub.add_parser("train", help="train NAVREN-RL on a sim vehicle (expert, pretrain, online)")
-    p.add_argument("--arena", default="hallway", help="arena name or JSON path (sim)")
+    from server.panel.settings import SHIPPED_ARENAS  # the sim's files, read as data
+
+    shipped = ", ".join(sorted(f.stem for f in SHIPPED_ARENAS.glob("*.json")))
+    p = sub.add_parser("train", help="train NAVREN-RL on a sim vehicle (expert, pretrain, online)",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--arena", default="hallway", help=f"a shipped arena ({shipped}) or an arena JSON file")
     p.add_argument("--expert", type=int, default=700, help="expert data points n_expert")
     p.add_argument("--online", type=int, default=2300, help="online data points")
     p.add_argument("--pretrain", type=int, help="pre-training updates m (default: n_expert)")
-    p.add_argument("--preset", choices=["cpu", "paper"], default="cpu")
+    p.add_argument("--preset", choices=["cpu", "paper"], default="cpu",
+                   help="Q-network size: cpu (fits a CPU session) or paper (227x227, the paper's)")
     p.add_argument("--data-dir", default="data", help="replay store, checkpoints and metrics")
     p.add_argument("--session", default="train", help="session id")
     p.add_argument("--resume", action="store_true", help="continue the session from its last checkpoint")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seed of the learner, exploration and the sim's noise")
     p.add_argument("--depth", choices=["oracle", "learned", "file"], default="learned",
                    help="depth estimator for the reward")
     p.add_argument("--depth-model", help="depth checkpoint (learned) or TorchScript file (file)")
@@ -42,8 +47,8 @@ def add_train_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--prefix", help="key prefix")
     p.add_argument("--attach", action="store_true", help="use a running router and vehicle, start nothing")
     p.add_argument("--vehicle", help="vehicle id (default: the first one alive)")
-    p.add_argument("--checkpoint-every", type=int, default=200)
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--checkpoint-every", type=int, default=200, help="data points between checkpoints")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars (logs and the summary only)")
     p.set_defaults(func=run_train)
     return p
 

@@ -10,14 +10,14 @@ import sys
 import threading
 
 from protocol.bus import BusSettings
-from sim_client.arena import ArenaError, load_arena
-from sim_client.bridge import SimBridge
-from sim_client.world import SimSettings, World
+from sim_client.arena import ArenaError, arena_names, load_arena
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="python -m sim_client", description="pybullet sim vehicle on the Zenoh bus")
-    ap.add_argument("--arena", default="hallway", help="shipped arena name or path to an arena JSON file")
+    ap = argparse.ArgumentParser(prog="navren sim", description="pybullet sim vehicle on the Zenoh bus",
+                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ap.add_argument("--arena", default="hallway",
+                    help=f"a shipped arena ({', '.join(arena_names())}) or an arena JSON file")
     ap.add_argument("--vehicle", default="sim0",
                     help="vehicle id on the bus; {hostname} stands for this host's name (distinct per container)")
     ap.add_argument("--router", help="Zenoh endpoint to connect to (default: NAVREN_ROUTER or tcp/127.0.0.1:7447)")
@@ -47,6 +47,10 @@ def vehicle_id(template: str) -> str:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    # pybullet prints its banner on import: only once there is something to run.
+    from sim_client.bridge import SimBridge
+    from sim_client.world import SimSettings, World
+
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     bus = BusSettings(**{k: v for k, v in (("router", args.router), ("prefix", args.prefix)) if v})
     overrides = {k: v for k, v in (("width", args.width), ("height", args.height)) if v}

@@ -5,11 +5,15 @@ The sim computes no reward (DESIGN §1: clients never compute rewards): `reward`
 Reach it through the registry: `gymnasium.make("sim_client:navren/Arena-v0", arena=...)`.
 """
 
+from typing import TYPE_CHECKING
+
 import gymnasium as gym
 import numpy as np
 
 from sim_client.arena import load_arena
-from sim_client.world import SimSettings, World
+
+if TYPE_CHECKING:
+    from sim_client.world import SimSettings
 
 ACTIONS = ("forward", "left", "right")
 ENV_ID = "navren/Arena-v0"
@@ -18,8 +22,10 @@ ENV_ID = "navren/Arena-v0"
 class NavrenArenaEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 5}
 
-    def __init__(self, arena: str = "hallway", settings: SimSettings | dict | None = None,
+    def __init__(self, arena: str = "hallway", settings: "SimSettings | dict | None" = None,
                  max_steps: int = 1000, render_mode: str | None = None, side_cameras_deg: float = 0.0):
+        from sim_client.world import SimSettings, World  # pybullet loads (and prints) only for a real env
+
         if isinstance(settings, dict):
             settings = SimSettings(**settings)
         self.world = World(load_arena(arena), settings)

@@ -66,3 +66,35 @@ def test_train_names_a_bad_arena_at_once_and_a_sim_that_fails_with_its_log(tmp_p
     assert r.returncode == 2 and "the sim exited with code 2" in r.stderr and "flight_height" in r.stderr, r.stderr
     assert str(tmp_path / "logs" / "sim.log") in r.stderr
     assert time.monotonic() - t0 < 30  # not the 60 s vehicle wait
+
+
+def test_help_says_what_each_option_does_and_lists_the_arenas():
+    import subprocess
+    import sys
+
+    def helptext(*verb):
+        r = subprocess.run([sys.executable, "-m", "server", *verb, "--help"], capture_output=True, text=True, timeout=60)
+        assert r.returncode == 0, r.stderr
+        return r.stdout, r.stderr
+
+    out, _ = helptext("train")
+    for needle in ("hallway, sc_room", "(default: 700)", "Q-network size", "seed of the learner",
+                   "data points between checkpoints", "no progress bars"):
+        assert needle in out, needle
+    out, err = helptext("sim")
+    assert out.startswith("usage: navren sim") and "hallway, sc_room" in out
+    assert "pybullet build time" not in out + err and "argv[0]" not in out + err
+    out, _ = helptext()
+    assert "server v0" not in out
+    out, _ = helptext("eval")
+    assert "--json PATH" in out and "(default: 1000)" in out
+
+
+def test_eval_prints_its_table_without_json():
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "server", "eval", "--arena", "sc_room", "--method", "sl", "--max-steps",
+                        "5"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "safe flight" in r.stdout and "distance m" in r.stdout
