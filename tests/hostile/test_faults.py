@@ -99,17 +99,27 @@ def test_the_router_killed_mid_online_and_restarted(tmp_path):
         stop_all([proc, sim, router])
 
 
-def test_a_flight_survives_a_router_restart(tmp_path):
+def flight(tmp_path, steps: int):
+    """A router, a sim and a `navren server` flight of `steps` on a free port: (port, endpoint, procs)."""
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     router = start_router(tmp_path, port)
     sim = start_sim(tmp_path, endpoint)
-    summary = tmp_path / "summary.json"
     server = start(tmp_path, "server", "server", "server", "--router", endpoint, "--prefix", PREFIX, "--policy", "sl",
-                   "--depth", "oracle", "--steps", "600", "--summary-json", str(summary))
+                   "--depth", "oracle", "--steps", str(steps), "--summary-json", str(tmp_path / "summary.json"))
+    return port, endpoint, router, sim, server
+
+
+def steps_flown(log) -> int:
+    return log.read_text().count('"event": "step"') if log.exists() else 0
+
+
+def test_a_flight_survives_a_router_restart(tmp_path):
+    port, endpoint, router, sim, server = flight(tmp_path, 600)
+    summary = tmp_path / "summary.json"
     try:
         log = tmp_path / "server.log"
-        wait_until(lambda: log.exists() and log.read_text().count('"event": "step"') >= 50, 60, "50 steps flown")
+        wait_until(lambda: steps_flown(log) >= 50, 60, "50 steps flown")
         router.send_signal(signal.SIGKILL)
         router.wait()
         time.sleep(3.0)
@@ -126,24 +136,18 @@ def test_a_strangers_emergency_pauses_the_flight_until_the_vehicle_comes_back(tm
     from protocol import Command, encode
     from protocol.bus import BusSettings, open_session
 
-    port = free_port()
-    endpoint = f"tcp/127.0.0.1:{port}"
-    router = start_router(tmp_path, port)
-    sim = start_sim(tmp_path, endpoint)
-    summary = tmp_path / "summary.json"
-    server = start(tmp_path, "server", "server", "server", "--router", endpoint, "--prefix", PREFIX, "--policy", "sl",
-                   "--depth", "oracle", "--steps", "300", "--summary-json", str(summary))
-    log = tmp_path / "server.log"
+    port, endpoint, router, sim, server = flight(tmp_path, 300)
+    summary, log = tmp_path / "summary.json", tmp_path / "server.log"
     try:
-        wait_until(lambda: log.exists() and log.read_text().count('"event": "step"') >= 20, 60, "20 steps flown")
+        wait_until(lambda: steps_flown(log) >= 20, 60, "20 steps flown")
         bus = BusSettings(router=endpoint, prefix=PREFIX)
         with open_session(bus) as zs:  # anyone on the router may publish on a vehicle's command key
             p, a = encode(Command(vehicle="sim0", seq=10**6, action="emergency"))
             zs.put(bus.keys.cmd("sim0"), p, attachment=a)
         wait_until(lambda: "is not executing" in log.read_text(), 30, "the server to notice the frozen vehicle")
-        steps = log.read_text().count('"event": "step"')
+        steps = steps_flown(log)
         time.sleep(2.0)
-        assert log.read_text().count('"event": "step"') == steps  # paused: no more moves into the void
+        assert steps_flown(log) == steps  # paused: no more moves into the void
         sim.send_signal(signal.SIGKILL)
         sim.wait()
         sim = start_sim(tmp_path, endpoint)  # the vehicle comes back anew
