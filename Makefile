@@ -2,7 +2,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup run test bench clean
+.PHONY: setup browser run test bench clean
 
 setup: $(STAMP)
 
@@ -16,7 +16,11 @@ $(STAMP): pyproject.toml
 run: setup
 	$(VENV)/bin/navren train --arena hallway --data-dir data --session hallway-$$(date +%Y%m%d-%H%M%S)
 
-test: setup
+# The browser test needs chromium: installed here where it is missing (scripts/ensure-chromium.sh).
+browser:
+	bash scripts/ensure-chromium.sh
+
+test: setup browser
 	$(PY) -m pytest -q
 
 bench: setup

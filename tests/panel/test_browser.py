@@ -14,7 +14,7 @@ from server.panel.bench import find_chromium
 def chromium() -> str:
     path = find_chromium()
     if not path:
-        pytest.fail("no chromium on PATH (apt-get install -y chromium, or set NAVREN_CHROMIUM); .ci/run installs it")
+        pytest.fail("no chromium on PATH (apt-get install -y chromium, or set NAVREN_CHROMIUM); make test installs it")
     return path
 
 
