@@ -227,7 +227,14 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
                         format="%(asctime)s %(name)s %(levelname)s %(message)s", stream=sys.stderr)
-    return args.func(args) or 0
+    from server.procs import Terminated, interrupt_on_sigterm
+
+    interrupt_on_sigterm()  # a verb that stops on SIGTERM in its own way sets its own handler
+    try:
+        return args.func(args) or 0
+    except KeyboardInterrupt as e:  # its children are stopped by the `finally` it unwound through
+        print(f"navren {argv[0] if argv else ''}: stopped", file=sys.stderr)
+        return 143 if isinstance(e, Terminated) else 130
 
 
 if __name__ == "__main__":

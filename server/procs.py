@@ -1,11 +1,19 @@
 """Start the system's parts as OS processes on loopback and stop them cleanly."""
 
+import ctypes
 import os
 import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
+
+try:  # Linux: a child asks the kernel for SIGTERM when its parent dies, even by kill -9
+    _prctl = ctypes.CDLL(None, use_errno=True).prctl
+except (OSError, AttributeError):
+    _prctl = None
+PR_SET_PDEATHSIG = 1
 
 
 def free_port() -> int:
@@ -27,13 +35,46 @@ def wait_port(host: str, port: int, timeout_s: float = 15.0, proc: subprocess.Po
     raise RuntimeError(f"nothing listening on {host}:{port} after {timeout_s} s")
 
 
+def _die_with_parent() -> None:
+    _prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
 def spawn(module: str, *args: str, log_path=None, env: dict | None = None) -> subprocess.Popen:
-    """`python -m module args`, its output to log_path (or inherited)."""
+    """`python -m module args`, its output to log_path (or inherited). The child gets SIGTERM when
+    the thread that spawned it dies, so call this from a thread that lives as long as the child."""
     out = open(log_path, "wb") if log_path else None
     proc = subprocess.Popen([sys.executable, "-m", module, *args], stdout=out, stderr=subprocess.STDOUT if out else None,
-                            env={**os.environ, **(env or {})}, start_new_session=True)
+                            env={**os.environ, **(env or {})}, start_new_session=True,
+                            preexec_fn=_die_with_parent if _prctl else None)
     proc.log_path = log_path  # where to look when it fails
     return proc
+
+
+def interrupt_on_sigterm() -> None:
+    """SIGTERM (a supervisor, `kill PID`) unwinds like Ctrl-C, so every `finally` that stops children runs."""
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _interrupt)
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where Ctrl-C would be."""
+
+
+def _interrupt(signum, frame):
+    raise Terminated(f"signal {signum}")
+
+
+def port_taken(endpoint: str) -> str | None:
+    """Why a router of ours cannot listen on `endpoint`: something already answers there (another
+    router, whose server and sims we would otherwise join). None when the port is free."""
+    host, port = endpoint_port(endpoint)
+    try:
+        with socket.create_connection((host, port), timeout=0.3):
+            pass
+    except OSError:
+        return None
+    return (f"port {port} on {host} is taken (another navren router?): stop it, or choose a free port "
+            f"with --router tcp/{host}:{free_port()}")
 
 
 def stop_all(procs: list[subprocess.Popen], timeout_s: float = 5.0) -> None:

@@ -191,6 +191,20 @@ def _worker_init() -> None:
     torch.set_num_threads(1)
 
 
+def _stop_workers(pool: ProcessPoolExecutor, timeout_s: float = 30.0) -> None:
+    """Stops the running workers now, not after their runs: SIGTERM lets each stop its router and sim
+    (which also get SIGTERM from the kernel when their worker dies)."""
+    workers = list((pool._processes or {}).values())  # the pool has no public way to stop a running task
+    pool.shutdown(wait=False, cancel_futures=True)
+    for w in workers:
+        w.terminate()
+    deadline = time.monotonic() + timeout_s
+    for w in workers:
+        w.join(max(0.1, deadline - time.monotonic()))
+        if w.is_alive():
+            w.kill()
+
+
 def _call(runner: "Runner", what: str, *args):
     return getattr(runner, what)(*args)
 
@@ -274,8 +288,8 @@ def run_report(out: Path, quick: bool = False, seeds: int | None = None, arenas=
     for k in done:
         log(f"{_log_line(done[k])} (kept from an earlier run at this commit)")
     bar = tqdm(total=len(tasks), initial=len(done), desc="report", unit="run", disable=not progress)
-    with ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=get_context("spawn"),
-                             initializer=_worker_init) as pool:
+    pool = ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=get_context("spawn"), initializer=_worker_init)
+    try:
         futures = {pool.submit(_call, runner, *spec): key for key, spec in tasks.items() if key not in done}
         for f in as_completed(futures):
             key = futures[f]
@@ -283,6 +297,10 @@ def run_report(out: Path, quick: bool = False, seeds: int | None = None, arenas=
             store.put(key, budget(key[1]), r)  # a report cut short resumes from here
             log(_log_line(r))
             bar.update(1)
+    except BaseException:  # Ctrl-C, SIGTERM or a failed run: no worker, router or sim is left behind
+        _stop_workers(pool)
+        raise
+    pool.shutdown()
     bar.close()
     order = sorted(done, key=lambda k: (k[0], arenas.index(k[1]), k[3]))  # seeds in order, whatever finished first
     runs: dict[str, dict[str, list[dict]]] = {a: {m: [] for m in methods} for a in arenas}

@@ -13,7 +13,7 @@ import threading
 from pathlib import Path
 
 from protocol.bus import BusSettings, open_session
-from server.procs import endpoint_port, spawn, stop_all, wait_port
+from server.procs import endpoint_port, interrupt_on_sigterm, port_taken, spawn, stop_all, wait_port
 from server.session_config import SessionConfig
 
 
@@ -109,6 +109,10 @@ def run_train(args) -> int:
     if not args.attach and (bad := _arena_problem(args.arena)):
         print(f"navren train: {bad}", file=sys.stderr)
         return 2
+    if not args.attach and (taken := port_taken(bus.router)):
+        print(f"navren train: {taken}", file=sys.stderr)
+        return 2
+    interrupt_on_sigterm()  # until the session takes SIGTERM as its stop
     procs = []
     try:
         if not args.attach:

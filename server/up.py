@@ -12,7 +12,7 @@ from tqdm import tqdm
 
 from protocol import SessionStatus, decode
 from protocol.bus import BusSettings, open_session
-from server.procs import endpoint_port, spawn, stop_all, wait_port
+from server.procs import Terminated, endpoint_port, interrupt_on_sigterm, port_taken, spawn, stop_all, wait_port
 
 
 def run_up(args) -> int:
@@ -21,7 +21,11 @@ def run_up(args) -> int:
     log_dir.mkdir(parents=True, exist_ok=True)
     summary_path = Path(tempfile.mkdtemp(prefix="navren-up-")) / "summary.json"
     host, port = endpoint_port(bus.router)
-    procs = []
+    if taken := port_taken(bus.router):
+        print(f"navren up: {taken}", file=sys.stderr)
+        return 2
+    interrupt_on_sigterm()
+    procs, stopped = [], None
     try:
         procs.append(spawn("server", "router", "--listen", bus.router, log_path=log_dir / "router.log"))
         wait_port(host, port, proc=procs[0])
@@ -48,9 +52,10 @@ def run_up(args) -> int:
         stop_all(procs)
         print(f"navren up: {e}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as e:  # Ctrl-C or SIGTERM: the server stops first and writes its summary
+        stopped = e
         print("\nnavren up: stopping", file=sys.stderr)
-        server_rc = _finish(procs)
+        server_rc = _finish(procs, stop_server=True)
     except BaseException:
         stop_all(procs)
         raise
@@ -62,6 +67,8 @@ def run_up(args) -> int:
               f"({crash_rates(s)}), "
               f"collisions {s['collisions']}, episodes {s['episodes']}, rejected messages {s['rejects']}")
         print(json.dumps(s))
+    if isinstance(stopped, Terminated):
+        return 143  # a supervisor's stop, as a shell reports it
     return server_rc if args.steps else 0
 
 
@@ -111,9 +118,14 @@ def _watch(bus: BusSettings, procs, steps: int | None, log_dir: Path) -> None:
         sub.undeclare()
 
 
-def _finish(procs) -> int:
+def _finish(procs, stop_server: bool = False) -> int:
     """Lets the server finish its summary, then stops everything; the server's exit code."""
+    if len(procs) < 2:
+        stop_all(procs)
+        return 1
     server = procs[1]
+    if stop_server and server.poll() is None:
+        server.terminate()
     try:
         server.wait(timeout=10)
     except subprocess.TimeoutExpired:

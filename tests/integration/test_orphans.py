@@ -1,0 +1,129 @@
+"""Every exit path of `navren up`, `train` and `report` stops all its children (issue 20, item 3):
+SIGTERM from a supervisor, kill -9, and a router port someone else holds."""
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from navren_testing import wait_until
+from server.procs import free_port
+
+
+def children_of(pid: int) -> dict[int, str]:
+    """Every live descendant of pid (from /proc): {pid: command line}."""
+    parents: dict[int, int] = {}
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                stat = (d / "stat").read_text()
+                parents[int(d.name)] = int(stat[stat.rindex(")") + 2:].split()[1])
+            except (OSError, ValueError):
+                continue
+    found, todo = {}, [pid]
+    while todo:
+        p = todo.pop()
+        for c, pp in parents.items():
+            if pp == p and c not in found:
+                try:
+                    state = Path(f"/proc/{c}/stat").read_text().rsplit(")", 1)[1].split()[0]
+                    cmd = Path(f"/proc/{c}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+                except OSError:
+                    continue
+                if state != "Z":
+                    found[c] = cmd
+                    todo.append(c)
+    return found
+
+
+def alive(pids) -> list[int]:
+    out = []
+    for p in pids:
+        try:
+            if Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z":
+                out.append(p)
+        except OSError:
+            pass
+    return out
+
+
+def navren(tmp_path, *args) -> subprocess.Popen:
+    log = open(tmp_path / "parent.log", "wb")
+    return subprocess.Popen([sys.executable, "-m", "server", *args], stdout=log, stderr=subprocess.STDOUT,
+                            cwd=tmp_path)
+
+
+def started(proc, tmp_path, names, timeout_s=90.0) -> dict[int, str]:
+    """Waits until the parent runs a child whose command line holds each of `names`."""
+    def ready():
+        assert proc.poll() is None, (tmp_path / "parent.log").read_text()[-2000:]
+        kids = children_of(proc.pid)
+        return all(any(n in cmd for cmd in kids.values()) for n in names)
+    wait_until(ready, timeout_s, f"children {names}", poll_s=0.3)
+    time.sleep(1.0)  # a moment in the middle of its work
+    return children_of(proc.pid)
+
+
+def assert_all_gone(kids: dict[int, str], timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    while alive(kids) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    left = {p: kids[p] for p in alive(kids)}
+    for p in left:
+        os.kill(p, signal.SIGKILL)
+    assert not left, f"left running: {left}"
+
+
+def up(tmp_path):
+    return navren(tmp_path, "up", "--steps", "100000", "--router", f"tcp/127.0.0.1:{free_port()}",
+                  "--log-dir", str(tmp_path / "logs"), "--panel-port", str(free_port()))
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
+def test_up_stopped_by_a_signal_leaves_no_child(tmp_path, sig):
+    proc = up(tmp_path)
+    kids = started(proc, tmp_path, ["router", "sim_client", "--policy", "panel"])
+    assert len(kids) >= 4
+    proc.send_signal(sig)
+    rc = proc.wait(30)
+    assert rc == (143 if sig == signal.SIGTERM else -9)
+    assert_all_gone(kids, 15)
+
+
+def test_train_stopped_by_sigterm_leaves_no_child(tmp_path):
+    proc = navren(tmp_path, "train", "--depth", "oracle", "--expert", "5000", "--online", "10", "--no-progress",
+                  "--router", f"tcp/127.0.0.1:{free_port()}", "--data-dir", str(tmp_path / "data"))
+    kids = started(proc, tmp_path, ["router", "sim_client"])
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(60) in (0, 143)
+    assert_all_gone(kids, 15)
+
+
+def test_report_stopped_by_sigterm_leaves_no_worker_router_or_sim(tmp_path):
+    proc = navren(tmp_path, "report", "--quick", "--jobs", "1", "--out", str(tmp_path / "r"))
+    kids = started(proc, tmp_path, ["router", "sim_client"], timeout_s=180)
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(60) == 143
+    assert_all_gone(kids, 20)
+
+
+@pytest.mark.parametrize("verb", ["up", "train"])
+def test_a_router_port_in_use_is_refused_at_once(tmp_path, verb):
+    with socket.socket() as other:  # someone else's router
+        other.bind(("127.0.0.1", 0))
+        other.listen()
+        port = other.getsockname()[1]
+        t0 = time.monotonic()
+        proc = navren(tmp_path, verb, "--router", f"tcp/127.0.0.1:{port}", "--log-dir" if verb == "up" else
+                      "--data-dir", str(tmp_path / "d"))
+        rc = proc.wait(30)
+        took = time.monotonic() - t0
+    out = (tmp_path / "parent.log").read_text()
+    assert rc == 2, out
+    assert f"port {port} on 127.0.0.1 is taken" in out and "--router tcp/127.0.0.1:" in out
+    assert took < 5.0 + 5.0  # a message within 5 s (plus the interpreter's start on a busy box)
