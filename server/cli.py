@@ -157,17 +157,17 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("drone-emulator", help="run an AR.Drone 2.0 emulator (python -m drone_client.emulator)",
                    add_help=False)
 
-    p = sub.add_parser("up", help="router, server and sim on loopback, the expert flying")
+    p = sub.add_parser("up", help="router, server and sim on loopback, the expert flying (or the panel, which flies)")
     p.add_argument("--arena", default="hallway", help="arena name or JSON path")
     p.add_argument("--steps", type=int, help="exit after N steps with a summary")
-    p.add_argument("--policy", choices=["expert", "sl", "navren"], default="expert")
+    p.add_argument("--policy", choices=["expert", "sl", "navren"], help="what flies (default expert; not with the panel)")
     p.add_argument("--checkpoint", help="learner checkpoint for --policy navren (e.g. data/checkpoints/S/learner)")
     depth_opts(p)
     p.add_argument("--router", default=None, help="router endpoint (default tcp/127.0.0.1:7447)")
-    p.add_argument("--log-dir", default=".navren/logs", help="where the processes' logs go")
+    p.add_argument("--log-dir", default="data/logs", help="where the processes' logs go (navren train's too)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--panel-host", help="also serve the control panel, bound here (default 127.0.0.1)")
-    p.add_argument("--panel-port", type=int, help="also serve the control panel on this port")
+    p.add_argument("--panel-host", help="serve the control panel, bound here (default 127.0.0.1); it flies the vehicle")
+    p.add_argument("--panel-port", type=int, help="serve the control panel on this port (default 8000); it flies the vehicle")
     p.set_defaults(func=cmd_up)
 
     from server.train import add_train_parser

@@ -6,6 +6,7 @@ import queue
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 from tqdm import tqdm
@@ -17,35 +18,29 @@ from server.procs import Terminated, endpoint_port, interrupt_on_sigterm, port_t
 
 def run_up(args) -> int:
     bus = BusSettings(**({"router": args.router} if args.router else {}))
+    if problem := _problem(args, bus):
+        print(f"navren up: {problem}", file=sys.stderr)
+        return 2
     log_dir = Path(args.log_dir)
     log_dir.mkdir(parents=True, exist_ok=True)
     summary_path = Path(tempfile.mkdtemp(prefix="navren-up-")) / "summary.json"
     host, port = endpoint_port(bus.router)
-    if taken := port_taken(bus.router):
-        print(f"navren up: {taken}", file=sys.stderr)
-        return 2
+    panel = bool(args.panel_port or args.panel_host)
     interrupt_on_sigterm()
     procs, stopped = [], None
     try:
         procs.append(spawn("server", "router", "--listen", bus.router, log_path=log_dir / "router.log"))
         wait_port(host, port, proc=procs[0])
-        server_args = ["server", "--router", bus.router, "--prefix", bus.prefix, "--policy", args.policy,
-                       "--summary-json", str(summary_path)]
-        if args.steps:
-            server_args += ["--steps", str(args.steps)]
-        if args.checkpoint:
-            server_args += ["--checkpoint", args.checkpoint]
-        if args.depth:
-            server_args += ["--depth", args.depth]
-        if args.depth_model:
-            server_args += ["--depth-model", args.depth_model]
-        procs.append(spawn("server", *server_args, log_path=log_dir / "server.log"))
+        if not panel:
+            procs.append(spawn("server", *_server_args(args, bus, summary_path), log_path=log_dir / "server.log"))
         procs.append(spawn("sim_client", "--arena", str(args.arena), "--router", bus.router, "--prefix", bus.prefix,
                            "--seed", str(args.seed), log_path=log_dir / "sim.log"))
-        print(f"navren up: router {bus.router}, server and sim (arena {args.arena}); logs in {log_dir}/",
-              file=sys.stderr)
-        if args.panel_port or args.panel_host:
+        what = "the panel and sim" if panel else f"server ({args.policy or 'expert'} policy) and sim"
+        print(f"navren up: router {bus.router}, {what} (arena {args.arena}); logs in {log_dir}/", file=sys.stderr)
+        if panel:
             procs.append(_panel(args, bus, log_dir))
+            _watch_panel(procs)
+            return 0
         _watch(bus, procs, args.steps, log_dir)
         server_rc = _finish(procs)
     except EarlyExit as e:
@@ -55,7 +50,9 @@ def run_up(args) -> int:
     except KeyboardInterrupt as e:  # Ctrl-C or SIGTERM: the server stops first and writes its summary
         stopped = e
         print("\nnavren up: stopping", file=sys.stderr)
-        server_rc = _finish(procs, stop_server=True)
+        server_rc = _finish(procs, stop_server=not panel)
+        if panel:
+            return 143 if isinstance(e, Terminated) else 0
     except BaseException:
         stop_all(procs)
         raise
@@ -72,6 +69,39 @@ def run_up(args) -> int:
     return server_rc if args.steps else 0
 
 
+def _problem(args, bus: BusSettings) -> str | None:
+    """What would make a child fail, found before starting any: the flags, the checkpoint, the arena, the port."""
+    from server.checkpoint_files import MissingCheckpoint, resolve_learner
+    from server.train import _arena_problem
+
+    if args.panel_port or args.panel_host:
+        given = [f for f, v in (("--policy", args.policy), ("--steps", args.steps), ("--checkpoint", args.checkpoint))
+                 if v]
+        if given:
+            return (f"{', '.join(given)}: with the panel up, the panel flies the vehicle (start a session there); "
+                    "leave out --panel-port/--panel-host to fly a policy from the command line")
+    if args.policy == "navren":
+        if not args.checkpoint:
+            return "--policy navren needs --checkpoint (a trained learner, e.g. data/checkpoints/S/learner)"
+        try:
+            resolve_learner(args.checkpoint)
+        except MissingCheckpoint as e:
+            return str(e)
+    elif args.checkpoint:
+        return f"--checkpoint is for --policy navren, not {args.policy or 'expert'}"
+    return _arena_problem(str(args.arena)) or port_taken(bus.router)
+
+
+def _server_args(args, bus: BusSettings, summary_path: Path) -> list[str]:
+    out = ["server", "--router", bus.router, "--prefix", bus.prefix, "--policy", args.policy or "expert",
+           "--summary-json", str(summary_path)]
+    for flag, value in (("--steps", args.steps), ("--checkpoint", args.checkpoint), ("--depth", args.depth),
+                        ("--depth-model", args.depth_model)):
+        if value:
+            out += [flag, str(value)]
+    return out
+
+
 def crash_rates(s: dict) -> str:
     """Virtual crashes per 1000 steps and per 100 m: the figures to compare two depth estimators by."""
     per_step = 1000 * s["virtual_crashes"] / max(1, s["steps"])
@@ -83,7 +113,21 @@ class EarlyExit(RuntimeError):
     pass
 
 
-NAMES = ("router", "server", "sim", "panel")
+NAMES = ("router", "server", "sim")
+
+
+def _watch_panel(procs) -> None:
+    """The panel owns the vehicle: run until Ctrl-C, or fail when a part exits."""
+    while True:
+        for name, p in zip(("router", "sim", "panel"), procs):
+            if p.poll() is not None:
+                raise EarlyExit(_exit_message(name, p))
+        time.sleep(0.5)
+
+
+def _exit_message(name: str, p) -> str:
+    tail = Path(p.log_path).read_text(errors="replace").strip().splitlines()[-3:] if p.log_path else []
+    return f"the {name} exited early (code {p.returncode}); the end of {p.log_path}:\n  " + "\n  ".join(tail)
 
 
 def _panel(args, bus: BusSettings, log_dir: Path):
@@ -103,9 +147,8 @@ def _watch(bus: BusSettings, procs, steps: int | None, log_dir: Path) -> None:
         server = procs[1]
         while server.poll() is None:
             for name, p in zip(NAMES, procs):
-                if p.poll() is not None:
-                    tail = (log_dir / f"{name}.log").read_text(errors="replace").strip().splitlines()[-3:]
-                    raise EarlyExit(f"the {name} exited early (code {p.returncode}):\n  " + "\n  ".join(tail))
+                if p.poll() is not None and p is not server:
+                    raise EarlyExit(_exit_message(name, p))
             try:
                 sample = statuses.get(timeout=0.5)
             except queue.Empty:
@@ -116,6 +159,8 @@ def _watch(bus: BusSettings, procs, steps: int | None, log_dir: Path) -> None:
                                 f"dist={st.distance_m:.1f}m crashes={st.virtual_crashes}")
         bar.close()
         sub.undeclare()
+    if server.returncode:
+        raise EarlyExit(_exit_message("server", server))
 
 
 def _finish(procs, stop_server: bool = False) -> int:

@@ -79,16 +79,16 @@ def assert_all_gone(kids: dict[int, str], timeout_s: float) -> None:
     assert not left, f"left running: {left}"
 
 
-def up(tmp_path):
-    return navren(tmp_path, "up", "--steps", "100000", "--router", f"tcp/127.0.0.1:{free_port()}",
-                  "--log-dir", str(tmp_path / "logs"), "--panel-port", str(free_port()))
+def up(tmp_path, panel: bool):
+    pilot = ["--panel-port", str(free_port())] if panel else ["--steps", "100000"]
+    return navren(tmp_path, "up", *pilot, "--router", f"tcp/127.0.0.1:{free_port()}", "--log-dir", str(tmp_path / "logs"))
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
-def test_up_stopped_by_a_signal_leaves_no_child(tmp_path, sig):
-    proc = up(tmp_path)
-    kids = started(proc, tmp_path, ["router", "sim_client", "--policy", "panel"])
-    assert len(kids) >= 4
+@pytest.mark.parametrize("sig, panel", [(signal.SIGTERM, False), (signal.SIGTERM, True), (signal.SIGKILL, False)])
+def test_up_stopped_by_a_signal_leaves_no_child(tmp_path, sig, panel):
+    proc = up(tmp_path, panel)
+    kids = started(proc, tmp_path, ["router", "sim_client", "panel" if panel else "--policy"])
+    assert len(kids) >= 3
     proc.send_signal(sig)
     rc = proc.wait(30)
     assert rc == (143 if sig == signal.SIGTERM else -9)

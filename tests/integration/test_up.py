@@ -55,3 +55,16 @@ def test_up_with_a_bad_arena_says_which_file_and_exits_nonzero(tmp_path):
     assert r.returncode == 1
     assert "the sim exited early" in r.stderr
     assert "broken.json" in r.stderr and "walls.0.height" in r.stderr
+
+
+@pytest.mark.parametrize("args, says", [
+    (["--policy", "navren"], "--policy navren needs --checkpoint"),
+    (["--policy", "navren", "--checkpoint", "nowhere/learner"], "no learner checkpoint at 'nowhere/learner'"),
+    (["--checkpoint", "x"], "--checkpoint is for --policy navren, not expert"),
+    (["--arena", "hallwy"], "unknown arena 'hallwy'"),
+])
+def test_up_names_a_bad_flag_before_starting_anything(tmp_path, args, says):
+    r = run_navren("up", *args, "--steps", "10", "--router", f"tcp/127.0.0.1:{free_port()}",
+                   "--log-dir", str(tmp_path / "logs"), timeout=60)
+    assert r.returncode == 2 and says in r.stderr, r.stderr
+    assert not (tmp_path / "logs" / "router.log").exists()  # nothing was started

@@ -1,4 +1,5 @@
-"""`navren up --panel-host H --panel-port P` serves the panel beside router, server and sim."""
+"""`navren up --panel-host H --panel-port P`: the panel beside router and sim, and the vehicle is
+the panel's (issue 20, item 4: no flight of up's own holds it)."""
 
 import signal
 import subprocess
@@ -10,7 +11,7 @@ from panel_util import wait_for
 from server.procs import free_port
 
 
-def test_up_serves_the_panel_beside_the_rest(tmp_path):
+def test_up_with_the_panel_leaves_the_vehicle_to_a_panel_session(tmp_path):
     port = free_port()
     up = subprocess.Popen([sys.executable, "-m", "server", "up", "--router", f"tcp/127.0.0.1:{free_port()}",
                            "--panel-host", "127.0.0.1", "--panel-port", str(port), "--log-dir", str(tmp_path / "logs")],
@@ -24,12 +25,23 @@ def test_up_serves_the_panel_beside_the_rest(tmp_path):
                     return None
             (v,) = wait_for(vehicles, 90, "the panel and its vehicle")
             assert v["id"] == "sim0" and v["info"]["arena"] == "hallway"
-            assert c.post("/sessions", json={"vehicle": "sim0", "session": "beside"}).status_code == 201
-            flight = wait_for(lambda: c.get("/vehicles/sim0").json()["flown_by"], 60, "up's own flight on the bus")
+            assert c.get("/vehicles/sim0").json()["flown_by"] is None
+            body = {"vehicle": "sim0", "session": "beside", "depth_estimator": "oracle", "n_expert": 20, "n_online": 20}
+            assert c.post("/sessions", json=body).status_code == 201
             r = c.post("/sessions/beside/start")
-            assert r.status_code == 409 and f"flown by session {flight}" in r.json()["detail"]  # no second pilot
+            assert r.status_code == 200, r.text
+            wait_for(lambda: c.get("/sessions/beside").json()["step"] > 0 or None, 90, "the panel's session flying")
+            assert c.get("/vehicles/sim0").json()["flown_by"] == "beside"
+            c.post("/sessions/beside/stop")
             assert httpx.get(f"http://127.0.0.1:{port}/", timeout=30).text.count("NAVREN panel") >= 1
     finally:
         up.send_signal(signal.SIGINT)
         out, err = up.communicate(timeout=60)
-    assert f"panel on http://127.0.0.1:{port}/" in err
+    assert f"panel on http://127.0.0.1:{port}/" in err and "the panel and sim" in err
+    assert up.returncode == 0
+
+
+def test_up_with_the_panel_refuses_a_command_line_pilot(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "server", "up", "--panel-port", str(free_port()), "--steps", "10",
+                        "--log-dir", str(tmp_path / "logs")], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "--steps: with the panel up, the panel flies the vehicle" in r.stderr
