@@ -49,6 +49,8 @@ def add_train_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--vehicle", help="vehicle id (default: the first one alive)")
     p.add_argument("--checkpoint-every", type=int, default=200, help="data points between checkpoints")
     p.add_argument("--no-progress", action="store_true", help="no progress bars (logs and the summary only)")
+    p.add_argument("--eval-steps", type=int, default=300,
+                   help="cap of the quick greedy evaluation at the end, per start (0: none)")
     p.set_defaults(func=run_train)
     return p
 
@@ -112,6 +114,9 @@ def run_train(args) -> int:
     if not args.attach and (taken := port_taken(bus.router)):
         print(f"navren train: {taken}", file=sys.stderr)
         return 2
+    from server.train_progress import plan
+
+    print(plan(cfg, args.arena, data_dir, getattr(args, "resume", False)), file=sys.stderr, flush=True)
     interrupt_on_sigterm()  # until the session takes SIGTERM as its stop
     procs = []
     try:
@@ -237,11 +242,10 @@ def train_session(arena: str, data_dir: str | Path, session: str, seed: int = 0,
 
 
 def _train(bus: BusSettings, cfg, args, data_dir: Path, procs=()) -> int:
-    from tqdm import tqdm
-
     from server.curves import plot_curves
     from server.link import FlightError, query_info, wait_for_vehicle
     from server.session import TrainingSession
+    from server.train_progress import PhaseBars, next_steps, outcome
 
     with open_session(bus) as zs:
         stop = threading.Event()
@@ -256,26 +260,36 @@ def _train(bus: BusSettings, cfg, args, data_dir: Path, procs=()) -> int:
         stop.set()  # the watcher's job ends here: the session watches its vehicle itself
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, lambda *_: ts.stop())
-        bars = {} if args.no_progress else {
-            "expert": tqdm(total=cfg.n_expert, desc="expert ", unit="pt", position=0, mininterval=0.5),
-            "online": tqdm(total=cfg.n_online, desc="online ", unit="pt", position=1, mininterval=0.5)}
-
-        def on_step(s: TrainingSession) -> None:
-            if bars:
-                bars["expert"].update(s.state.n_expert_done - bars["expert"].n)
-                bars["online"].update(s.state.n_online_done - bars["online"].n)
-                bars["online"].set_postfix_str(f"ep {s.state.episode} crashes {s.state.crashes} "
-                                               f"updates {s.learner.updates}")
-
-        ts.on_step = on_step
-        st = ts.run()
-        for b in bars.values():
-            b.close()
+        bars = PhaseBars(ts, enabled=not args.no_progress).start()
+        try:
+            st = ts.run()
+        finally:
+            bars.close()
     sdir = data_dir / "sessions" / cfg.session
     png = plot_curves(sdir / "metrics.jsonl", sdir / "curves.png", f"{cfg.session} ({info.arena})")
-    summary = {"session": cfg.session, "arena": info.arena, "phase": st.phase, "expert": st.n_expert_done,
-               "online": st.n_online_done, "episodes": st.episode, "crashes": st.crashes,
+    ended = outcome(st, cfg, ts.stop_event.is_set())
+    summary = {"session": cfg.session, "arena": info.arena, "phase": st.phase, "outcome": ended,
+               "expert": st.n_expert_done, "online": st.n_online_done, "episodes": st.episode, "crashes": st.crashes,
                "collisions": st.collisions, "updates": ts.learner.updates, "checkpoint": str(ts.ckpt),
                "curves": str(png)}
+    eval_steps = 0 if args.attach else getattr(args, "eval_steps", 0)  # attached: not our sim's arena to fly
+    if eval_steps and ended == "finished":
+        summary["quick_eval"] = _quick_eval(args.arena, ts.ckpt, eval_steps, not args.no_progress)
+    print(f"navren train: {ended}: {st.n_expert_done} expert + {st.n_online_done} online steps, "
+          f"{ts.learner.updates} updates, {st.crashes} virtual crashes, {st.collisions} collisions", file=sys.stderr)
+    if q := summary.get("quick_eval"):
+        print(f"  greedy safe flight {q['safe_flight_mean']:.1f} ± {q['safe_flight_std']:.1f} m from the arena's "
+              f"{q['flights']} starts ({eval_steps}-step cap)", file=sys.stderr)
+    print(f"  checkpoint {ts.ckpt}.*, curves {png}", file=sys.stderr)
+    print("  next:\n    " + "\n    ".join(next_steps(info.arena if args.attach else args.arena, ts.ckpt)),
+          file=sys.stderr)
     print(json.dumps(summary))
     return 0
+
+
+def _quick_eval(arena: str, ckpt, max_steps: int, progress: bool) -> dict:
+    """The final checkpoint's greedy safe flight from each of the arena's starts (in process)."""
+    from server.eval_cli import run_eval
+
+    r = run_eval(arena, "navren", str(ckpt), seeds=1, max_steps=max_steps, progress=progress)
+    return {k: r[k] for k in ("safe_flight_mean", "safe_flight_std", "total_mean", "flights", "max_steps")}

@@ -11,14 +11,17 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pybullet as p
-from pybullet_utils.bullet_client import BulletClient
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from sim_client.arena import Arena, BoxObject
 from sim_client.glass import frame_parts
 from sim_client.materials import box_mesh, cylinder_mesh, texture_key, tile_image, write_tile
+from sim_client.quiet import quiet_c_stdout
+
+with quiet_c_stdout():
+    import pybullet as p
+    from pybullet_utils.bullet_client import BulletClient
 
 HULL = (0.52, 0.45, 0.12)  # AR.Drone 2.0 with indoor hull, metres (length, width, height)
 AR_DRONE_DIAG_FOV_DEG = 92.0
@@ -66,7 +69,8 @@ class World:
         self.s = settings or SimSettings()
         self.rng = np.random.default_rng(seed)
         self.hfov_deg, self.vfov_deg = camera_fov(self.s.width, self.s.height, self.s.diag_fov_deg)
-        self.pb = BulletClient(connection_mode=p.DIRECT)
+        with quiet_c_stdout():
+            self.pb = BulletClient(connection_mode=p.DIRECT)
         self.pb.setGravity(0, 0, 0)
         self._visuals: list[tuple[int, tuple]] = []  # (body, default rgba) of rendered bodies
         self._textures: dict[str, int] = {}

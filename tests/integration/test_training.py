@@ -6,7 +6,7 @@ import sqlite3
 import subprocess
 import sys
 
-from server.procs import stop_all
+from server.procs import free_port, stop_all
 
 from procs_util import start, wait_until
 
@@ -48,6 +48,9 @@ def test_session_stores_the_papers_tuples_and_masks_the_crash_action(router, tmp
     assert r.returncode == 0, r.stderr[-3000:]
     summary = json.loads(r.stdout.strip().splitlines()[-1])
     assert (summary["expert"], summary["online"], summary["phase"]) == (20, 80, "stopped")
+    assert summary["outcome"] == "finished" and "quick_eval" not in summary  # attached: not our sim to fly
+    assert r.stderr.startswith("navren train: session 'train': NAVREN-RL (paper method, cpu preset, oracle depth)")
+    assert "expert 20 steps -> pretrain 10 updates -> online 80 steps" in r.stderr
     assert summary["updates"] == 10 + 80  # m pre-training updates, then one per online data point
     assert summary["crashes"] >= 1
 
@@ -136,6 +139,26 @@ def test_kill_9_mid_online_then_resume_loses_nothing(router, tmp_path):
     assert tail[0]["online_points"] == flown_before + 1
     summary = json.loads(r.stdout.strip().splitlines()[-1])
     assert summary["online"] == 120 and summary["phase"] == "stopped"
+
+
+def test_train_says_its_plan_first_and_ends_with_a_safe_flight_and_what_to_run_next(tmp_path):
+    """Issue 20, item 7: the plan before anything starts, the outcome, a quick greedy evaluation."""
+    r = subprocess.run([sys.executable, "-m", "server", "train", "--router", f"tcp/127.0.0.1:{free_port()}",
+                        "--data-dir", str(tmp_path / "d"), "--session", "first", "--expert", "10", "--online", "10",
+                        "--pretrain", "5", "--depth", "oracle", "--eval-steps", "20", "--no-progress"],
+                       capture_output=True, text=True, timeout=240, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-3000:]
+    summary = json.loads(r.stdout.strip().splitlines()[-1])
+    assert len(r.stdout.strip().splitlines()) == 1  # stdout is the JSON line alone: no pybullet banner
+    lines = r.stderr.splitlines()
+    assert lines[0].startswith("navren train: session 'first'") and "under a minute" in lines[3]
+    assert summary["outcome"] == "finished"
+    q = summary["quick_eval"]
+    assert q["flights"] == 5 and q["max_steps"] == 20 and q["safe_flight_mean"] > 0
+    assert f"greedy safe flight {q['safe_flight_mean']:.1f} ± " in r.stderr
+    ckpt = tmp_path / "d" / "checkpoints" / "first" / "learner"
+    assert f"navren eval --arena hallway --method navren --checkpoint {ckpt}" in r.stderr
+    assert "navren up --arena hallway --policy navren --checkpoint" in r.stderr
 
 
 def test_lockstep_sessions_are_the_same_for_a_seed(tmp_path):
