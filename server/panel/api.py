@@ -5,14 +5,14 @@ import tempfile
 from pathlib import Path
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, Path as PathParam, Request, Response
+from fastapi import APIRouter, Depends, Path as PathParam, Query, Request, Response
 from fastapi.responses import FileResponse
 from fastapi.sse import EventSourceResponse, ServerSentEvent
 from starlette.background import BackgroundTask
 
 from protocol import PROTOCOL_VERSION
 from server.panel.manager import PanelError, PanelSession, SessionManager
-from server.panel.models import ID, CreateSession
+from server.panel.models import BUDGETS, ID, CreateSession
 from server.panel.security import require_token
 
 router = APIRouter()
@@ -42,10 +42,16 @@ def health(request: Request, m: Manager) -> dict:
             "vehicles": len(s.directory.alive()), "sessions": len(m.sessions), "token_required": s.guard.token is not None}
 
 
+def _with_budget(v: dict) -> dict:
+    """A vehicle as the directory describes it, with the budgets a new session gets by default."""
+    n_expert, n_online = BUDGETS.get((v.get("info") or {}).get("arena") or "", (700, 2300))
+    return {**v, "budget": {"n_expert": n_expert, "n_online": n_online, "m_pretrain": n_expert}}
+
+
 @router.get("/vehicles")
 def vehicles(request: Request) -> list[dict]:
     d = request.app.state.directory
-    return [d.describe(v) for v in d.alive()]
+    return [_with_budget(d.describe(v)) for v in d.alive()]
 
 
 def _alive(request: Request, vid: str):
@@ -57,7 +63,16 @@ def _alive(request: Request, vid: str):
 
 @router.get("/vehicles/{vid}")
 def vehicle(vid: Id, request: Request) -> dict:
-    return _alive(request, vid).describe(vid)
+    return _with_budget(_alive(request, vid).describe(vid))
+
+
+def _arena_file(request: Request, name: str) -> Path:
+    dirs = request.app.state.settings.arena_dirs
+    for d in dirs:
+        if (p := Path(d) / f"{name}.json").is_file():
+            return p
+    raise PanelError(404, f"no {name}.json in the panel's arena folders {[str(d) for d in dirs]} "
+                          "(NAVREN_PANEL_ARENA_DIRS)")
 
 
 @router.get("/vehicles/{vid}/arena")
@@ -67,17 +82,12 @@ def vehicle_arena(vid: Id, request: Request) -> dict:
     name = info.get("arena")
     if not name:
         raise PanelError(404, f"vehicle {vid} reports no arena (kind {info.get('kind')})")
-    dirs = request.app.state.settings.arena_dirs
-    for d in dirs:
-        p = Path(d) / f"{name}.json"
-        if p.is_file():
-            try:
-                raw = json.loads(p.read_text())
-            except (OSError, json.JSONDecodeError) as e:
-                raise PanelError(409, f"arena file {p} is unreadable: {e}") from None
-            return {k: raw.get(k) for k in ("name", "walls", "objects", "starts")}
-    raise PanelError(404, f"no {name}.json in the panel's arena folders {[str(d) for d in dirs]} "
-                          "(NAVREN_PANEL_ARENA_DIRS)")
+    p = _arena_file(request, name)
+    try:
+        raw = json.loads(p.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise PanelError(409, f"arena file {p} is unreadable: {e}") from None
+    return {k: raw.get(k) for k in ("name", "walls", "objects", "starts")}
 
 
 @router.get("/sessions")
@@ -146,6 +156,33 @@ def session_episodes(ps: Session) -> list[dict]:
 @router.get("/sessions/{sid}/trajectory")
 def session_trajectory(ps: Session) -> dict:
     return {"vehicle": ps.vehicle, "arena": ps.arena, "points": list(ps.trajectory)}
+
+
+@router.get("/sessions/{sid}/curves.png", response_class=FileResponse,
+            responses={200: {"content": {"image/png": {}}}, 404: {"description": "no curves yet"}})
+def session_curves(ps: Session) -> FileResponse:
+    """Return, loss, Q and distance per episode, drawn when the session stops (as `navren train` does)."""
+    if not ps.outputs.curves.is_file():
+        raise PanelError(404, f"session {ps.id} has no curves yet: they are drawn when it stops")
+    return FileResponse(ps.outputs.curves, media_type="image/png", headers=NO_CACHE)
+
+
+@router.get("/sessions/{sid}/checkpoint")
+def session_checkpoint(ps: Session) -> dict:
+    """Where the session's learner checkpoint is on the server, what it holds, and how to use it."""
+    if not ps.outputs.has_checkpoint():
+        raise PanelError(404, f"session {ps.id} has no checkpoint yet: start it and let it learn")
+    return ps.outputs.checkpoint()
+
+
+@router.post("/sessions/{sid}/evaluate", status_code=202, dependencies=Guarded)
+def evaluate_session(ps: Session, m: Manager, request: Request,
+                     max_steps: Annotated[int, Query(ge=10, le=2000)] = 300) -> dict:
+    """A greedy evaluation of the checkpoint from each start of the sim's arena (in process); the
+    session's `evaluation` says when it is done and what it flew."""
+    if not ps.arena:
+        raise PanelError(409, f"session {ps.id} flies a vehicle without an arena: nothing to evaluate in")
+    return m.evaluate(ps.id, _arena_file(request, ps.arena), max_steps)
 
 
 @router.get("/datasets")

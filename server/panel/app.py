@@ -10,7 +10,7 @@ from pathlib import Path
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
-from fastapi.responses import JSONResponse
+from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 from starlette.exceptions import HTTPException
 
@@ -57,11 +57,16 @@ def create_app(settings: PanelSettings | None = None, bus: BusSettings | None = 
     app.add_exception_handler(HTTPException, _http_error)
     app.include_router(api.router, prefix="/api/v1")
     app.include_router(teleop.router, prefix="/api/v1")
+    app.add_api_route("/favicon.ico", _favicon, include_in_schema=False)  # browsers ask for it by this name
     app.mount("/", StaticFiles(directory=STATIC, html=True), name="page")
     return app
 
 
-async def _panel_error(request: Request, e: PanelError) -> JSONResponse:
+async def _favicon() -> FileResponse:
+    return FileResponse(STATIC / "favicon.svg", media_type="image/svg+xml")
+
+
+def _panel_error(request: Request, e: PanelError) -> JSONResponse:
     return JSONResponse({"detail": e.reason}, status_code=e.status)
 
 

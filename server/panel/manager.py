@@ -18,6 +18,7 @@ from server.link import FlightError
 from server.panel.events import EventHub, episode_event, episode_stats, status_event, window_boxes
 from server.panel.images import depth_png, frame_jpeg
 from server.panel.models import BUDGETS, CreateSession, TeleopCommand
+from server.panel.outputs import SessionOutputs
 from server.panel.vehicles import VehicleDirectory
 from server.reward import depth_values
 from server.session import TrainingSession
@@ -48,8 +49,10 @@ class PanelSession:
         self.trajectory: deque = deque(maxlen=20_000)  # [x, y] points, None where the vehicle was restarted
         self._losses: list[float] = []
         self._collisions = 0
+        self._episode = 0
         self._frame: tuple[int, bytes] | None = None
         self._depth: tuple[int, bytes] | None = None
+        self.outputs = SessionOutputs(data_dir, self.id)
 
     # -- hooks, on the session's thread -----------------------------------------------
     def on_status(self, ts: TrainingSession, status) -> None:
@@ -61,8 +64,9 @@ class PanelSession:
             boxes = window_boxes((w.left, w.centre, w.right), obs.depth.shape)
         restarted = status.collisions > self._collisions
         if pose is not None:
-            if restarted:
+            if self.trajectory and (restarted or status.episode != self._episode):  # no line across the room
                 self.trajectory.append(None)
+            self._episode = status.episode
             self.trajectory.append([round(pose.x, 3), round(pose.y, 3)])
         tel = self.directory.telemetry(self.vehicle)
         st = ts.state
@@ -117,8 +121,12 @@ class PanelSession:
                 "phase": st.phase if st else None, "step": st.steps if st else 0, "episode": st.episode if st else 0,
                 "expert_points": st.n_expert_done if st else 0, "online_points": st.n_online_done if st else 0,
                 "crashes": st.crashes if st else 0, "collisions": st.collisions if st else 0,
+                "updates": self.ts.learner.updates if self.ts else 0, "m_pretrain": self.cfg.m_pretrain,
+                "n_expert": self.cfg.n_expert, "n_online": self.cfg.n_online,
+                "loss": self.ts.worker.last.get("loss") if self.ts else None,
                 "depth_estimator": self.ts.depth.name if self.ts else self.cfg.depth_estimator,
                 "recording": self.ts.recording if self.ts else True,
+                "links": self.outputs.links(), "evaluation": self.outputs.evaluation,
                 "config": self.cfg.model_dump(mode="json", exclude={"reward"})}
 
     def announce(self) -> None:
@@ -214,6 +222,7 @@ class SessionManager:
             ps.state, ps.error = "failed", f"{type(e).__name__}: {e}"
         finally:
             ts.store.close()
+            ps.outputs.plot(f"{ps.id} ({ps.arena or ps.vehicle})")
         log.info(json.dumps({"event": "session_end", "session": ps.id, "state": ps.state, "error": ps.error}))
         ps.announce()
 
@@ -226,6 +235,14 @@ class SessionManager:
         ps.ts.stop()
         ps.thread.join(timeout_s)
         return ps
+
+    def evaluate(self, sid: str, arena: Path, max_steps: int) -> dict:
+        ps = self.get(sid)
+        if ps.state in ACTIVE:
+            raise PanelError(409, f"session {sid} is {ps.state}: evaluate it once it has stopped")
+        if not ps.outputs.has_checkpoint():
+            raise PanelError(409, f"session {sid} has no checkpoint yet: start it and let it learn")
+        return ps.outputs.evaluate(arena, max_steps)
 
     def delete(self, sid: str) -> None:
         with self._lock:

@@ -4,6 +4,7 @@ Uses Debian's chromium through Playwright's `executable_path` (no browser downlo
 A missing chromium fails the test with a message: it never skips.
 """
 
+import httpx
 import pytest
 from playwright.sync_api import sync_playwright
 
@@ -56,3 +57,54 @@ def test_page_creates_starts_watches_and_stops_a_session(stack):
         s = c.get("/sessions/browser").json()
         assert s["state"] == "stopped" and s["expert_points"] > 5
         assert c.delete("/sessions/browser").status_code == 204
+
+
+def test_page_before_a_session_during_pretrain_and_after_it(stack):
+    """Issue 20, item 9: placeholders instead of broken images, the form's arena and budgets,
+    pretrain progress and its loss, a legend for crashes, links to what the session left, an evaluation."""
+    errors, missing = [], []
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=chromium(), headless=True, args=["--no-sandbox"])
+        try:
+            page = browser.new_page(viewport={"width": 1280, "height": 800})
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.on("response", lambda r: missing.append(r.url) if r.status == 404 else None)
+            page.goto(stack.url + "/")
+            page.wait_for_selector("#vehicles li[data-id=sim0]", timeout=30_000)
+            assert page.is_visible("#frame-none") and not page.is_visible("#frame")  # no broken-image icon
+            assert "start" in page.inner_text("#frame-none") and page.inner_text("#estimator") == "no session"
+            page.wait_for_function("document.getElementById('form-arena').textContent === 'hallway'")
+            assert page.get_attribute("#create-form input[name=n_online]", "placeholder") == "2300"
+            assert page.inner_text("th[title^='d_c below']") == "virtual crashes"
+            for name, value in (("session", "phases"), ("n_expert", "20"), ("m_pretrain", "400"),
+                                ("n_online", "25")):
+                page.fill(f"#create-form input[name={name}]", value)
+            page.select_option("#create-form select[name=depth_estimator]", "oracle")
+            page.click("#create-btn")
+            page.wait_for_function("document.getElementById('session-state').dataset.state === 'created'")
+            assert "pretrain 400 updates" in page.inner_text("#session-progress")
+            page.click("#start-btn")
+            page.wait_for_function("/pretrain [1-9][0-9]*\\/400 updates · loss/.test("
+                                   "document.getElementById('session-progress').textContent)", timeout=90_000)
+            page.wait_for_function("S.losses.length > 0", timeout=30_000)  # the loss chart draws during pretrain
+            page.wait_for_function("document.getElementById('session-state').dataset.state === 'finished'",
+                                   timeout=180_000)
+            page.wait_for_selector("#link-curves", timeout=30_000)
+            assert page.get_attribute("#link-checkpoint", "href") == "/api/v1/sessions/phases/checkpoint"
+            page.click("#eval-btn")
+            page.wait_for_function("/greedy safe flight [0-9.]+ ± [0-9.]+ m over [0-9]+ starts/.test("
+                                   "document.getElementById('session-eval').textContent)", timeout=180_000)
+        finally:
+            browser.close()
+    assert not errors, errors
+    assert not [u for u in missing if "favicon" in u or u.endswith("/")], missing
+    with stack.client() as c:
+        s = c.get("/sessions/phases").json()
+        assert s["state"] == "finished" and s["updates"] >= 400 + 25
+        assert s["evaluation"]["state"] == "done" and s["evaluation"]["flights"] >= 1
+        assert c.get("/sessions/phases/curves.png").headers["content-type"] == "image/png"
+        ck = c.get("/sessions/phases/checkpoint").json()
+        assert ck["stem"].endswith("checkpoints/phases/learner") and ck["use"].startswith("navren eval")
+        assert c.delete("/sessions/phases").status_code == 204
+    r = httpx.get(stack.url + "/favicon.ico", timeout=30)
+    assert r.status_code == 200 and r.headers["content-type"].startswith("image/svg+xml")

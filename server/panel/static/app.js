@@ -3,7 +3,7 @@
 const API = "/api/v1";
 const $ = (id) => document.getElementById(id);
 const S = { vehicle: null, session: null, events: null, ws: null, arena: null, traj: [], crashes: [],
-            episodes: [], q: [], pose: null, loadingFrame: false, recording: true };
+            episodes: [], q: [], losses: [], pose: null, loadingFrame: false, recording: true, vehicles: [] };
 window.navrenLatencies = [];  // ms from a step on the server to its event here (bench panel reads it)
 
 function token() { return localStorage.getItem("navren-token") || ""; }
@@ -34,8 +34,10 @@ async function refresh() {
 function renderVehicles(list) {
   const ul = $("vehicles");
   ul.innerHTML = "";
-  if (!list.length) { ul.innerHTML = '<li class="dim">none alive</li>'; return; }
+  S.vehicles = list;
+  if (!list.length) { ul.innerHTML = '<li class="dim">none alive</li>'; showForm(null); return; }
   if (!S.vehicle || !list.some((v) => v.id === S.vehicle)) selectVehicle(list[0].id);
+  showForm(list.find((v) => v.id === S.vehicle));
   for (const v of list) {
     const li = document.createElement("li");
     const i = v.info || {}, t = v.telemetry || {};
@@ -45,6 +47,14 @@ function renderVehicles(list) {
     li.onclick = () => { selectVehicle(v.id); refresh(); };
     ul.appendChild(li);
   }
+}
+
+// The new-session form names the vehicle and arena it is for, and shows that arena's budgets.
+function showForm(v) {
+  $("form-vehicle").textContent = v ? v.id : "none alive";
+  $("form-arena").textContent = v ? ((v.info || {}).arena || `${(v.info || {}).kind || "?"} (no arena)`) : "–";
+  const f = $("create-form");
+  for (const k of ["n_expert", "m_pretrain", "n_online"]) f[k].placeholder = v && v.budget ? v.budget[k] : "";
 }
 
 async function selectVehicle(id) {
@@ -72,18 +82,66 @@ function renderSessions(list) {
 
 function showState(s) {
   $("session-state").textContent = `${s.id}: ${s.state}${s.phase ? " · " + s.phase : ""} · ${s.vehicle} · ` +
-    `${s.config.expert_source} expert${s.error ? " · " + s.error : ""}`;
+    `${s.config.method} method, ${s.config.expert_source} expert${s.error ? " · " + s.error : ""}`;
   $("session-state").dataset.state = s.state;
   $("estimator").textContent = s.depth_estimator;
+  $("session-progress").textContent = progressText(s);
+  if (s.phase === "pretrain" && s.loss !== null && s.loss !== undefined && S.lastPolledUpdates !== s.updates) {
+    S.lastPolledUpdates = s.updates;  // no step events while pre-training: the loss comes from this poll
+    S.losses.push(s.loss);
+    drawCharts();
+  }
+  showOutputs(s);
+}
+
+function progressText(s) {
+  if (s.state === "created") return `ready: expert ${s.n_expert} steps, pretrain ${s.m_pretrain} updates, online ${s.n_online} steps`;
+  const loss = s.loss === null || s.loss === undefined ? "" : ` · loss ${s.loss.toFixed(4)}`;
+  if (s.phase === "pretrain") return `pretrain ${Math.min(s.updates, s.m_pretrain)}/${s.m_pretrain} updates${loss}`;
+  return `expert ${s.expert_points}/${s.n_expert} · online ${s.online_points}/${s.n_online} · ${s.updates} updates${loss}`;
+}
+
+// Links to what the session left (curves, checkpoint) and its quick evaluation.
+function showOutputs(s) {
+  const box = $("session-links"), links = s.links || {}, key = JSON.stringify([s.id, s.state, links]);
+  if (box.dataset.key !== key) {
+    box.dataset.key = key;
+    box.innerHTML = "";
+    for (const [name, href] of Object.entries(links)) {
+      const a = document.createElement("a");
+      a.href = href; a.target = "_blank"; a.textContent = name; a.id = `link-${name}`;
+      box.appendChild(a);
+    }
+    if (links.checkpoint && !["starting", "running", "stopping"].includes(s.state)) {
+      const b = document.createElement("button");
+      b.id = "eval-btn"; b.textContent = "Evaluate";
+      b.title = "greedy flights of the checkpoint from each start of the arena";
+      b.onclick = async () => {
+        try { await call("POST", `/sessions/${s.id}/evaluate`); say(`evaluating ${s.id}`, true); refresh(); }
+        catch (err) { say(err.message); }
+      };
+      box.appendChild(b);
+    }
+  }
+  const e = s.evaluation;
+  $("session-eval").textContent = !e ? "" : e.state === "running" ? `evaluating in ${e.arena} (${e.max_steps}-step cap)…`
+    : e.state === "failed" ? `evaluation failed: ${e.error}`
+    : `greedy safe flight ${e.safe_flight_mean.toFixed(1)} ± ${e.safe_flight_std.toFixed(1)} m over ${e.flights} starts of ${e.arena}`;
 }
 
 async function selectSession(id) {
   if (S.session === id) return;
   if (S.events) S.events.close();
   if (S.ws) { S.ws.onclose = null; S.ws.close(); }
-  Object.assign(S, { session: id, events: null, ws: null, traj: [], crashes: [], episodes: [], q: [], pose: null });
+  Object.assign(S, { session: id, events: null, ws: null, traj: [], crashes: [], episodes: [], q: [], losses: [], pose: null });
   $("sessions").value = id || "";
-  if (!id) return drawAll();
+  showImages(false);
+  if (!id) {
+    $("session-state").textContent = "no session: pick a vehicle, then Create and Start";
+    for (const k of ["session-progress", "session-links", "session-eval"]) $(k).textContent = "";
+    $("estimator").textContent = "no session";
+    return drawAll();
+  }
   const [eps, tr] = await Promise.all([call("GET", `/sessions/${id}/episodes`), call("GET", `/sessions/${id}/trajectory`)]);
   S.episodes = eps;
   S.traj = tr.points;
@@ -135,23 +193,31 @@ function onStatus(ev) {
   $("reward").textContent = fmt(ev.reward);
   $("loss").textContent = fmt(ev.loss, 4);
   for (const k of ["d_l", "d_c", "d_r"]) $(k).textContent = fmt(ev[k]);
+  $("updates").textContent = ev.updates;
+  if (ev.loss !== null && ev.loss !== undefined && ev.updates !== S.lastEventUpdates) {
+    S.lastEventUpdates = ev.updates;
+    S.losses.push(ev.loss);
+    if (S.losses.length > 4000) S.losses.splice(0, 2000);
+  }
   $("action").textContent = ev.action || "–";
   $("expert").textContent = `${ev.expert_points}/${ev.n_expert}`;
   $("online").textContent = `${ev.online_points}/${ev.n_online}`;
-  $("crashes").textContent = `${ev.virtual_crashes} / ${ev.collisions}`;
+  $("crashes").textContent = ev.virtual_crashes;
+  $("collisions").textContent = ev.collisions;
   $("battery").textContent = ev.battery_pct === null ? "–" : ev.battery_pct.toFixed(0) + "%";
   $("estimator").textContent = ev.depth_estimator;
   S.recording = ev.recording;
   $("record-btn").classList.toggle("active", ev.recording);
   if (ev.q_values.length) S.q = ev.q_values;
   if (ev.pose) {
-    if (S.pose && ev.collisions > (S.pose.collisions || 0)) S.traj.push(null);
+    if (S.pose && (ev.collisions > (S.pose.collisions || 0) || ev.episode !== S.pose.episode)) S.traj.push(null);
     S.traj.push([ev.pose.x, ev.pose.y]);
-    S.pose = { ...ev.pose, collisions: ev.collisions };
+    S.pose = { ...ev.pose, collisions: ev.collisions, episode: ev.episode };
   }
   loadImages(ev);
-  drawOverlay(ev.windows);
+  drawOverlay(ev.windows, ev);
   drawQ();
+  drawCharts();
   drawTrajectory();
 }
 
@@ -168,23 +234,37 @@ function loadImages(ev) {
   const f = new Image(), d = new Image();
   let left = 2;
   const done = () => { if (--left === 0) S.loadingFrame = false; };
-  f.onload = () => { $("frame").src = f.src; done(); };
+  f.onload = () => { $("frame").src = f.src; showImages(true); done(); };
   d.onload = () => { $("depth").src = d.src; done(); };
   f.onerror = d.onerror = done;
   f.src = `${base}/frame.jpg?seq=${n}`;
   d.src = `${base}/depth.png?seq=${n}`;
 }
 
+function showImages(live) {
+  for (const k of ["frame", "depth"]) { $(k).hidden = !live; $(`${k}-none`).hidden = live; }
+}
+
 // -- drawing --------------------------------------------------------------------------
-function drawOverlay(win) {
+// The three reward windows, each labelled with its distance: d_l top-left, d_c bottom-centre,
+// d_r top-right, so that the labels never overlap where the windows do.
+function drawOverlay(win, ev) {
   const c = $("overlay"), g = c.getContext("2d");
   c.width = 320; c.height = 180;
   g.clearRect(0, 0, c.width, c.height);
   if (!win) return;
-  const colors = { left: "#00c8ff", centre: "#00ff00", right: "#ffa000" };
+  const colors = { left: "#00c8ff", centre: "#5fd35f", right: "#ffa000" };
+  const names = { left: "d_l", centre: "d_c", right: "d_r" };
+  g.font = "bold 11px sans-serif";
   for (const [k, [x0, y0, x1, y1]] of Object.entries(win)) {
     g.strokeStyle = colors[k]; g.lineWidth = 2;
     g.strokeRect(x0 * c.width + 1, y0 * c.height + 1, (x1 - x0) * c.width - 2, (y1 - y0) * c.height - 2);
+    const text = `${names[k]} ${ev && ev[names[k]] !== null && ev[names[k]] !== undefined ? ev[names[k]].toFixed(2) + " m" : ""}`;
+    const w = g.measureText(text).width;
+    const x = k === "left" ? x0 * c.width + 4 : k === "right" ? x1 * c.width - w - 4 : (x0 + x1) / 2 * c.width - w / 2;
+    const y = k === "centre" ? y1 * c.height - 5 : y0 * c.height + 13;
+    g.fillStyle = "rgba(0,0,0,0.6)"; g.fillRect(x - 2, y - 11, w + 4, 14);
+    g.fillStyle = colors[k]; g.fillText(text, x, y);
   }
 }
 
@@ -210,8 +290,8 @@ function drawLine(id, label, values, color) {
   g.clearRect(0, 0, c.width, c.height);
   g.fillStyle = "#8fa3b8"; g.font = "11px sans-serif";
   const v = values.filter((x) => x !== null && x !== undefined);
-  g.fillText(`${label} per episode${v.length ? " · last " + v[v.length - 1].toFixed(3) : ""}`, 4, 12);
-  if (v.length < 1) return;
+  g.fillText(`${label}${v.length ? " · last " + v[v.length - 1].toFixed(3) : ""}`, 4, 12);
+  if (v.length < 1) { g.fillText("none yet", 4, 40); return; }
   const lo = Math.min(...v), hi = Math.max(...v), span = hi - lo || 1, w = c.width - 12, h = c.height - 24;
   g.strokeStyle = g.fillStyle = color; g.lineWidth = 1.5; g.beginPath();
   values.forEach((x, i) => {
@@ -226,9 +306,10 @@ function drawLine(id, label, values, color) {
 }
 
 function drawCharts() {
-  drawLine("chart-reward", "return", S.episodes.map((e) => e.return), "#5fd35f");
-  drawLine("chart-loss", "loss", S.episodes.map((e) => e.loss), "#ffa000");
-  drawLine("chart-distance", "distance m", S.episodes.map((e) => e.distance_m), "#00c8ff");
+  drawLine("chart-reward", "return per episode", S.episodes.map((e) => e.return), "#5fd35f");
+  const step = Math.max(1, Math.ceil(S.losses.length / 300));  // at most 300 points on 300 pixels
+  drawLine("chart-loss", "TD loss per update", S.losses.filter((_, i) => i % step === 0), "#ffa000");
+  drawLine("chart-distance", "distance m per episode", S.episodes.map((e) => e.distance_m), "#00c8ff");
 }
 
 function drawTrajectory() {
@@ -245,12 +326,12 @@ function drawTrajectory() {
   const P = (x, y) => [5 + (x - x0) * k, c.height - 5 - (y - y0) * k];  // y up, as on the floor plan
   if (a) drawArena(g, a, P, k);
   g.strokeStyle = "#ffd166"; g.lineWidth = 1.5; g.beginPath();
-  let pen = false;
-  for (const p of S.traj) {
-    if (!p) { pen = false; continue; }
+  let last = null;
+  for (const p of S.traj) {  // a step is 0.25 m: a longer jump is a restart, drawn as a gap
+    if (!p) { last = null; continue; }
     const [px, py] = P(p[0], p[1]);
-    pen ? g.lineTo(px, py) : g.moveTo(px, py);
-    pen = true;
+    last && Math.hypot(p[0] - last[0], p[1] - last[1]) < 1.0 ? g.lineTo(px, py) : g.moveTo(px, py);
+    last = p;
   }
   g.stroke();
   g.fillStyle = "#ff4d4d";
