@@ -42,6 +42,7 @@ from server.policies import ScriptedExpert
 from server.reward import clearance, depth_values, reward_from_windows
 from server.method import LEARNER_DEPARTURES
 from server.session_config import SessionConfig, SessionState
+from server.tensorboard_log import TensorBoardLog
 from server.threads import pin_torch_threads
 
 log = logging.getLogger("navren.session")
@@ -86,6 +87,7 @@ class TrainingSession:
         self.link = VehicleLink(zsession, bus, vehicle, self.sid, need_depth=self.depth.name == "oracle",
                                 camera=(info.camera_width, info.camera_height))
         self.metrics = open(self.dir / "sessions" / self.sid / "metrics.jsonl", "a", buffering=1)
+        self.tensorboard = TensorBoardLog(self.dir / "sessions" / self.sid)  # event files beside it
         self.stop_event = threading.Event()
         self._episode_return, self._episode_len, self._episode_dist = 0.0, 0, 0.0
         self._prev_pose = None
@@ -203,6 +205,7 @@ class TrainingSession:
             self.checkpoint(final=True)
             self.link.close()
             self.metrics.close()
+            self.tensorboard.close()
         return st
 
     def stop(self) -> None:
@@ -401,6 +404,7 @@ class TrainingSession:
 
     def _write(self, record: dict) -> None:
         self.metrics.write(json.dumps({"t": round(time.time(), 3), **record}) + "\n")
+        self.tensorboard.record(record, self.state)
         if self.on_record:
             self.on_record(self, record)
 

@@ -8,6 +8,7 @@ import sys
 
 from server.procs import free_port, stop_all
 
+from navren_testing import tensorboard_scalars
 from procs_util import start, wait_until
 
 PREFIX = "ttrain"
@@ -52,6 +53,10 @@ def test_session_stores_the_papers_tuples_and_masks_the_crash_action(router, tmp
     assert r.stderr.startswith("navren train: session 'train': NAVREN-RL (paper method, cpu preset, oracle depth)")
     assert "expert 20 steps -> pretrain 10 updates -> online 80 steps" in r.stderr
     assert summary["updates"] == 10 + 80  # m pre-training updates, then one per online data point
+    tb = tensorboard_scalars(data / "sessions" / "train")  # tensorboard --logdir data/sessions
+    assert {"rollout/ep_rew_mean", "rollout/ep_len_mean", "train/loss", "train/q_mean", "time/fps",
+            "navren/virtual_crashes", "navren/collisions", "navren/safe_flight_m", "navren/epsilon_greedy"} <= set(tb)
+    assert tb["navren/virtual_crashes"][-1][1] == summary["crashes"]
     assert summary["crashes"] >= 1
 
     db = sqlite3.connect(data / "replay.sqlite")

@@ -29,3 +29,12 @@ def wait_until(pred, timeout_s: float = 20.0, what: str = "condition", poll_s: f
             return
         time.sleep(poll_s)
     raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+
+
+def tensorboard_scalars(folder) -> dict[str, list[tuple[int, float]]]:
+    """Every scalar of the TensorBoard event files in folder: {key: [(step, value), ...]}."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(folder))
+    acc.Reload()
+    return {k: [(e.step, round(e.value, 6)) for e in acc.Scalars(k)] for k in acc.Tags()["scalars"]}
