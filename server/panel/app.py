@@ -18,6 +18,7 @@ from protocol.bus import BusSettings, open_session
 from server.panel import api, teleop
 from server.panel.events import EventHub
 from server.panel.manager import PanelError, SessionManager
+from server.panel.metrics import Metrics, RequestMetrics
 from server.panel.security import Guard, InputGuard
 from server.panel.settings import PanelSettings
 from server.panel.vehicles import VehicleDirectory
@@ -51,12 +52,15 @@ def create_app(settings: PanelSettings | None = None, bus: BusSettings | None = 
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins, allow_methods=["*"],
                            allow_headers=["Authorization", "Content-Type"])
     app.add_middleware(InputGuard, bind=settings.host, names=settings.allowed_hosts,
-                       max_body=settings.max_body_bytes)  # outermost: before CORS and every endpoint
+                       max_body=settings.max_body_bytes)  # before CORS and every endpoint
+    metrics = Metrics(lambda: getattr(app.state, "manager", None))
+    app.add_middleware(RequestMetrics, metrics=metrics)  # outermost: refused requests count too
     app.add_exception_handler(PanelError, _panel_error)
     app.add_exception_handler(RequestValidationError, _validation_error)
     app.add_exception_handler(HTTPException, _http_error)
     app.include_router(api.router, prefix="/api/v1")
     app.include_router(teleop.router, prefix="/api/v1")
+    app.add_api_route("/metrics", metrics.endpoint, include_in_schema=False)  # Prometheus, where it looks
     app.add_api_route("/favicon.ico", _favicon, include_in_schema=False)  # browsers ask for it by this name
     app.mount("/", StaticFiles(directory=STATIC, html=True), name="page")
     return app
