@@ -54,6 +54,17 @@ def cmd_stats(args) -> int:
 def cmd_export(args) -> int:
     if not Path(args.out).resolve().parent.is_dir():
         raise DataError(f"{Path(args.out).parent}: no such directory for --out")
+    if args.format == "lerobot":
+        from server.lerobot_dataset import export_lerobot
+
+        if not args.session:
+            raise DataError("--format lerobot exports one session: pass --session")
+        with _store(args.data_dir) as store:
+            info = export_lerobot(store, args.session, Path(args.out))
+        print(f"exported {info['navren']['transitions']} expert transitions of {args.session} as a LeRobot "
+              f"{info['codebase_version']} dataset in {args.out} ({info['total_episodes']} episodes, "
+              f"{info['total_frames']} frames)")
+        return 0
     with _store(args.data_dir) as store:
         n = store.export_expert(args.out, args.session)
     print(f"exported {n} expert transitions to {args.out}")
@@ -62,8 +73,15 @@ def cmd_export(args) -> int:
 
 @_run
 def cmd_import(args) -> int:
+    if Path(args.file).is_dir():  # a LeRobot dataset folder
+        from server.lerobot_dataset import import_lerobot
+
+        with _store(args.data_dir, create=True) as store:
+            n = import_lerobot(Path(args.file), store, args.session)
+        print(f"imported {n} expert transitions from the LeRobot dataset {args.file} into session {args.session}")
+        return 0
     if not Path(args.file).is_file():
-        raise DataError(f"{args.file}: no such file")
+        raise DataError(f"{args.file}: no such file or folder")
     with _store(args.data_dir, create=True) as store:
         n = store.import_expert(args.file, args.session)
     print(f"imported {n} expert transitions from {args.file} into session {args.session}")
@@ -126,16 +144,18 @@ def add_data_parser(subparsers) -> None:
     s.add_argument("--json", metavar="PATH", help="also write the counts as JSON here")
     s.set_defaults(func=cmd_stats)
 
-    s = sub.add_parser("export", help="write the expert transitions to one self-contained file")
+    s = sub.add_parser("export", help="write the expert transitions to one file, or a LeRobot dataset folder")
     s.add_argument("--data-dir", required=True)
     s.add_argument("--session")
-    s.add_argument("--out", required=True, metavar="FILE")
+    s.add_argument("--format", choices=["navren", "lerobot"], default="navren",
+                   help="navren: one SQLite file; lerobot: a LeRobot v3.0 dataset folder (parquet + mp4)")
+    s.add_argument("--out", required=True, metavar="FILE|DIR")
     s.set_defaults(func=cmd_export)
 
-    s = sub.add_parser("import", help="add an exported expert dataset to a session")
+    s = sub.add_parser("import", help="add an exported expert dataset (file) or a LeRobot v3.0 dataset (folder) to a session")
     s.add_argument("--data-dir", required=True)
     s.add_argument("--session", required=True)
-    s.add_argument("file", metavar="FILE")
+    s.add_argument("file", metavar="FILE|DIR")
     s.set_defaults(func=cmd_import)
 
     s = sub.add_parser("check", help="read the replay store and every checkpoint as a resume would; name what is damaged")

@@ -242,7 +242,12 @@ class ReplayStore:
         return n
 
     def import_expert(self, path: str | Path, session: str) -> int:
-        obs, trs = _read_dataset(Path(path))
+        return self.import_rows(*_read_dataset(Path(path)), session)
+
+    def import_rows(self, obs: list, trs: list, session: str) -> int:
+        """Adds observations (OBS_COLS) and expert transitions (TR_COLS, ids local to `obs`) to a session."""
+        for i, t in enumerate(trs):
+            _check_row(i, t[3:])
         with self._lock, self._tx() as db:
             remap = {o[0]: db.execute("INSERT INTO observations (session, episode, step, jpeg, d_l, d_c, d_r) "
                                       "VALUES (?,?,?,?,?,?,?)", (session, *o[2:])).lastrowid for o in obs}
