@@ -68,8 +68,11 @@ def port_taken(endpoint: str) -> str | None:
     """Why a router of ours cannot listen on `endpoint`: something already answers there (another
     router, whose server and sims we would otherwise join). None when the port is free."""
     host, port = endpoint_port(endpoint)
+    probe = {"0.0.0.0": "127.0.0.1", "::": "::1", "localhost": "127.0.0.1"}.get(host, host)
+    if not (probe.startswith("127.") or probe == "::1"):
+        return None  # not a loopback address: only its own bind can tell (and its log says why)
     try:
-        with socket.create_connection((host, port), timeout=0.3):
+        with socket.create_connection((probe, port), timeout=0.3):
             pass
     except OSError:
         return None

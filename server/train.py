@@ -123,7 +123,12 @@ def run_train(args) -> int:
         if not args.attach:
             host, port = endpoint_port(bus.router)
             procs.append(spawn("server", "router", "--listen", bus.router, log_path=data_dir / "logs" / "router.log"))
-            wait_port(host, port, proc=procs[0])
+            try:
+                wait_port(host, port, proc=procs[0])
+            except RuntimeError as e:  # it could not bind, or died
+                print(f"navren train: {_child_failure(procs[0]) if procs[0].poll() is not None else e}",
+                      file=sys.stderr)
+                return 2
             procs.append(spawn("sim_client", "--arena", str(args.arena), "--router", bus.router, "--prefix", bus.prefix,
                                "--seed", str(args.seed), log_path=data_dir / "logs" / "sim.log"))
         return _train(bus, cfg, args, data_dir, procs)

@@ -30,7 +30,10 @@ def run_up(args) -> int:
     procs, stopped = [], None
     try:
         procs.append(spawn("server", "router", "--listen", bus.router, log_path=log_dir / "router.log"))
-        wait_port(host, port, proc=procs[0])
+        try:
+            wait_port(host, port, proc=procs[0])
+        except RuntimeError as e:  # it could not bind, or died
+            raise EarlyExit(_exit_message("router", procs[0]) if procs[0].poll() is not None else str(e)) from None
         if not panel:
             procs.append(spawn("server", *_server_args(args, bus, summary_path), log_path=log_dir / "server.log"))
         procs.append(spawn("sim_client", "--arena", str(args.arena), "--router", bus.router, "--prefix", bus.prefix,
