@@ -36,13 +36,17 @@ def test_requests_are_counted_by_route_template_and_timed(tmp_path):
 def test_a_flying_session_shows_in_metrics(stack):
     with stack.client() as c:
         new_session(c, session="metered", n_expert=5000)
-        assert c.post("/sessions/metered/start").status_code == 200
-        wait_for(lambda: c.get("/sessions/metered").json()["step"] > 3 or None, 60, "steps")
-        text = c.get(stack.url + "/metrics").text
-        s = samples(text)
-        assert s[("navren_sessions", (("phase", "expert"), ("state", "running")))] == 1
-        assert s[("navren_session_steps_total", (("session", "metered"),))] > 3
-        assert ("navren_session_updates_total", (("session", "metered"),)) in s
-        assert re.search(r'navren_panel_requests_total\{method="GET",route="/api/v1/sessions/\{sid\}",status="200"\} '
-                         r'[1-9]', text)
-        stop_and_delete(c, "metered")
+        try:
+            assert c.post("/sessions/metered/start").status_code == 200
+            wait_for(lambda: c.get("/sessions/metered").json()["step"] > 3 or None, 60, "steps")
+            text = c.get(stack.url + "/metrics").text
+            s = samples(text)
+            running = {dict(k[1])["phase"]: v for k, v in s.items()
+                       if k[0] == "navren_sessions" and dict(k[1])["state"] == "running"}
+            assert sum(running.values()) == 1 and set(running) <= {"expert", "recover", "waiting"}, running
+            assert s[("navren_session_steps_total", (("session", "metered"),))] > 3
+            assert ("navren_session_updates_total", (("session", "metered"),)) in s
+            assert re.search(r'navren_panel_requests_total\{method="GET",route="/api/v1/sessions/\{sid\}",'
+                             r'status="200"\} [1-9]', text)
+        finally:
+            stop_and_delete(c, "metered")

@@ -9,7 +9,7 @@ def test_every_subcommand_parses():
     a = ap.parse_args(["server", "--policy", "sl", "--steps", "5", "--router", "tcp/127.0.0.1:1"])
     assert (a.policy, a.steps, a.router) == ("sl", 5, "tcp/127.0.0.1:1")
     a = ap.parse_args(["up", "--arena", "sc_room", "--steps", "200"])
-    assert (a.arena, a.steps, a.policy) == ("sc_room", 200, "expert")
+    assert (a.arena, a.steps, a.policy) == ("sc_room", 200, None)  # up flies the expert when none is given
     a = ap.parse_args(["bench", "loop", "--json", "out.json"])
     assert (a.bench, a.json, a.encoding) == ("loop", "out.json", "jpeg")
 
