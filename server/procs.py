@@ -39,6 +39,16 @@ def _die_with_parent() -> None:
     _prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
+def die_with_parent(sig: int = signal.SIGTERM) -> None:
+    """This process gets `sig` when its parent dies (a pool worker of a report killed outright)."""
+    if _prctl is None:
+        return
+    parent = os.getppid()
+    _prctl(PR_SET_PDEATHSIG, sig)
+    if os.getppid() != parent:  # it died before the call: nobody will send the signal
+        os.kill(os.getpid(), sig)
+
+
 def spawn(module: str, *args: str, log_path=None, env: dict | None = None) -> subprocess.Popen:
     """`python -m module args`, its output to log_path (or inherited). The child gets SIGTERM when
     the thread that spawned it dies, so call this from a thread that lives as long as the child."""

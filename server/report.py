@@ -184,6 +184,13 @@ class Runner:
 
 
 def _worker_init() -> None:
+    import signal
+
+    from server.procs import die_with_parent
+
+    # A report killed outright: its results have nowhere to go, so the worker ends at once (and
+    # the kernel sends its router and sim SIGTERM in turn).
+    die_with_parent(signal.SIGKILL)
     # One torch thread per run: two runs on two cores, instead of four threads spinning on two.
     os.environ["OMP_NUM_THREADS"] = "1"
     import torch

@@ -104,11 +104,12 @@ def test_train_stopped_by_sigterm_leaves_no_child(tmp_path):
     assert_all_gone(kids, 15)
 
 
-def test_report_stopped_by_sigterm_leaves_no_worker_router_or_sim(tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
+def test_report_stopped_by_a_signal_leaves_no_worker_router_or_sim(tmp_path, sig):
     proc = navren(tmp_path, "report", "--quick", "--jobs", "1", "--out", str(tmp_path / "r"))
     kids = started(proc, tmp_path, ["router", "sim_client"], timeout_s=180)
-    proc.send_signal(signal.SIGTERM)
-    assert proc.wait(60) == 143
+    proc.send_signal(sig)
+    assert proc.wait(60) == (143 if sig == signal.SIGTERM else -9)
     assert_all_gone(kids, 20)
 
 
