@@ -3,7 +3,6 @@
 import argparse
 import logging
 import math
-import signal
 import sys
 import threading
 
@@ -12,6 +11,7 @@ from drone_client.drone import Drone, DroneError, Ports
 from drone_client.primitives import PrimitiveSettings
 from drone_client.safety import SafetySettings
 from protocol.bus import BusSettings
+from protocol.lifecycle import LAND_GRACE_S, stop_on_signals
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -47,8 +47,7 @@ def main(argv=None) -> int:
         print(f"navren drone: {e}", file=sys.stderr)
         return 2
     stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    stop_on_signals(stop.set, LAND_GRACE_S)
     drone = Drone(args.host, Ports(navdata=args.navdata_port, video=args.video_port, at=args.at_port))
     try:
         user = {}

@@ -10,7 +10,6 @@ checkpoint; one that finished or that someone stopped is left alone.
 import itertools
 import json
 import logging
-import signal
 import threading
 import urllib.error
 import urllib.request
@@ -20,6 +19,7 @@ from typing import Literal
 from pydantic import AliasChoices, Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from protocol.lifecycle import SAVE_GRACE_S, stop_on_signals
 from server.panel.settings import read_token
 
 log = logging.getLogger("navren.autotrain")
@@ -189,6 +189,5 @@ def cmd_autotrain(args) -> int:
         log.error("autotrain: %s", e)
         return 2
     stop = threading.Event()
-    for sig in (signal.SIGTERM, signal.SIGINT):
-        signal.signal(sig, lambda *_: stop.set())
+    stop_on_signals(stop.set, SAVE_GRACE_S)
     return trainer.run(stop)

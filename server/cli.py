@@ -4,12 +4,12 @@ import argparse
 import json
 import logging
 import os
-import signal
 import sys
 import threading
 from pathlib import Path
 
 from protocol.bus import BusSettings
+from protocol.lifecycle import stop_on_signals
 
 
 def _bus(args) -> BusSettings:
@@ -19,8 +19,7 @@ def _bus(args) -> BusSettings:
 
 def _stop_event() -> threading.Event:
     stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    stop_on_signals(stop.set)
     return stop
 
 

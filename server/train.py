@@ -7,12 +7,12 @@ checkpoints, and PNG learning curves at the end.
 
 import argparse
 import json
-import signal
 import sys
 import threading
 from pathlib import Path
 
 from protocol.bus import BusSettings, open_session
+from protocol.lifecycle import SAVE_GRACE_S, stop_on_signals
 from server.procs import endpoint_port, interrupt_on_sigterm, port_taken, spawn, stop_all, wait_port
 from server.session_config import SessionConfig
 
@@ -263,8 +263,7 @@ def _train(bus: BusSettings, cfg, args, data_dir: Path, procs=()) -> int:
             print(f"navren train: {_child_failure(dead[0]) if dead else e}", file=sys.stderr)
             return 2
         stop.set()  # the watcher's job ends here: the session watches its vehicle itself
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            signal.signal(sig, lambda *_: ts.stop())
+        stop_on_signals(ts.stop, SAVE_GRACE_S)
         bars = PhaseBars(ts, enabled=not args.no_progress).start()
         try:
             st = ts.run()

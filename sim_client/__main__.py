@@ -4,12 +4,12 @@ import argparse
 import logging
 import os
 import re
-import signal
 import socket
 import sys
 import threading
 
 from protocol.bus import BusSettings
+from protocol.lifecycle import stop_on_signals
 from sim_client.arena import ArenaError, arena_names, load_arena
 
 
@@ -66,8 +66,7 @@ def main(argv=None) -> int:
         print(f"navren sim: {e}", file=sys.stderr)
         return 2
     stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    stop_on_signals(stop.set)
     SimBridge(world, bus, vid, args.encoding, args.jpeg_quality, send_depth=not args.no_depth,
               reset_on_collision=not args.stay_on_collision).run(stop)
     world.close()

@@ -2,12 +2,12 @@
 
 import argparse
 import logging
-import signal
 import sys
 import threading
 
 from drone_client.emulator.flight import EmulatedDrone
 from drone_client.emulator.server import Emulator, EmulatorPorts
+from protocol.lifecycle import stop_on_signals
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -30,8 +30,7 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    stop_on_signals(stop.set)
     drone = EmulatedDrone(battery_pct=args.battery, drain_pct_per_min=args.drain, takeoff_s=args.takeoff_s)
     try:
         emu = Emulator(args.host, EmulatorPorts(args.navdata_port, args.video_port, args.at_port), drone,
