@@ -66,7 +66,7 @@ class LearnerWorker(threading.Thread):
         self.lock = threading.Lock()  # guards the online network between acting and learning
         self._cv = threading.Condition()
         self._budget = learner.updates
-        self._stop = False
+        self._stopping = False
         self.error: BaseException | None = None
         self.last: dict = {}
         self.expert_only = False  # pre-training samples D_E alone
@@ -93,16 +93,16 @@ class LearnerWorker(threading.Thread):
 
     def stop(self) -> None:
         with self._cv:
-            self._stop = True
+            self._stopping = True
             self._cv.notify_all()
 
     def run(self) -> None:
         try:
             while True:
                 with self._cv:
-                    while not self._stop and self.learner.updates >= self._budget:
+                    while not self._stopping and self.learner.updates >= self._budget:
                         self._cv.wait()
-                    if self._stop:
+                    if self._stopping:
                         return
                 batch = self._batch()
                 with self.lock:
