@@ -53,7 +53,7 @@ def bench_train(args) -> int:
     learner = Learner.load(data_dir / "checkpoints" / "bench" / "learner")
 
     def expert(link):
-        return ScriptedExpert(link.hfov_deg, link.vfov_deg)
+        return ScriptedExpert(link.info.hfov_deg, link.info.vfov_deg)
 
     results = {name: evaluate(args.arena, make, seed=1000 + args.seed)
                for name, make in (("navren", lambda link: GreedyQ(learner)), ("expert", expert),

@@ -43,12 +43,12 @@ def add_eval_parser(sub) -> None:
 
 @contextmanager
 def bus_link(arena: str, seed: int = 0):
-    """A router and a sim client on a free loopback port, and a BusLink to the vehicle."""
+    """A router and a sim client on a free loopback port, and a VehicleLink to the vehicle."""
     import tempfile
+    import uuid
 
     from protocol.bus import BusSettings, open_session
-    from server.evaluate import BusLink
-    from server.link import wait_for_vehicle
+    from server.link import VehicleLink, wait_for_vehicle
     from server.procs import endpoint_port, free_port, spawn, stop_all, wait_port
 
     bus = BusSettings(router=f"tcp/127.0.0.1:{free_port()}", prefix="eval")
@@ -60,7 +60,7 @@ def bus_link(arena: str, seed: int = 0):
                            "--encoding", "rgb8", "--stay-on-collision", "--seed", str(seed),
                            log_path=logs / "sim.log"))
         with open_session(bus) as zs:
-            link = BusLink(zs, bus, wait_for_vehicle(zs, bus, None, 60.0))
+            link = VehicleLink(zs, bus, wait_for_vehicle(zs, bus, None, 60.0), f"eval-{uuid.uuid4().hex[:8]}")
             try:
                 yield link
             finally:
@@ -73,12 +73,12 @@ def run_eval(arena: str, method: str, checkpoint: str | None = None, seeds: int 
              max_steps: int = 1000, stuck_after: int = 10, bus: bool = False, progress: bool = True) -> dict:
     from tqdm import tqdm
 
-    from server.evaluate import EnvLink, evaluate_link
+    from server.evaluate import eval_link, evaluate_link
     from server.methods import policy_factory
 
     make = policy_factory(method, checkpoint)
-    with (bus_link(arena) if bus else closing(EnvLink(arena))) as link:
-        bar = tqdm(total=seeds * link.n_starts, desc=f"eval {method} {Path(arena).stem}", unit="flight",
+    with (bus_link(arena) if bus else closing(eval_link(arena))) as link:
+        bar = tqdm(total=seeds * link.info.starts, desc=f"eval {method} {Path(arena).stem}", unit="flight",
                    disable=not progress, leave=False)
         try:
             r = evaluate_link(link, make, seeds, seed, max_steps, stuck_after, progress=lambda f: bar.update(1))

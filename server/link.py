@@ -1,13 +1,19 @@
-"""The server's side of one vehicle on the bus: presence, info, reset and lock-step I/O."""
+"""The server's side of one vehicle on the bus: presence, info, reset and lock-step I/O.
+
+A `Link` is what the stepper (server/stepper.py) flies through. `VehicleLink` is the bus's;
+`server/sim_link.py` has the in-process one over the Gymnasium env.
+"""
 
 import logging
 import queue
 import threading
 import time
+from typing import Protocol
 
 import zenoh
 
-from protocol import Action, Command, Observation, Pose, ProtocolError, ResetRequest, VehicleInfo, decode, encode
+from protocol import (Action, Command, Observation, Pose, ProtocolError, ResetRequest, SessionStatus, VehicleInfo,
+                      decode, encode)
 from protocol.bus import BusSettings, put
 from protocol.errors import Rejects
 
@@ -16,6 +22,21 @@ log = logging.getLogger("navren.server")
 
 class FlightError(RuntimeError):
     pass
+
+
+class Link(Protocol):
+    """One vehicle, lock-step: each request is answered by the observation after the action."""
+    vid: str
+    info: VehicleInfo
+    present: threading.Event  # the vehicle is there to answer (a bus vehicle can leave and come back)
+    arrivals: int  # times it has arrived: one that comes back anew counts again
+    rejects: int  # faulty messages counted (and dropped) so far
+
+    def request(self, action: Action, last: Observation | None = None) -> Observation: ...
+    def reset(self, start: int | None = None, seed: int | None = None) -> Observation: ...  # a sim's start
+    def watch(self) -> None: ...  # raises VehicleLost once the vehicle has gone
+    def publish_status(self, status: SessionStatus) -> None: ...
+    def close(self) -> None: ...
 
 
 class VehicleLost(FlightError):
@@ -76,10 +97,11 @@ class VehicleLink:
 
     def __init__(self, session: zenoh.Session, bus: BusSettings, vehicle: str, sid: str,
                  cmd_timeout_s: float = 2.0, cmd_retries: int = 3, need_depth: bool = True,
-                 camera: tuple[int, int] | None = None):
-        self.bus, self.vid, self.sid = bus, vehicle, sid
+                 info: VehicleInfo | None = None):
+        self.session, self.bus, self.vid, self.sid = session, bus, vehicle, sid
         self.cmd_timeout_s, self.cmd_retries, self.need_depth = cmd_timeout_s, cmd_retries, need_depth
-        self.camera = camera  # (width, height) from the vehicle's info: a frame of another size is refused
+        self.info = info or query_info(session, bus, vehicle)
+        self.camera = (self.info.camera_width, self.info.camera_height)  # a frame of another size is refused
         self.seq = 0
         self.rejected = Rejects(log, f"vehicle {vehicle}")
         self.rtt_ns: list[int] = []
@@ -154,6 +176,13 @@ class VehicleLink:
     def request(self, action: Action, last: Observation | None = None) -> Observation:
         self.publish(action, last)
         return self.reply()
+
+    def reset(self, start: int | None = None, seed: int | None = None) -> Observation:
+        reset_vehicle(self.session, self.bus, self.vid, start=start, seed=seed)
+        return self.request(Action.observe)
+
+    def publish_status(self, status: SessionStatus) -> None:
+        put(self.status, status)
 
     def publish(self, action: Action, last: Observation | None) -> None:
         self._drain()

@@ -17,7 +17,7 @@ def policy_factory(method: str, checkpoint: str | None = None) -> Callable:
     if method == "sl":
         return lambda link: StraightLine()
     if method == "expert":
-        return lambda link: ScriptedExpert(link.hfov_deg, link.vfov_deg)
+        return lambda link: ScriptedExpert(link.info.hfov_deg, link.info.vfov_deg)
     if method == "reward-greedy":
         return lambda link: RewardGreedy(link)
     if method == "navren":

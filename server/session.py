@@ -12,6 +12,11 @@
   the knowledge-based data points of §IV-D.b; the next episode masks the crash action.
 The state is saved with each checkpoint; `resume` continues from the last one, and
 every transition committed since is still in the replay store.
+
+The loop itself (act, reward, virtual crash, recovery, mask) is the stepper's (server/stepper.py);
+this module decides what is flown and what is stored. A session flies any Link: the bus's
+(`bus_link`) or the in-process sim (server/sim_link.py); the store, learner and estimator can be
+given too, and `snapshot()` is what a live view reads.
 """
 
 import json
@@ -20,6 +25,7 @@ import os
 import queue
 import threading
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
@@ -27,20 +33,21 @@ import numpy as np
 import zenoh
 
 from protocol import Action, Observation, SessionStatus, VehicleInfo
-from protocol.bus import BusSettings, put
+from protocol.bus import BusSettings
 from protocol.messages import LEARNED_ACTIONS
 from server.agent.aggregation import aggregated_transitions
 from server.agent.learner import PRESETS, Learner
-from server.agent.replay import open_store
-from server.checkpoint_files import keep_previous, previous
+from server.agent.replay import ReplayStore, open_store
 from server.agent.schedule import greedy_probability
 from server.agent.worker import LearnerWorker
+from server.checkpoint_files import keep_previous, previous
 from server.commands import CommandQueue
 from server.depth.estimator import make_estimator
-from server.link import VehicleLink, VehicleLost, VehicleNotExecuting
-from server.policies import ScriptedExpert
-from server.reward import clearance, depth_values, reward_from_windows
+from server.link import Link, VehicleLink, VehicleLost
 from server.method import LEARNER_DEPARTURES
+from server.policies import ScriptedExpert
+from server.reward import depth_values
+from server.stepper import Step, Stepper
 from server.session_config import SessionConfig, SessionState
 from server.tensorboard_log import TensorBoardLog
 from server.threads import pin_torch_threads
@@ -48,13 +55,44 @@ from server.threads import pin_torch_threads
 log = logging.getLogger("navren.session")
 
 TELEOP_ACTIONS = (*LEARNED_ACTIONS, Action.hover, Action.takeoff, Action.land, Action.emergency)
-OPPOSITE = {Action.forward: Action.backward, Action.left: Action.right, Action.right: Action.left}
+
+
+def bus_link(zsession: zenoh.Session, bus: BusSettings, cfg: SessionConfig, vehicle: str,
+             info: VehicleInfo | None = None) -> VehicleLink:
+    """The session's vehicle over the bus (its status is published under the session's id)."""
+    return VehicleLink(zsession, bus, vehicle, cfg.session, need_depth=cfg.depth_estimator == "oracle", info=info)
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """A running session as a live view sees it (the panel), read between steps."""
+    state: SessionState
+    updates: int
+    loss: float | None
+    depth_estimator: str
+    recording: bool
+    obs: Observation | None  # the newest observation, its depth the estimator's
+    rejects_by_reason: dict[str, int] = field(default_factory=dict)
 
 
 class TrainingSession:
-    def __init__(self, zsession: zenoh.Session, bus: BusSettings, cfg: SessionConfig, vehicle: str,
-                 info: VehicleInfo, data_dir: str | Path, resume: bool = False, on_step=None):
-        self.cfg, self.vid, self.info, self.on_step = cfg, vehicle, info, on_step
+    """`link`: the vehicle (closed at the end). `store`, `learner`, `depth`: made from `cfg` unless
+    given (a given store stays open: its owner closes it)."""
+
+    def __init__(self, link: Link, cfg: SessionConfig, data_dir: str | Path, resume: bool = False, on_step=None,
+                 *, store: ReplayStore | None = None, learner: Learner | None = None, depth=None):
+        self.cfg, self.link, self.vid, self.info, self.on_step = cfg, link, link.vid, link.info, on_step
+        self._own_store, self.store = store is None, store
+        try:
+            self._setup(data_dir, resume, learner, depth)
+        except BaseException:  # a session that cannot start leaves no link or store of its own open
+            link.close()
+            if self._own_store and self.store is not None:
+                self.store.close()
+            raise
+
+    def _setup(self, data_dir, resume: bool, learner: Learner | None, depth) -> None:
+        cfg = self.cfg
         pin_torch_threads()  # before the learner and the estimator exist: acting and learning share the cores
         self.sid = cfg.session
         self.dir = Path(data_dir)
@@ -64,10 +102,11 @@ class TrainingSession:
         (self.dir / "sessions" / self.sid).mkdir(parents=True, exist_ok=True)
         self.ckpt = self.dir / "checkpoints" / self.sid / "learner"
         self.ckpt.parent.mkdir(parents=True, exist_ok=True)
-        self.store = open_store(self.dir, cfg.online_capacity)
+        if self._own_store:
+            self.store = open_store(self.dir, cfg.online_capacity)
         if not resume and self.store.load_state(self.sid) is not None:
             raise ValueError(f"session {self.sid!r} already exists in {self.dir}: use --resume or another name")
-        self.learner = self._make_learner(resume)
+        self.learner = learner or self._make_learner(resume)
         # An expert set imported into this session (`navren data import`) counts as D_E.
         self.state = (self._load_state() if resume
                       else SessionState(n_expert_done=self.store.data_points(self.sid, expert=True)))
@@ -75,17 +114,16 @@ class TrainingSession:
         self.rng = np.random.default_rng(cfg.seed)
         if self.state.rng:
             self.rng.bit_generator.state = self.state.rng
-        self.expert = ScriptedExpert(info.hfov_deg, info.vfov_deg, cap_m=cfg.reward.depth_cap_m)
+        self.expert = ScriptedExpert(self.info.hfov_deg, self.info.vfov_deg, cap_m=cfg.reward.depth_cap_m)
         self.expert_commands = CommandQueue()  # bounded; land and emergency go first
         # Hooks for a live view (the panel): each SessionStatus and metrics record as it happens.
         self.on_status = None  # callable(session, SessionStatus)
         self.on_record = None  # callable(session, dict)
-        self.last_obs: Observation | None = None  # newest observation, depth = the estimator's
         self.recording = True  # teleop: learned moves are stored as D_E only while on
         self._new_episode = threading.Event()
-        self.depth = make_estimator(cfg.depth_estimator, cfg.depth_model)
-        self.link = VehicleLink(zsession, bus, vehicle, self.sid, need_depth=self.depth.name == "oracle",
-                                camera=(info.camera_width, info.camera_height))
+        self.depth = depth or make_estimator(cfg.depth_estimator, cfg.depth_model)
+        self.stepper = Stepper(self.link, self.depth, cfg.reward, cfg.d_recover, cfg.max_recover_steps)
+        self._s_id: int | None = None  # the store's id of the stepper's current observation
         self.metrics = open(self.dir / "sessions" / self.sid / "metrics.jsonl", "a", buffering=1)
         self.tensorboard = TensorBoardLog(self.dir / "sessions" / self.sid)  # event files beside it
         self.stop_event = threading.Event()
@@ -172,12 +210,12 @@ class TrainingSession:
         self._save_state()  # resumable (with its config) even if killed before the first checkpoint
         try:
             try:
-                obs = self._request(Action.observe)
+                obs = self.stepper.observe()
             except VehicleLost as e:
                 obs = self._wait_for_vehicle(e)
                 if obs is None:
                     return st
-            here = (obs, self._store_obs(obs), depth_values(obs.depth, cfg.reward), frozenset())
+            self._s_id = self._store_obs(obs)
             while not self.stop_event.is_set():
                 if st.phase in ("expert", "pretrain") and st.n_expert_done >= cfg.n_expert:
                     self._pretrain()
@@ -187,7 +225,8 @@ class TrainingSession:
                 if st.phase == "stopped":
                     break
                 try:
-                    here = self._step(*here)
+                    if not self._step():
+                        break
                 except VehicleLost as e:
                     # Everything committed stays; the pending move is dropped and a new episode
                     # starts where the vehicle is when it answers again.
@@ -195,9 +234,7 @@ class TrainingSession:
                     if obs is None:
                         break
                     self._end_episode(obs)
-                    here = (obs, self._store_obs(obs), depth_values(obs.depth, cfg.reward), frozenset())
-                if here is None:
-                    break
+                    self._s_id = self._store_obs(obs)
         finally:
             self.worker.stop()
             st.resume_phase = "online" if st.phase == "recover" else st.phase
@@ -206,23 +243,30 @@ class TrainingSession:
             self.link.close()
             self.metrics.close()
             self.tensorboard.close()
+            if self._own_store:
+                self.store.close()
         return st
 
     def stop(self) -> None:
         self.stop_event.set()
 
-    def _step(self, obs: Observation, s_id: int, w_s, mask: frozenset):
+    def snapshot(self) -> Snapshot:
+        rejected = getattr(self.link, "rejected", None)
+        return Snapshot(self.state.model_copy(), self.learner.updates, self.worker.last.get("loss"), self.depth.name,
+                        self.recording, self.stepper.obs, dict(rejected.by_reason) if rejected else {})
+
+    def _step(self) -> bool:
         """One command of Algorithm 2: act, observe, reward, store; a virtual crash recovers.
-        Returns the next (observation, its id, its windows, mask), or None when the session ends."""
+        False when the session ends (a teleop land outside the expert phase)."""
         st, cfg = self.state, self.cfg
-        action, q, greedy = self._choose(obs, mask)
+        s_id = self._s_id
+        action, q, greedy = self._choose(self.stepper.obs, self.stepper.mask)
         self._last = LEARNED_ACTIONS.index(action) if action in LEARNED_ACTIONS else None
-        nxt = self._request(action, obs)
+        step = self.stepper.step(action)
+        nxt, r = step.obs, step.reward
         st.steps += 1
-        w_n = depth_values(nxt.depth, cfg.reward)
-        r = reward_from_windows(w_s, action, w_n, cfg.reward)
         expert = st.phase == "expert"
-        if nxt.collided:
+        if step.collided:
             # A physical collision (what the virtual crash failed to prevent, e.g. glass the
             # camera cannot see). The vehicle restarted, so there is no s'; the action that
             # hit is stored as a crash of s (terminal: s' is never read), as SS learns from it.
@@ -232,56 +276,32 @@ class TrainingSession:
                                                        s_id, True, expert, False, st.episode, st.steps)])
                 self._count_data_point(expert)
             self._end_episode(nxt)
-            return nxt, self._store_obs(nxt), w_n, frozenset()
+            self._s_id = self._store_obs(nxt)
+            return True
         if action not in LEARNED_ACTIONS or (expert and not self.recording):
             # A teleop control, or teleop with recording off: the vehicle acted, nothing is stored.
             self._publish_status(action, r)
             if action in (Action.land, Action.emergency) and not self._teleop_expert():
-                return None
-            return nxt, self._store_obs(nxt), w_n, frozenset()
-        s2_id = self._store_obs(nxt)
-        self.store.add_transitions(self.sid, [(s_id, LEARNED_ACTIONS.index(action), r.value, s2_id, r.crashed,
+                return False
+            self._s_id = self._store_obs(nxt)
+            return True
+        self._s_id = self._store_obs(nxt)
+        self.store.add_transitions(self.sid, [(s_id, LEARNED_ACTIONS.index(action), r.value, self._s_id, r.crashed,
                                                expert, False, st.episode, st.steps)])
         self._count_data_point(expert)
         self._log_step(action, r, q, greedy, nxt)
         self._episode_return += r.value
-        mask = frozenset()
         if r.crashed:
             st.crashes += 1
-            nxt, w_n, s2_id = self._recover(action, s2_id, nxt, w_n, expert)
-            mask = frozenset({action})
-            self._end_episode(nxt)
+            self._recover(action, expert)
         if (st.n_expert_done + st.n_online_done) % cfg.checkpoint_every == 0:
             self.checkpoint()
-        return nxt, s2_id, w_n, mask
+        return True
 
     def _wait_for_vehicle(self, why: VehicleLost) -> Observation | None:
         """Pauses (status `waiting`) until the vehicle answers again; None if stopped meanwhile."""
-        st = self.state
-        log.warning(json.dumps({"event": "waiting", "session": self.sid, "vehicle": self.vid, "why": str(why),
-                                "phase": st.phase}))
-        self._publish_status(None, None, phase="waiting")
-        # A vehicle that does not execute answers all the same: wait for it to come back anew.
-        arrivals = self.link.arrivals if isinstance(why, VehicleNotExecuting) else -1
-        while not self.stop_event.is_set():
-            try:
-                if self.link.arrivals > arrivals and self.link.present.wait(1.0):
-                    obs = self._request(Action.observe)
-                    log.info(json.dumps({"event": "vehicle back", "session": self.sid, "vehicle": self.vid}))
-                    return obs
-            except VehicleLost as e:
-                log.info("session %s: still waiting for %s: %s", self.sid, self.vid, e)
-            else:
-                self.stop_event.wait(1.0)
-            self._publish_status(None, None, phase="waiting")
-        return None
-
-    def _request(self, action: Action, last: Observation | None = None) -> Observation:
-        obs = self.link.request(action, last)
-        # From here on `obs.depth` is the selected estimator's output (for oracle, the sim's).
-        obs.depth = self.depth.estimate(obs.frame, obs.depth)
-        self.last_obs = obs
-        return obs
+        tick = lambda: self._publish_status(None, None, phase="waiting")  # noqa: E731
+        return self.stepper.wait_back(why, self.stop_event, tick, f"session {self.sid} ({self.state.phase})")
 
     def _teleop_expert(self) -> bool:
         return self.state.phase == "expert" and self.cfg.expert_source == "teleop"
@@ -343,33 +363,38 @@ class TrainingSession:
         st.phase = "online"
         self.checkpoint()
 
-    def _recover(self, crash_action: Action, crash_id: int, obs: Observation, w, expert: bool):
-        """Opposite actions until d_c ≥ d_recover; stores the §IV-D.b aggregated data points."""
+    def _recover(self, crash_action: Action, expert: bool) -> None:
+        """The stepper recovers; this stores the §IV-D.b aggregated data points of its states.
+        The episode ends at the recovered state (or where a contact restarted the vehicle)."""
         st, cfg = self.state, self.cfg
+        crash_id = self._s_id
         before, st.phase = st.phase, "recover"
         states, crashing = [], []
-        for _ in range(cfg.max_recover_steps):
-            if clearance(w, cfg.reward) >= cfg.d_recover or self.stop_event.is_set():
-                break
-            try:
-                obs = self._request(OPPOSITE[crash_action], obs)
-            except VehicleLost:
-                st.phase = before  # the crash is stored; a recovery cut short stores nothing more
-                raise
+
+        def stored(step: Step) -> None:
             st.steps += 1
-            w = depth_values(obs.depth, cfg.reward)
-            states.append(self._store_obs(obs))
-            crashing.append(clearance(w, cfg.reward) < cfg.reward.d_thresh)
-            self._publish_status(OPPOSITE[crash_action], None)
-        else:
+            states.append(self._store_obs(step.obs))
+            crashing.append(step.reward.clearance < cfg.reward.d_thresh)
+            self._publish_status(step.action, None)
+
+        try:  # a vehicle lost meanwhile: the crash is stored; a recovery cut short stores nothing more
+            rec = self.stepper.recover(crash_action, stored, self.stop_event)
+        finally:
+            st.phase = before
+        if rec.gave_up:
             log.warning("session %s: recovery gave up after %d steps", self.sid, cfg.max_recover_steps)
         rows = aggregated_transitions(LEARNED_ACTIONS.index(crash_action), crash_id, states,
                                       cfg.reward.r_crash, cfg.turn_label,
                                       crashing if cfg.resolved("recover_forward") == "crashing" else None)
         self.store.add_transitions(self.sid, [(s, a, r, s2, True, expert, True, st.episode, st.steps)
                                               for s, a, s2, r in rows])
-        st.phase = before
-        return obs, w, states[-1] if states else crash_id
+        self._end_episode(self.stepper.obs)
+        if rec.collision is not None:  # nothing of the restart pose is a recovery state
+            st.steps += 1
+            st.collisions += 1
+            self._s_id = self._store_obs(self.stepper.obs)
+        else:
+            self._s_id = states[-1] if states else crash_id
 
     def _end_episode(self, start: Observation) -> None:
         """Closes the episode; the next one starts at `start` (a recovered or restarted pose)."""
@@ -436,6 +461,6 @@ class TrainingSession:
             crashed=bool(r and r.crashed), virtual_crashes=st.crashes, collisions=st.collisions,
             distance_m=self._episode_dist,
             rejects=self.link.rejects, depth_estimator=self.depth.name)
-        put(self.link.status, status)
+        self.link.publish_status(status)
         if self.on_status:
             self.on_status(self, status)

@@ -46,6 +46,8 @@ def add_train_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--router", help="router endpoint (default tcp/127.0.0.1:7447)")
     p.add_argument("--prefix", help="key prefix")
     p.add_argument("--attach", action="store_true", help="use a running router and vehicle, start nothing")
+    p.add_argument("--inprocess", action="store_true",
+                   help="fly the sim in this process, no bus (the same session for a seed, without its cost)")
     p.add_argument("--vehicle", help="vehicle id (default: the first one alive)")
     p.add_argument("--checkpoint-every", type=int, default=200, help="data points between checkpoints")
     p.add_argument("--no-progress", action="store_true", help="no progress bars (logs and the summary only)")
@@ -111,13 +113,20 @@ def run_train(args) -> int:
     if not args.attach and (bad := _arena_problem(args.arena)):
         print(f"navren train: {bad}", file=sys.stderr)
         return 2
-    if not args.attach and (taken := port_taken(bus.router)):
+    if not args.attach and not getattr(args, "inprocess", False) and (taken := port_taken(bus.router)):
         print(f"navren train: {taken}", file=sys.stderr)
         return 2
     from server.train_progress import plan
 
+    inprocess = getattr(args, "inprocess", False)
+    if inprocess and (clash := [f for f, v in (("--attach", args.attach), ("--router", args.router),
+                                               ("--prefix", args.prefix), ("--vehicle", args.vehicle)) if v]):
+        print(f"navren train: --inprocess flies no bus: drop {', '.join(clash)}", file=sys.stderr)
+        return 2
     print(plan(cfg, args.arena, data_dir, getattr(args, "resume", False)), file=sys.stderr, flush=True)
     interrupt_on_sigterm()  # until the session takes SIGTERM as its stop
+    if inprocess:
+        return _train_inprocess(cfg, args, data_dir)
     procs = []
     try:
         if not args.attach:
@@ -224,12 +233,15 @@ def train_session(arena: str, data_dir: str | Path, session: str, seed: int = 0,
                   online: int = 2300, depth: str = "learned", progress: bool = True, **over) -> int:
     """One headless session on its own router and sim (a free loopback port); the checkpoint
     lands in data_dir/checkpoints/<session>/learner. `over`: pretrain, preset, method, gamma, turn_cost,
-    crash_windows, recover_forward, expert_margin, no_reversal, lr, double, clip, utd, trunk, freeze_trunk, lockstep."""
+    crash_windows, recover_forward, expert_margin, no_reversal, lr, double, clip, utd, trunk, freeze_trunk, lockstep,
+    inprocess (no router or sim process: the same session for a seed)."""
     from server.procs import free_port
 
+    inprocess = over.pop("inprocess", False)
     args = argparse.Namespace(arena=arena, expert=expert, online=online, pretrain=over.pop("pretrain", None),
                               preset=over.pop("preset", "cpu"), data_dir=str(data_dir), session=session,
-                              resume=False, seed=seed, router=f"tcp/127.0.0.1:{free_port()}", prefix=f"t{seed}",
+                              resume=False, seed=seed, router=None if inprocess else f"tcp/127.0.0.1:{free_port()}",
+                              prefix=None if inprocess else f"t{seed}",
                               attach=False, vehicle=None, checkpoint_every=500, no_progress=not progress,
                               depth=depth, depth_model=over.pop("depth_model", None), gamma=over.pop("gamma", None),
                               lr=over.pop("lr", None), double=over.pop("double", None), clip=over.pop("clip", None),
@@ -240,17 +252,15 @@ def train_session(arena: str, data_dir: str | Path, session: str, seed: int = 0,
                               crash_windows=over.pop("crash_windows", None),
                               recover_forward=over.pop("recover_forward", None),
                               expert_margin=over.pop("expert_margin", None),
-                              no_reversal=over.pop("no_reversal", None))
+                              no_reversal=over.pop("no_reversal", None), inprocess=inprocess)
     if over:
         raise ValueError(f"unknown training options {sorted(over)}")
     return run_train(args)
 
 
 def _train(bus: BusSettings, cfg, args, data_dir: Path, procs=()) -> int:
-    from server.curves import plot_curves
     from server.link import FlightError, query_info, wait_for_vehicle
-    from server.session import TrainingSession
-    from server.train_progress import PhaseBars, next_steps, outcome
+    from server.session import TrainingSession, bus_link
 
     with open_session(bus) as zs:
         stop = threading.Event()
@@ -258,21 +268,43 @@ def _train(bus: BusSettings, cfg, args, data_dir: Path, procs=()) -> int:
         try:
             vid = wait_for_vehicle(zs, bus, args.vehicle, 60.0, stop)
             info = query_info(zs, bus, vid)
-            ts = TrainingSession(zs, bus, cfg, vid, info, data_dir, resume=args.resume)
+            ts = TrainingSession(bus_link(zs, bus, cfg, vid, info), cfg, data_dir, resume=args.resume)
         except (FlightError, ValueError) as e:
             print(f"navren train: {_child_failure(dead[0]) if dead else e}", file=sys.stderr)
             return 2
         stop.set()  # the watcher's job ends here: the session watches its vehicle itself
-        stop_on_signals(ts.stop, SAVE_GRACE_S)
-        bars = PhaseBars(ts, enabled=not args.no_progress).start()
-        try:
-            st = ts.run()
-        finally:
-            bars.close()
+        return _run_session(ts, cfg, args, data_dir)
+
+
+def _train_inprocess(cfg, args, data_dir: Path) -> int:
+    """The sim in this process (server/sim_link.py), seeded as `navren sim --seed` would be."""
+    from server.session import TrainingSession
+    from server.sim_link import SimLink
+
+    link = SimLink(str(args.arena), seed=args.seed)
+    try:
+        ts = TrainingSession(link, cfg, data_dir, resume=args.resume)
+    except ValueError as e:
+        print(f"navren train: {e}", file=sys.stderr)
+        return 2
+    return _run_session(ts, cfg, args, data_dir)
+
+
+def _run_session(ts, cfg, args, data_dir: Path) -> int:
+    from server.curves import plot_curves
+    from server.train_progress import PhaseBars, next_steps, outcome
+
+    stop_on_signals(ts.stop, SAVE_GRACE_S)
+    bars = PhaseBars(ts, enabled=not args.no_progress).start()
+    try:
+        st = ts.run()
+    finally:
+        bars.close()
+    arena = ts.info.arena
     sdir = data_dir / "sessions" / cfg.session
-    png = plot_curves(sdir / "metrics.jsonl", sdir / "curves.png", f"{cfg.session} ({info.arena})")
+    png = plot_curves(sdir / "metrics.jsonl", sdir / "curves.png", f"{cfg.session} ({arena})")
     ended = outcome(st, cfg, ts.stop_event.is_set())
-    summary = {"session": cfg.session, "arena": info.arena, "phase": st.phase, "outcome": ended,
+    summary = {"session": cfg.session, "arena": arena, "phase": st.phase, "outcome": ended,
                "expert": st.n_expert_done, "online": st.n_online_done, "episodes": st.episode, "crashes": st.crashes,
                "collisions": st.collisions, "updates": ts.learner.updates, "checkpoint": str(ts.ckpt),
                "curves": str(png)}
@@ -285,7 +317,7 @@ def _train(bus: BusSettings, cfg, args, data_dir: Path, procs=()) -> int:
         print(f"  greedy safe flight {q['safe_flight_mean']:.1f} ± {q['safe_flight_std']:.1f} m from the arena's "
               f"{q['flights']} starts ({eval_steps}-step cap)", file=sys.stderr)
     print(f"  checkpoint {ts.ckpt}.*, curves {png}", file=sys.stderr)
-    print("  next:\n    " + "\n    ".join(next_steps(info.arena if args.attach else args.arena, ts.ckpt)),
+    print("  next:\n    " + "\n    ".join(next_steps(arena if args.attach else args.arena, ts.ckpt)),
           file=sys.stderr)
     print(json.dumps(summary))
     return 0

@@ -56,9 +56,9 @@ class PhaseBars:
             if self.bar is not None:
                 self.bar.close()
 
-    def _done_in(self, phase: str) -> int:
-        st, cfg = self.ts.state, self.ts.cfg
-        return {"expert": st.n_expert_done, "pretrain": min(self.ts.learner.updates, cfg.m_pretrain),
+    def _done_in(self, phase: str, snap) -> int:
+        st, cfg = snap.state, self.ts.cfg
+        return {"expert": st.n_expert_done, "pretrain": min(snap.updates, cfg.m_pretrain),
                 "online": st.n_online_done}[phase]
 
     def _poll(self) -> None:
@@ -66,25 +66,26 @@ class PhaseBars:
             self.refresh()
 
     def refresh(self) -> None:
-        st, cfg = self.ts.state, self.ts.cfg
+        snap = self.ts.snapshot()
+        st, cfg = snap.state, self.ts.cfg
         phase = {"recover": "online", "stopped": self.phase, "waiting": self.phase}.get(st.phase, st.phase)
         if phase is None:
             return
         if phase != self.phase:
             if self.bar is not None:  # the phase it left is complete: show it so
-                self.bar.update(self._done_in(self.phase) - self.bar.n)
+                self.bar.update(self._done_in(self.phase, snap) - self.bar.n)
                 self.bar.close()
             total = {"expert": cfg.n_expert, "pretrain": cfg.m_pretrain, "online": cfg.n_online}[phase]
             self.bar = tqdm(total=total, desc=f"{phase:8s}", unit="update" if phase == "pretrain" else "step",
                             mininterval=0.5, dynamic_ncols=True)
             self.phase = phase
-        self.bar.update(self._done_in(phase) - self.bar.n)
-        loss = self.ts.worker.last.get("loss")
+        self.bar.update(self._done_in(phase, snap) - self.bar.n)
+        loss = snap.loss
         if phase == "pretrain":
             self.bar.set_postfix_str(f"loss {loss:.4f}" if loss is not None else "", refresh=False)
         else:
             self.bar.set_postfix_str(f"episode {st.episode} virtual crashes {st.crashes} collisions {st.collisions}"
-                                     + (f" updates {self.ts.learner.updates}" if phase == "online" else ""),
+                                     + (f" updates {snap.updates}" if phase == "online" else ""),
                                      refresh=False)
 
 

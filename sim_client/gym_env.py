@@ -65,6 +65,14 @@ class NavrenArenaEnv(gym.Env):
         obs, info = self._observe(result.collided)
         return obs, 0.0, result.collided, self._steps >= self.max_steps, info
 
+    def move(self, primitive: str):
+        """A vehicle primitive outside the paper's action space (`backward`, which a recovery flies),
+        or a learned one by name: the same (obs, reward, terminated, truncated, info) as step()."""
+        result = self.world.move(primitive)
+        self._steps += 1
+        obs, info = self._observe(result.collided)
+        return obs, 0.0, result.collided, self._steps >= self.max_steps, info
+
     def preview(self, action) -> tuple[np.ndarray, np.ndarray, bool]:
         """(frame, depth, collided) that `step(action)` would give, without taking the step
         (nor its noise draw): for search policies that bound what a reward can achieve."""

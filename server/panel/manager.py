@@ -21,7 +21,7 @@ from server.panel.models import BUDGETS, CreateSession, TeleopCommand
 from server.panel.outputs import SessionOutputs
 from server.panel.vehicles import VehicleDirectory
 from server.reward import depth_values
-from server.session import TrainingSession
+from server.session import TrainingSession, bus_link
 from server.session_config import SessionConfig
 
 log = logging.getLogger("navren.panel")
@@ -56,7 +56,8 @@ class PanelSession:
 
     # -- hooks, on the session's thread -----------------------------------------------
     def on_status(self, ts: TrainingSession, status) -> None:
-        obs = ts.last_obs
+        snap = ts.snapshot()
+        obs = snap.obs
         pose = obs.pose if obs is not None else None
         boxes = None
         if obs is not None and obs.depth is not None:
@@ -69,11 +70,11 @@ class PanelSession:
             self._episode = status.episode
             self.trajectory.append([round(pose.x, 3), round(pose.y, 3)])
         tel = self.directory.telemetry(self.vehicle)
-        st = ts.state
+        st = snap.state
         ev = status_event(status, pose, boxes, {
-            "state": self.state, "recording": ts.recording, "expert_source": self.cfg.expert_source,
+            "state": self.state, "recording": snap.recording, "expert_source": self.cfg.expert_source,
             "expert_points": st.n_expert_done, "online_points": st.n_online_done, "n_expert": self.cfg.n_expert,
-            "n_online": self.cfg.n_online, "updates": ts.learner.updates, "frame_seq": obs.seq if obs else None,
+            "n_online": self.cfg.n_online, "updates": snap.updates, "frame_seq": obs.seq if obs else None,
             "battery_pct": tel.battery_pct if tel else None, "flight_state": tel.state.value if tel else None})
         self.last_event = ev
         self.hub.publish(self.id, ev)
@@ -95,7 +96,7 @@ class PanelSession:
 
     # -- views --------------------------------------------------------------------------
     def _obs(self):
-        obs = self.ts.last_obs if self.ts is not None else None
+        obs = self.ts.snapshot().obs if self.ts is not None else None
         if obs is None:
             raise PanelError(404, f"session {self.id} has no frame yet: start it and let it fly a step")
         return obs
@@ -115,17 +116,18 @@ class PanelSession:
         return self._depth[1]
 
     def summary(self) -> dict:
-        st = self.ts.state if self.ts is not None else None
+        snap = self.ts.snapshot() if self.ts is not None else None
+        st = snap.state if snap else None
         return {"id": self.id, "vehicle": self.vehicle, "arena": self.arena, "state": self.state,
                 "running": self.state in ACTIVE, "error": self.error, "created": self.created,
                 "phase": st.phase if st else None, "step": st.steps if st else 0, "episode": st.episode if st else 0,
                 "expert_points": st.n_expert_done if st else 0, "online_points": st.n_online_done if st else 0,
                 "crashes": st.crashes if st else 0, "collisions": st.collisions if st else 0,
-                "updates": self.ts.learner.updates if self.ts else 0, "m_pretrain": self.cfg.m_pretrain,
+                "updates": snap.updates if snap else 0, "m_pretrain": self.cfg.m_pretrain,
                 "n_expert": self.cfg.n_expert, "n_online": self.cfg.n_online,
-                "loss": self.ts.worker.last.get("loss") if self.ts else None,
-                "depth_estimator": self.ts.depth.name if self.ts else self.cfg.depth_estimator,
-                "recording": self.ts.recording if self.ts else True,
+                "loss": snap.loss if snap else None,
+                "depth_estimator": snap.depth_estimator if snap else self.cfg.depth_estimator,
+                "recording": snap.recording if snap else True,
                 "links": self.outputs.links(), "evaluation": self.outputs.evaluation,
                 "config": self.cfg.model_dump(mode="json", exclude={"reward"})}
 
@@ -200,7 +202,8 @@ class SessionManager:
         try:
             info = self.directory.info(ps.vehicle)
             resume = self.store.load_state(sid) is not None
-            ts = TrainingSession(self.zs, self.bus, ps.cfg, ps.vehicle, info, self.data_dir, resume=resume)
+            ts = TrainingSession(bus_link(self.zs, self.bus, ps.cfg, ps.vehicle, info), ps.cfg, self.data_dir,
+                                 resume=resume)
         except (FlightError, ValueError, OSError) as e:
             ps.state = before
             raise PanelError(409, f"cannot start session {sid}: {e}") from None
@@ -221,7 +224,6 @@ class SessionManager:
             log.exception("session %s failed", ps.id)
             ps.state, ps.error = "failed", f"{type(e).__name__}: {e}"
         finally:
-            ts.store.close()
             ps.outputs.plot(f"{ps.id} ({ps.arena or ps.vehicle})")
         log.info(json.dumps({"event": "session_end", "session": ps.id, "state": ps.state, "error": ps.error}))
         ps.announce()
@@ -257,7 +259,7 @@ class SessionManager:
             raise PanelError(409, f"session {sid} is {ps.state}: start it first")
         ts = ps.ts
         if cmd.cmd == "record":
-            ts.recording = (not ts.recording) if cmd.on is None else cmd.on
+            ts.recording = (not ts.recording) if cmd.on is None else cmd.on  # read by the session's next step
         elif cmd.cmd == "episode":
             ts.new_episode()
         else:
@@ -265,15 +267,16 @@ class SessionManager:
             if a in LEARNED_ACTIONS and ps.cfg.expert_source != "teleop":
                 raise PanelError(409, f"the scripted expert flies session {sid}: create a session with "
                                       "expert_source 'teleop' to fly it yourself")
-            if a in LEARNED_ACTIONS and ts.state.phase != "expert":
-                raise PanelError(409, f"session {sid} is in the {ts.state.phase} phase, the agent flies: only "
+            phase = ts.snapshot().state.phase
+            if a in LEARNED_ACTIONS and phase != "expert":
+                raise PanelError(409, f"session {sid} is in the {phase} phase, the agent flies: only "
                                       "hover, takeoff, land and emergency are accepted")
             try:
                 ts.submit_expert(a)
             except QueueFull as e:
                 raise PanelError(429, f"session {sid}: {e}; wait for the vehicle, or send land/emergency, "
                                       "which clear the queue") from None
-        return {"type": "ack", "cmd": cmd.cmd, "recording": ts.recording, "phase": ts.state.phase}
+        return {"type": "ack", "cmd": cmd.cmd, "recording": ts.recording, "phase": ts.snapshot().state.phase}
 
     def datasets(self) -> list[dict]:
         return [{"session": s, **self.store.counts(s)} for s in self.store.sessions()]

@@ -27,13 +27,13 @@ class SessionCollector:
         m = self.manager_of()
         counts: dict[tuple[str, str], int] = {}
         for ps in list(m.sessions.values()) if m else []:
-            ts = ps.ts
-            phase = ts.state.phase if ts else "none"
+            snap = ps.ts.snapshot() if ps.ts else None
+            phase = snap.state.phase if snap else "none"
             counts[(ps.state, phase)] = counts.get((ps.state, phase), 0) + 1
-            if ts is not None:
-                steps.add_metric([ps.id], ts.state.steps)
-                updates.add_metric([ps.id], ts.learner.updates)
-                for reason, n in sorted(ts.link.rejected.by_reason.items()):
+            if snap is not None:
+                steps.add_metric([ps.id], snap.state.steps)
+                updates.add_metric([ps.id], snap.updates)
+                for reason, n in sorted(snap.rejects_by_reason.items()):
                     rejects.add_metric([ps.id, reason], n)
         for (state, phase), n in sorted(counts.items()):
             by_state.add_metric([state, phase], n)

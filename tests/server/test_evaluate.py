@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from protocol import Action
-from server.evaluate import EnvLink, FlightResult, evaluate_link, fly, summarize
+from server.evaluate import FlightResult, eval_link, evaluate_link, fly, summarize
 from server.policies import StraightLine
 
 
@@ -15,7 +15,7 @@ class Turner:
 
 @pytest.fixture(scope="module")
 def link():
-    lk = EnvLink("hallway", sim={"noise_dist_m": 0.0, "noise_yaw_deg": 0.0, "noise_drift_m": 0.0})
+    lk = eval_link("hallway", sim={"noise_dist_m": 0.0, "noise_yaw_deg": 0.0, "noise_drift_m": 0.0})
     yield lk
     lk.close()
 
