@@ -5,6 +5,8 @@ import signal
 import sqlite3
 import subprocess
 import sys
+import time
+from pathlib import Path
 
 from server.procs import free_port, stop_all
 
@@ -166,7 +168,8 @@ def test_train_says_its_plan_first_and_ends_with_a_safe_flight_and_what_to_run_n
     assert "navren up --arena hallway --policy navren --checkpoint" in r.stderr
 
 
-def test_lockstep_sessions_are_the_same_for_a_seed(tmp_path):
+def test_lockstep_sessions_are_the_same_for_a_seed_over_the_bus_and_in_process(tmp_path):
+    """Issue 19: the in-process link gives the very session the bus gives (and lock-step repeats it)."""
     from safetensors.numpy import load_file
 
     from server.train import train_session
@@ -174,14 +177,38 @@ def test_lockstep_sessions_are_the_same_for_a_seed(tmp_path):
     arena = tmp_path / "small_room.json"
     arena.write_text(json.dumps(ROOM))
     runs = []
-    for k in range(2):
+    for k, inprocess in enumerate((False, True)):
         d = tmp_path / f"run{k}"
         rc = train_session(str(arena), d, "lock", seed=3, expert=15, online=45, depth="oracle", progress=False,
-                           pretrain=10, lockstep=True)
+                           pretrain=10, lockstep=True, inprocess=inprocess)
         assert rc == 0
         with sqlite3.connect(d / "replay.sqlite") as db:
-            rows = db.execute("SELECT action, reward, terminal, expert, aggregated FROM transitions ORDER BY id").fetchall()
-        runs.append((rows, load_file(str(d / "checkpoints" / "lock" / "learner.safetensors"))))
-    (rows0, w0), (rows1, w1) = runs
-    assert len(rows0) >= 60 and rows0 == rows1  # the same actions, rewards and crashes
+            rows = db.execute("SELECT action, reward, terminal, expert, aggregated, s_id, s2_id FROM transitions "
+                              "ORDER BY id").fetchall()
+            frames = db.execute("SELECT jpeg, d_l, d_c, d_r FROM observations ORDER BY id").fetchall()
+        weights = load_file(str(d / "checkpoints" / "lock" / "learner.safetensors"))
+        runs.append((rows, frames, {k: v for k, v in weights.items() if not k.startswith("rng.")}))
+    (rows0, frames0, w0), (rows1, frames1, w1) = runs
+    assert len(rows0) >= 60 and rows0 == rows1  # the same actions, rewards, crashes and aggregation
+    assert frames0 == frames1  # the same stored frames, byte for byte
     assert w0.keys() == w1.keys() and all((w0[k] == w1[k]).all() for k in w0)  # and the same weights
+
+
+def test_train_inprocess_starts_no_router_or_sim_and_refuses_bus_flags(tmp_path):
+    arena = tmp_path / "small_room.json"
+    arena.write_text(json.dumps(ROOM))
+    base = [sys.executable, "-m", "server", "train", "--inprocess", "--arena", str(arena), "--data-dir",
+            str(tmp_path / "d"), "--expert", "5", "--online", "5", "--pretrain", "3", "--depth", "oracle",
+            "--eval-steps", "0", "--no-progress"]
+    bad = subprocess.run([*base, "--router", "tcp/127.0.0.1:7447"], capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "--inprocess flies no bus: drop --router" in bad.stderr
+    proc = subprocess.Popen(base, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    kids = set()
+    while proc.poll() is None:
+        kids |= {c for c in Path(f"/proc/{proc.pid}/task").glob("*/children") for c in c.read_text().split()}
+        time.sleep(0.2)
+    out, err = proc.communicate()
+    assert proc.returncode == 0, err[-2000:]
+    assert not kids, f"--inprocess started child processes {kids}"
+    summary = json.loads(out.strip().splitlines()[-1])
+    assert (summary["outcome"], summary["expert"], summary["online"]) == ("finished", 5, 5)

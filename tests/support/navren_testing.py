@@ -38,3 +38,23 @@ def tensorboard_scalars(folder) -> dict[str, list[tuple[int, float]]]:
     acc = EventAccumulator(str(folder))
     acc.Reload()
     return {k: [(e.step, round(e.value, 6)) for e in acc.Scalars(k)] for k in acc.Tags()["scalars"]}
+
+
+# A small room with a pillar: random flight crashes often (training and stepper tests).
+SMALL_ROOM = {
+    "name": "small_room", "flight_height": 0.8,
+    "walls": [{"from": a, "to": b, "height": 2.6} for a, b in
+              [[[0, 0], [4, 0]], [[4, 0], [4, 3]], [[4, 3], [0, 3]], [[0, 3], [0, 0]]]],
+    "objects": [{"kind": "box", "label": "pillar", "center": [2.6, 1.5, 1.3], "size": [0.4, 0.4, 2.6]}],
+    "starts": [{"xy": [1.0, 1.5], "yaw_deg": 0}, {"xy": [3.3, 0.7], "yaw_deg": 90}],
+}
+
+
+def arena_file(folder, arena: dict = SMALL_ROOM) -> str:
+    """The arena as a JSON file in `folder` (what `--arena` and SimLink take)."""
+    import json
+    from pathlib import Path
+
+    p = Path(folder) / f"{arena['name']}.json"
+    p.write_text(json.dumps(arena))
+    return str(p)
