@@ -2,7 +2,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup browser run test bench clean
+.PHONY: setup browser run lint test test-unit bench clean
 
 setup: $(STAMP)
 
@@ -20,8 +20,16 @@ run: setup
 browser:
 	bash scripts/ensure-chromium.sh
 
+# Lint with the rules in pyproject.toml ([tool.ruff]): pyflakes, pycodestyle, bugbear, pyupgrade.
+lint: setup
+	$(VENV)/bin/ruff check .
+
 test: setup browser
 	$(PY) -m pytest -q
+
+# The fast run: no processes, bus, browser or long training (markers in tests/support/navren_testing.py).
+test-unit: setup
+	$(PY) -m pytest -q -m "not e2e and not slow"
 
 bench: setup
 	$(VENV)/bin/navren bench loop --json reports/bench-loop.json

@@ -10,7 +10,7 @@ import socket
 import threading
 import time
 from collections import deque
-from typing import Callable
+from collections.abc import Callable
 
 from drone_client.at import ATEncoder, pack
 from drone_client.worker import Worker

@@ -11,7 +11,7 @@ import logging
 import socket
 import threading
 import time
-from typing import Callable
+from collections.abc import Callable
 
 from drone_client.navdata import Navdata, NavdataError, State, parse
 from drone_client.worker import Worker
@@ -76,7 +76,7 @@ class NavdataClient(Worker):
         while not self._stop.is_set():
             try:
                 data, src = self._sock.recvfrom(8192)
-            except socket.timeout:
+            except TimeoutError:
                 self._request()
                 continue
             except OSError as e:  # e.g. ICMP port unreachable while the drone boots

@@ -10,7 +10,7 @@ A rule that lands also sets `abort`, which stops a primitive in progress.
 import logging
 import threading
 import time
-from typing import Callable
+from collections.abc import Callable
 
 from pydantic import BaseModel, Field
 

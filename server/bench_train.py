@@ -59,7 +59,8 @@ def bench_train(args) -> int:
                for name, make in (("navren", lambda link: GreedyQ(learner)), ("expert", expert),
                                   ("sl", lambda link: StraightLine()), ("reward-greedy", RewardGreedy))}
     out = {"wall_s": round(wall, 1), "arena": args.arena, "budget": {"expert": args.expert, "online": args.online},
-           "preset": args.preset, "method": args.method, "lockstep": args.lockstep, "safe_flight_m": {k: v["safe_flight_mean"] for k, v in results.items()},
+           "preset": args.preset, "method": args.method, "lockstep": args.lockstep,
+           "safe_flight_m": {k: v["safe_flight_mean"] for k, v in results.items()},
            "per_start_m": {k: [f["distance_m"] for f in v["per_start"]] for k, v in results.items()},
            "end": {k: [f["end"] for f in v["per_start"]] for k, v in results.items()},
            "data_dir": str(data_dir), "machine": machine()}

@@ -115,7 +115,7 @@ def _check_store(path: Path) -> tuple[Path, str | None]:
         db = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True)
         try:
             ok = db.execute("PRAGMA integrity_check").fetchone()[0]
-            for session, state in db.execute("SELECT session, state FROM sessions"):
+            for _session, state in db.execute("SELECT session, state FROM sessions"):
                 json.loads(state)
         finally:
             db.close()

@@ -44,7 +44,7 @@ def fly(link, policy, start: int, seed: int, max_steps: int = 1000, stuck_after:
     pose = (obs.pose.x, obs.pose.y)
     traj = [pose]
     dist, no_forward, end, step = 0.0, 0, "cap", 0
-    for step in range(1, max_steps + 1):
+    for step in range(1, max_steps + 1):  # noqa: B007 - the step it ends at is the result
         a = policy.act(sp.obs.frame, sp.obs.depth)
         nxt = sp.step(a).obs
         new = (nxt.pose.x, nxt.pose.y)

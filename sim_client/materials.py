@@ -80,35 +80,35 @@ def _quad(verts, normals, uvs, idx, corners, normal, uv):
 def box_mesh(half: tuple[float, float, float], tile_m: float):
     """(vertices, normals, uvs, indices) of a box centred at the origin, UVs in tiles."""
     hx, hy, hz = half
-    V, N, U, I = [], [], [], []
+    V, N, U, Ix = [], [], [], []
     s = 1.0 / tile_m
     for sx in (-1, 1):  # ±x faces: (y, z)
         x = sx * hx
-        _quad(V, N, U, I, [[x, -hy, -hz], [x, hy, -hz], [x, hy, hz], [x, -hy, hz]], [sx, 0, 0],
+        _quad(V, N, U, Ix, [[x, -hy, -hz], [x, hy, -hz], [x, hy, hz], [x, -hy, hz]], [sx, 0, 0],
               [[-hy * s, -hz * s], [hy * s, -hz * s], [hy * s, hz * s], [-hy * s, hz * s]])
     for sy in (-1, 1):  # ±y faces: (x, z)
         y = sy * hy
-        _quad(V, N, U, I, [[-hx, y, -hz], [hx, y, -hz], [hx, y, hz], [-hx, y, hz]], [0, sy, 0],
+        _quad(V, N, U, Ix, [[-hx, y, -hz], [hx, y, -hz], [hx, y, hz], [-hx, y, hz]], [0, sy, 0],
               [[-hx * s, -hz * s], [hx * s, -hz * s], [hx * s, hz * s], [-hx * s, hz * s]])
     for sz in (-1, 1):  # ±z faces: (x, y)
         z = sz * hz
-        _quad(V, N, U, I, [[-hx, -hy, z], [hx, -hy, z], [hx, hy, z], [-hx, hy, z]], [0, 0, sz],
+        _quad(V, N, U, Ix, [[-hx, -hy, z], [hx, -hy, z], [hx, hy, z], [-hx, hy, z]], [0, 0, sz],
               [[-hx * s, -hy * s], [hx * s, -hy * s], [hx * s, hy * s], [-hx * s, hy * s]])
-    return V, N, U, I
+    return V, N, U, Ix
 
 
 def cylinder_mesh(radius: float, height: float, tile_m: float, segments: int = 16):
     """(vertices, normals, uvs, indices) of a z-axis cylinder centred at the origin, UVs in tiles."""
-    V, N, U, I = [], [], [], []
+    V, N, U, Ix = [], [], [], []
     s, hz = 1.0 / tile_m, height / 2
     for k in range(segments):
         a0, a1 = 2 * math.pi * k / segments, 2 * math.pi * (k + 1) / segments
         p0, p1 = [radius * math.cos(a0), radius * math.sin(a0)], [radius * math.cos(a1), radius * math.sin(a1)]
         am = (a0 + a1) / 2
         u0, u1 = a0 * radius * s, a1 * radius * s
-        _quad(V, N, U, I, [[*p0, -hz], [*p1, -hz], [*p1, hz], [*p0, hz]], [math.cos(am), math.sin(am), 0],
+        _quad(V, N, U, Ix, [[*p0, -hz], [*p1, -hz], [*p1, hz], [*p0, hz]], [math.cos(am), math.sin(am), 0],
               [[u0, -hz * s], [u1, -hz * s], [u1, hz * s], [u0, hz * s]])
         for z, sz in ((-hz, -1), (hz, 1)):  # cap wedge as a degenerate quad
-            _quad(V, N, U, I, [[0, 0, z], [*p0, z], [*p1, z], [0, 0, z]], [0, 0, sz],
+            _quad(V, N, U, Ix, [[0, 0, z], [*p0, z], [*p1, z], [0, 0, z]], [0, 0, sz],
                   [[0, 0], [p0[0] * s, p0[1] * s], [p1[0] * s, p1[1] * s], [0, 0]])
-    return V, N, U, I
+    return V, N, U, Ix

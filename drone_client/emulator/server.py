@@ -80,7 +80,7 @@ class Emulator:
         while not self._stop.is_set():
             try:
                 data, _ = self._at.recvfrom(4096)
-            except (socket.timeout, OSError):
+            except (TimeoutError, OSError):
                 continue
             self.drone.traffic()
             cmds, errors = parse_packet(data)
@@ -103,7 +103,7 @@ class Emulator:
                     self._nav.sendto(self.drone.navdata(), addr)
                 if data != REQUEST:
                     log.debug("navdata port: a %d-byte wake-up from %s:%d", len(data), *addr)
-            except (socket.timeout, BlockingIOError):
+            except (TimeoutError, BlockingIOError):
                 pass
             except OSError as e:
                 log.debug("navdata socket: %s", e)
@@ -176,7 +176,7 @@ class Emulator:
         while not self._stop.is_set():
             try:
                 conn, addr = self._video.accept()
-            except (socket.timeout, OSError):
+            except (TimeoutError, OSError):
                 continue
             q: queue.Queue = queue.Queue(maxsize=8)
             with self._lock:

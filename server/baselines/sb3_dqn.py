@@ -6,7 +6,8 @@ of environment steps as NAVREN-RL's expert + online data points, but no expert d
 has no demonstrations. After a virtual crash or a collision the episode restarts at a random
 arena start (standard episodic RL; NAVREN-RL recovers in place instead).
 
-Frames are shrunk to 84x84 (SB3's usual image size). Hyper-parameters are SB3's defaults except where the budget forces a change: the buffer holds
+Frames are shrunk to 84x84 (SB3's usual image size). Hyper-parameters are SB3's defaults except where the
+budget forces a change: the buffer holds
 the whole budget, the target net syncs every 200 updates (our n_target; SB3's 10 000 would never
 sync in 3000 steps), one update per step (our rate), ε decays over half the budget, γ as ours.
 Needs the optional extra: `pip install -e '.[peers]'`.

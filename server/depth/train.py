@@ -189,7 +189,8 @@ def train_depth(rgb: np.ndarray, depth_m: np.ndarray, *, epochs: int, batch: int
                           "weight_decay": weight_decay, "threads": threads, "optimizer": "AdamW",
                           "schedule": "OneCycleLR(cos, pct_start=0.1)", "loss": LOSS_DOC, "min_depth": min_depth,
                           "augment": "hflip(rgb+depth), colour jitter 0.2 (rgb)" if augment else "none",
-                          "init": str(init) if init is not None else None, "n_train": n_train, "n_val": n_val, "frame_hw": list(rgb.shape[1:3]),
+                          "init": str(init) if init is not None else None, "n_train": n_train, "n_val": n_val,
+                          "frame_hw": list(rgb.shape[1:3]),
                           "val_split": "last n_val frames", "torch": torch.__version__}
             emit(f"depth: {params} params, {n_train} train / {n_val} val frames {rgb.shape[1]}x{rgb.shape[2]}, "
                  f"{epochs} epochs x {steps_per_epoch} steps of {eff_batch}, {threads} threads")

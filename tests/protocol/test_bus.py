@@ -118,7 +118,7 @@ def test_bus_settings_validation(clean_env):
 def test_bus_settings_bad_prefix_fails_at_keys(clean_env):
     clean_env.setenv("NAVREN_PREFIX", "bad/*")
     with pytest.raises(ValueError, match="prefix"):
-        BusSettings().keys
+        _ = BusSettings().keys
 
 
 # --------------------------------------------------------------------------- loopback

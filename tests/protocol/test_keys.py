@@ -86,7 +86,7 @@ def test_invalid_vehicle_id(fn, vid):
 
 def test_keys_are_frozen():
     keys = Keys("lab/a")
-    with pytest.raises(Exception):
+    with pytest.raises((AttributeError, TypeError, ValueError)):  # frozen: dataclass or pydantic
         keys.prefix = "other"
     assert keys.prefix == "lab/a"
 

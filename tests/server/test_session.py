@@ -6,6 +6,7 @@ import sqlite3
 import pytest
 
 from navren_testing import arena_file
+from protocol import Action
 from server.session import TrainingSession
 from server.session_config import SessionConfig
 from server.sim_link import SimLink
@@ -59,7 +60,7 @@ def test_each_virtual_crash_stores_its_aggregated_data_points(finished):
     crashes = [r for r in rs if r[2] and not r[4]]
     assert len(crashes) == st.crashes >= 2  # the small room crashes often
     expected = 0
-    for action, _, _, _, _, episode, step, _, s2 in crashes:
+    for action, _, _, _, _, episode, step, _, _ in crashes:
         recovery = [o for o in obs if o[1] == episode and o[2] > step]
         expected += 1 if action == 0 else 1 + 2 * len(recovery)
     assert sum(r[4] for r in rs) == expected
@@ -100,5 +101,5 @@ def test_a_session_that_exists_is_refused_and_closes_its_link(finished, tmp_path
     link = SimLink(arena_file(tmp_path), seed=0)
     with pytest.raises(ValueError, match="already exists.*--resume"):
         TrainingSession(link, config(), data)
-    with pytest.raises(Exception):  # closed: pybullet has no world left to step
-        link.request(__import__("protocol").Action.forward)
+    with pytest.raises(Exception, match="[Nn]ot connected"):  # closed: pybullet has no world left to step
+        link.request(Action.forward)

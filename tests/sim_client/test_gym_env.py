@@ -76,7 +76,7 @@ def test_terminated_on_collision(envs):
     env = envs(arena="hallway")
     # Start 0 of the hallway faces along the corridor; turn to face the wall at y = 0 instead.
     env.reset(seed=1, options={"pose": (6.5, 1.06, -90.0)})
-    for n in range(1, 40):
+    for n in range(1, 40):  # noqa: B007 - the step it ends at is read below
         _, _, terminated, truncated, info = env.step(FORWARD)
         assert not truncated
         if terminated:
@@ -170,7 +170,7 @@ def test_arena_from_json_path(tmp_path, envs):
     h, w = info["depth"].shape
     # facing the wall at x = 4 (surface 3.94) from a lens at x = 2.18
     assert float(np.median(info["depth"][h // 2 - 3:h // 2 + 3, w // 2 - 3:w // 2 + 3])) == pytest.approx(1.76, abs=0.02)
-    for n in range(1, 20):
+    for n in range(1, 20):  # noqa: B007 - the step it ends at is read below
         _, _, terminated, _, info = env.step(FORWARD)
         if terminated:
             break
