@@ -1,4 +1,4 @@
-"""The wire contract shared by the server and the vehicle clients (DESIGN §3).
+"""The wire contract shared by the server and the vehicle clients (docs/architecture.md, The wire contract).
 
 This package imports nothing of ours: only numpy, pydantic, OpenCV (image codecs) and zenoh.
 """

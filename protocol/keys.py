@@ -1,4 +1,4 @@
-"""Key expressions of protocol v1 (DESIGN §3), under a configurable prefix."""
+"""Key expressions of protocol v1 (docs/architecture.md, The wire contract), under a configurable prefix."""
 
 from dataclasses import dataclass
 

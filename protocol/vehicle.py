@@ -1,4 +1,4 @@
-"""The vehicle side of the wire contract (DESIGN §3), shared by every vehicle client.
+"""The vehicle side of the wire contract (docs/architecture.md, The wire contract), shared by every vehicle client.
 
 Every vehicle declares the same keys with the same QoS: observations (blocking, express),
 telemetry, a command subscriber, an `info` queryable and its liveliness token. Incoming

@@ -1,4 +1,4 @@
-"""`navren`: one entry point, one subcommand per job (DESIGN §2)."""
+"""`navren`: one entry point, one subcommand per job (docs/architecture.md, Layout)."""
 
 import argparse
 import json
@@ -83,7 +83,7 @@ def cmd_server(args) -> int:
 
 
 def exec_sim(argv: list[str]) -> None:
-    # The CLI starts clients as processes, never by importing them (DESIGN §2).
+    # The CLI starts clients as processes, never by importing them (docs/architecture.md, Layout).
     os.execv(sys.executable, [sys.executable, "-m", "sim_client", *argv])
 
 

@@ -1,4 +1,4 @@
-"""`navren eval` (DESIGN §7 greedy flights from every start) and `navren baseline` (train LRS/SS/SB3).
+"""`navren eval` (greedy flights from every start: docs/architecture.md, Evaluation) and `navren baseline` (train LRS/SS/SB3).
 
     navren eval --arena hallway --method sl --json reports/sl.json
     navren eval --arena hallway --method navren --checkpoint data/checkpoints/S/learner --seeds 3 --bus --json r.json

@@ -1,4 +1,4 @@
-"""The two NAVREN-RL methods (DESIGN §4, docs/architecture.md): `paper` and `navren`, one codebase.
+"""The two NAVREN-RL methods (docs/architecture.md): `paper` and `navren`, one codebase.
 
 `paper` is Algorithm 1, §IV-D.b and Table I as the paper writes them (our documented
 readings where it is silent). `navren`, the default, is the paper plus the departures

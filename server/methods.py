@@ -1,4 +1,4 @@
-"""The evaluated methods by name (DESIGN §7): each gives a fresh greedy policy per flight."""
+"""The evaluated methods by name (docs/architecture.md, Evaluation): each gives a fresh greedy policy per flight."""
 
 from collections.abc import Callable
 

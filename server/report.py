@@ -1,11 +1,11 @@
-"""`navren report [--quick]`: the paper's evaluation (§V, DESIGN §7) reproduced in our arenas.
+"""`navren report [--quick]`: the paper's evaluation (§V; docs/architecture.md, Evaluation) reproduced in our arenas.
 
 For each arena and training seed it trains every method on the paper's data budget, flies each
 greedy policy from the arena's starts (the same placements and noise seeds for all methods) and
 writes reports/REPORT.md (Table II analogue), reports/results.json, Fig. 4 (convergence with and
 without DDQN and clipping) and Fig. 5 (trajectories on the floor plan, one panel per method).
 
-NAVREN-RL appears as two methods (DESIGN §4): `navren` (the default, the paper plus measured
+NAVREN-RL appears as two methods (docs/architecture.md): `navren` (the default, the paper plus measured
 departures) and `paper` (the method as written), each learning from the learned depth estimator
 (camera-only, as in the paper; the headline) and from the sim's true depth (`-oracle`, a
 reference row). The ablation table turns each `navren` departure back to the paper's value.

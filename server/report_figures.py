@@ -149,8 +149,9 @@ def write_markdown(path: Path, results: dict, runs: dict, rec: dict, figures: di
     elif rec["seeds"] < 5 or len(rec["arenas"]) < 2:
         L += [f"**Partial run**: {', '.join(rec['arenas'])}, {rec['seeds']} seed(s); the full protocol is both "
               "arenas with at least 5 seeds (`navren report`).", ""]
-    L += ["Table II analogue: greedy flights from each arena start (DESIGN §7), ending at a collision, 10 actions "
-          "without a forward move, or the step cap. Safe flight = mean distance over the starts; mean ± spread "
+    L += ["Table II analogue: greedy flights from each arena start (docs/architecture.md, Evaluation), ending at "
+          "a collision, 10 actions without a forward move, or the step cap. Safe flight = mean distance over the "
+          "starts; mean ± spread "
           f"(standard deviation) over {rec['seeds']} training seed(s); total = sum over the starts, mean over seeds. "
           "Improvement = NAVREN-RL's safe flight / the method's, as in the paper's last column."
           + (" *reward-greedy* is not a method a drone can fly: it tries each action in the sim (true depth, "

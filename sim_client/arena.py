@@ -1,4 +1,4 @@
-"""Arena files (DESIGN §5): JSON validated by pydantic, so new arenas need no code."""
+"""Arena files (docs/architecture.md, Arenas): JSON validated by pydantic, so new arenas need no code."""
 
 import json
 from pathlib import Path

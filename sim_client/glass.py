@@ -1,4 +1,4 @@
-"""What a camera sees of a glass wall (DESIGN §5): its frame, not its pane.
+"""What a camera sees of a glass wall (docs/architecture.md, Arenas): its frame, not its pane.
 
 A real glass wall is framed: mullions about every metre, top and bottom rails, and the
 marking band that building codes require at about 0.85-1.0 m so that people do not walk

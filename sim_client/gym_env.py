@@ -1,6 +1,6 @@
 """Gymnasium env over the same world, with the paper's three actions (F, L, R).
 
-The sim computes no reward (DESIGN §1: clients never compute rewards): `reward` is 0 and
+The sim computes no reward (docs/architecture.md, Layout: a client computes no reward): `reward` is 0 and
 `info` carries what a server-side wrapper needs (the oracle `depth`, `collided`, `pose`).
 Reach it through the registry: `gymnasium.make("sim_client:navren/Arena-v0", arena=...)`.
 """

@@ -1,8 +1,8 @@
 """Double-DQN learner of NAVREN-RL (paper §IV-E, §IV-G, Algorithm 2, Table I).
 
-We follow the PAPER, not the authors' code (field notes §A): the authors clip the TD error and
-swap the roles of two trained nets; the paper clips the Bellman TARGET (eq. 4) and keeps a target
-copy theta' synced every n_target updates. Their lr was also silently read from dropout_rate.
+We follow the PAPER, not the authors' code (docs/architecture.md, The learner and the authors' code):
+the authors clip the TD error and swap the roles of two trained nets; the paper clips the Bellman
+TARGET (eq. 4) and keeps a target copy theta' synced every n_target updates. Their lr was also silently read from dropout_rate.
 
 Loss (eq. 5-7), our reading:
     J(theta) = sum_{i=1}^{n_batch} (y_i - Q(s_i, a_i; theta))^2  +  beta * sum_params ||theta||^2

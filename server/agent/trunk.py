@@ -1,8 +1,9 @@
 """A pre-trained conv trunk for the Q-network: its 5 conv layers taught geometry on sim renders.
 
 The authors initialised their AlexNet's conv layers from ImageNet and trained the rest by RL
-(DRLwithTL: "transfer learning"; field notes §A). Nothing may be downloaded here, so our trunk
-learns on the depth dataset's randomised renders instead (arenas of the evaluation held out):
+(DRLwithTL: "transfer learning"; docs/architecture.md, The learner and the authors' code).
+Nothing may be downloaded here, so our trunk learns on the depth dataset's randomised renders
+instead (arenas of the evaluation held out):
 the whole Q-network layout regresses, from the frame alone, a ROWS x COLS grid of log
 "distance to the closest obstacle" (the mean of the smallest 10 % of each cell's depths, as the
 reward's windows are scored). Only the conv layers are kept; the FC layers start fresh in the

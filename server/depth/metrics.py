@@ -1,4 +1,4 @@
-"""Depth error metrics (Eigen et al. 2014; BTS compute_errors), field notes §C.5.
+"""Depth error metrics (Eigen et al. 2014; BTS compute_errors), docs/architecture.md, Depth.
 
 Over the valid ground-truth pixels, min_depth < gt < max_depth (0 = no return, and pixels at or
 beyond the far range are dropped), with the prediction clamped to [min_depth, max_depth] as BTS

@@ -1,6 +1,6 @@
 """DepthNet: a small FastDepth/U-Net-style metric depth network, trained from scratch on sim renders.
 
-Architecture (field notes §C.1, §C.4):
+Architecture (docs/architecture.md, Depth):
 - encoder: a 3x3 stride-2 stem, then MobileNetV2-style inverted-residual blocks (1x1 expand,
   3x3 depthwise, 1x1 project, BatchNorm + ReLU) at /2, /4, /8, /16 and a last /16 stage
   (channels 16-32-64-128-160 by default); the first block of each down stage has stride 2;
@@ -14,12 +14,7 @@ Architecture (field notes §C.1, §C.4):
 Any input size works: `forward` pads H and W up to a multiple of 16 with reflection (90 rows ->
 96: 3 above, 3 below) and crops the output back, so the prediction has the frame's own H x W.
 
-Size and speed of the default config (measured on this project's 2-core CPU box,
-torch.set_num_threads(2), eval, one 160x90 frame through `predict`): 962,505 parameters (962,793
-with the coordinate channels), a 1.97 MB fp16 checkpoint; 6-9 ms/frame on a quiet machine,
-12.3 ms median (p90 15.8) with the box loaded by other jobs (load average 2.4). The wider decoder
-(96, 48, 24, 16) took 11-16 ms and was cut to fit the 15 ms budget; BatchNorm folding at
-inference saves another ~15 %.
+Its size and speed, as measured, are in docs/architecture.md (Depth).
 
 Checkpoints are `<p>.safetensors` (every floating tensor, BatchNorm running stats included, as
 float16) + `<p>.json` (config, meta, a save_id tying the pair together).

@@ -1,4 +1,4 @@
-"""Train DepthNet on sim renders (field notes §C.4).
+"""Train DepthNet on sim renders (docs/architecture.md, Depth).
 
 Loss (per mini-batch, over the valid pixels min_depth < gt < max_depth):
     SILog = 10 * sqrt(mean(d^2) - lambda * mean(d)^2),  d = log(pred) - log(gt),  lambda = 0.5

@@ -1,1 +1,1 @@
-"""The control panel: FastAPI REST, live status over SSE, WebSocket teleop, a static page (DESIGN §4)."""
+"""The control panel: FastAPI REST, live status over SSE, WebSocket teleop, a static page (docs/architecture.md)."""

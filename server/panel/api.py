@@ -77,7 +77,7 @@ def _arena_file(request: Request, name: str) -> Path:
 
 @router.get("/vehicles/{vid}/arena")
 def vehicle_arena(vid: Id, request: Request) -> dict:
-    """The floor plan of a sim vehicle's arena (its JSON file, DESIGN §5), for the trajectory view."""
+    """The floor plan of a sim vehicle's arena (its JSON file: docs/architecture.md, Arenas), for the trajectory view."""
     info = _alive(request, vid).describe(vid)["info"] or {}
     name = info.get("arena")
     if not name:

@@ -7,7 +7,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from protocol.messages import ID_PATTERN
 
 ID = ID_PATTERN
-# The paper's data budgets per arena (DESIGN §7): expert, online.
+# The paper's data budgets per arena (docs/architecture.md, Evaluation): expert, online.
 BUDGETS = {"hallway": (700, 2300), "sc_room": (600, 1400)}
 
 

@@ -1,4 +1,4 @@
-"""Key expressions of protocol v1 (DESIGN §3) under the default and a custom prefix."""
+"""Key expressions of protocol v1 (docs/architecture.md, The wire contract) under the default and a custom prefix."""
 
 import pytest
 import zenoh

@@ -1,4 +1,4 @@
-"""Glass walls are drawn as real ones are seen (DESIGN §5): frame, mullions, rails and the
+"""Glass walls are drawn as real ones are seen (docs/architecture.md, Arenas): frame, mullions, rails and the
 marking band; the pane stays see-through, and `glass_frames: false` keeps a fully invisible pane."""
 
 import math
