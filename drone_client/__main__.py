@@ -39,7 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    bus = BusSettings(**{k: v for k, v in (("router", args.router), ("prefix", args.prefix)) if v})
+    bus = BusSettings.from_cli(args)
     try:
         prim = PrimitiveSettings(settle_s=args.settle_s)
         safety = SafetySettings(hover_after_s=args.hover_after_s, land_after_s=args.land_after_s)

@@ -30,6 +30,11 @@ class BusSettings(BaseSettings):
     password: str | None = Field(default=None, repr=False)
     password_file: Path | None = Field(default=None, description="a file holding the password")
 
+    @classmethod
+    def from_cli(cls, args) -> "BusSettings":
+        """The environment's settings, with `--router` and `--prefix` where a command line gave them."""
+        return cls(**{k: v for k in ("router", "prefix") if (v := getattr(args, k, None))})
+
     def credentials(self) -> tuple[str, str] | None:
         if not self.user:
             return None

@@ -21,6 +21,7 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from protocol.lifecycle import SAVE_GRACE_S, stop_on_signals
 from server.panel.settings import read_token
+from server.defaults import CHECKPOINT_EVERY, PRESETS, Estimator, Preset
 
 log = logging.getLogger("navren.autotrain")
 # What a vehicle kind can train with when nothing is set: both learn camera-only (learned
@@ -42,11 +43,11 @@ class AutoTrainSettings(BaseSettings):
     expert: int | None = Field(default=None, ge=0, description="n_expert (default: the arena's budget)")
     online: int | None = Field(default=None, ge=0, description="online data points (default: the arena's budget)")
     pretrain: int | None = Field(default=None, ge=0, description="pre-training updates m (default: n_expert)")
-    preset: Literal["cpu", "paper"] = "cpu"
+    preset: Preset = "cpu"
     expert_source: Literal["scripted", "teleop"] | None = None
-    depth: Literal["oracle", "learned", "file"] | None = None
+    depth: Estimator | None = None
     depth_model: str | None = None
-    checkpoint_every: int = Field(default=200, ge=1)
+    checkpoint_every: int = Field(default=CHECKPOINT_EVERY, ge=1)
     poll_s: float = Field(default=2.0, gt=0.0)
     heartbeat: Path | None = Field(default=None, description="touched after each poll that reached the panel")
 
@@ -174,7 +175,7 @@ def add_autotrain_parser(sub) -> None:
     p.add_argument("--expert", type=int, help="n_expert per session (default NAVREN_TRAIN_EXPERT or the arena's)")
     p.add_argument("--online", type=int, help="online data points (default NAVREN_TRAIN_ONLINE or the arena's)")
     p.add_argument("--pretrain", type=int, help="pre-training updates (default NAVREN_TRAIN_PRETRAIN or n_expert)")
-    p.add_argument("--preset", choices=["cpu", "paper"], help="learner preset (default NAVREN_TRAIN_PRESET or cpu)")
+    p.add_argument("--preset", choices=PRESETS, help="learner preset (default NAVREN_TRAIN_PRESET or cpu)")
     p.add_argument("--max-sessions", type=int, help="running sessions at most (default 0: one per vehicle)")
     p.add_argument("--heartbeat", help="file touched after each poll that reached the panel (a healthcheck reads it)")
     p.set_defaults(func=cmd_autotrain)

@@ -13,6 +13,7 @@ import time
 
 import numpy as np
 from server.benchio import machine, write_json
+from server.defaults import PRESETS
 
 BATCH = 32
 FRAME_HW = (90, 160)  # the sim's camera
@@ -61,7 +62,7 @@ def bench_learner(args) -> int:
     if device == "cpu":
         torch.set_num_threads(os.cpu_count() or 1)  # the bench only: use every core of the box
     steps = max(1, int(getattr(args, "steps", 30)))
-    res = {p: measure(p, steps, device) for p in ("cpu", "paper")}
+    res = {p: measure(p, steps, device) for p in PRESETS}
     result = {
         **res,
         "updates_per_s": res["cpu"]["updates_per_s"],
@@ -82,7 +83,7 @@ def _print_table(r: dict) -> None:
     print(f"learner updates/s, batch {r['batch']}, frames {r['frame']}, device {r['device']}, "
           f"{r['threads']} threads")
     print(f"{'preset':<8}{'input':>7}{'updates/s':>12}{'ms/update':>12}")
-    for p in ("cpu", "paper"):
+    for p in PRESETS:
         x = r[p]
         print(f"{p:<8}{x['input']:>7}{x['updates_per_s']:>12.2f}{x['ms_per_update']:>12.1f}")
 

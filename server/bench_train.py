@@ -12,6 +12,7 @@ from pathlib import Path
 from server.evaluate import evaluate
 from server.benchio import machine, write_json
 from server.train import add_method_options, add_trunk_options
+from server.defaults import DEFAULT_BUDGET, PRESETS
 
 
 def add_bench_train_parser(bsub) -> None:
@@ -19,8 +20,8 @@ def add_bench_train_parser(bsub) -> None:
     b.add_argument("--json", required=True)
     b.add_argument("--arena", default="hallway")
     b.add_argument("--expert", type=int, default=700)
-    b.add_argument("--online", type=int, default=2300)
-    b.add_argument("--preset", choices=["cpu", "paper"], default="cpu")
+    b.add_argument("--online", type=int, default=DEFAULT_BUDGET[1])
+    b.add_argument("--preset", choices=PRESETS, default="cpu")
     b.add_argument("--data-dir", help="default: a fresh temporary folder")
     b.add_argument("--seed", type=int, default=0)
     b.add_argument("--pretrain", type=int, help="pre-training updates m (default: n_expert)")

@@ -10,11 +10,7 @@ from pathlib import Path
 
 from protocol.bus import BusSettings
 from protocol.lifecycle import stop_on_signals
-
-
-def _bus(args) -> BusSettings:
-    over = {k: v for k, v in (("router", getattr(args, "router", None)), ("prefix", getattr(args, "prefix", None))) if v}
-    return BusSettings(**over)
+from server.defaults import ESTIMATORS
 
 
 def _stop_event() -> threading.Event:
@@ -55,7 +51,7 @@ def cmd_server(args) -> int:
 
     over = {k: v for k, v in (("vehicle", args.vehicle), ("policy", args.policy), ("checkpoint", args.checkpoint),
                               ("depth_estimator", args.depth), ("depth_model", args.depth_model)) if v}
-    settings, bus = FlightSettings(**over), _bus(args)
+    settings, bus = FlightSettings(**over), BusSettings.from_cli(args)
     stop = _stop_event()
     log = logging.getLogger("navren.server")
     with open_session(bus) as session:
@@ -116,7 +112,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True)
 
     def depth_opts(p):
-        p.add_argument("--depth", choices=["oracle", "learned", "file"], help="depth estimator for the reward")
+        p.add_argument("--depth", choices=ESTIMATORS, help="depth estimator for the reward")
         p.add_argument("--depth-model", help="depth checkpoint (learned) or TorchScript file (file)")
 
     def bus_opts(p):

@@ -11,6 +11,7 @@ from contextlib import closing, contextmanager
 from pathlib import Path
 
 from server.benchio import write_json
+from server.defaults import PRESETS
 
 
 def add_eval_parser(sub) -> None:
@@ -36,7 +37,7 @@ def add_eval_parser(sub) -> None:
     b.add_argument("--out", required=True, help="checkpoint path without suffix")
     b.add_argument("--epochs", type=int, default=8)
     b.add_argument("--offset-deg", type=float, default=30.0, help="LRS side-camera yaw offset")
-    b.add_argument("--preset", choices=["cpu", "paper"], default="cpu")
+    b.add_argument("--preset", choices=PRESETS, default="cpu")
     b.add_argument("--seed", type=int, default=0)
     b.set_defaults(func=cmd_baseline)
 

@@ -62,7 +62,7 @@ def probe_vehicle(args) -> int:
     from protocol.bus import BusSettings, open_session
     from server.link import FlightError, query_info
 
-    bus = BusSettings(**{k: v for k, v in (("router", args.router), ("prefix", args.prefix)) if v})
+    bus = BusSettings.from_cli(args)
     vid = expand_hostname(args.vehicle)
     result: list[str | None] = []
 

@@ -30,8 +30,8 @@ from tqdm import tqdm
 
 from server.benchio import machine, write_json
 from server.method import DEPARTURES
+from server.defaults import BUDGETS
 
-BUDGETS = {"hallway": (700, 2300), "sc_room": (600, 1400)}  # (expert, online) data points, the paper's
 QUICK_BUDGET = (24, 40)
 RL = {"navren": ("navren", "learned"), "navren-oracle": ("navren", "oracle"),
       "paper": ("paper", "learned"), "paper-oracle": ("paper", "oracle")}  # key: (method, depth)

@@ -9,6 +9,7 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from protocol.messages import ID_PATTERN
+from server.defaults import CHECKPOINT_EVERY, DEFAULT_BUDGET, Estimator, Preset
 from server.method import DEFAULT_METHOD, REWARD_DEPARTURES, Method, departure, reward_settings
 from server.reward import D_RECOVER, RewardSettings
 
@@ -18,14 +19,14 @@ Phase = Literal["expert", "pretrain", "online", "recover", "stopped"]
 class SessionConfig(BaseModel):
     model_config = ConfigDict(extra="forbid")
     session: str = Field(default="train", pattern=ID_PATTERN)
-    preset: Literal["cpu", "paper"] = "cpu"
+    preset: Preset = "cpu"
     # paper: the method as written; navren: plus the measured departures (server/method.py).
     method: Method = DEFAULT_METHOD
     # The learner's device; auto: CUDA when the host has it (the server image), else the CPU.
     device: str = Field(default="auto", pattern=r"^(auto|cpu|cuda(:\d+)?)$")
-    n_expert: int = Field(default=700, ge=0, description="expert data points (D_E)")
-    n_online: int = Field(default=2300, ge=0, description="online data points")
-    m_pretrain: int = Field(default=700, ge=0, description="pre-training updates on D_E (m)")
+    n_expert: int = Field(default=DEFAULT_BUDGET[0], ge=0, description="expert data points (D_E)")
+    n_online: int = Field(default=DEFAULT_BUDGET[1], ge=0, description="online data points")
+    m_pretrain: int = Field(default=DEFAULT_BUDGET[0], ge=0, description="pre-training updates on D_E (m)")
     b_eps: int | None = Field(default=None, ge=1, description="ε annealing length b_ε; default n_online")
     utd: float = Field(default=1.0, gt=0.0, description="updates per online data point (the paper: 1)")
     # The learner thread overlaps acting, so which updates are done when an action is chosen
@@ -34,7 +35,7 @@ class SessionConfig(BaseModel):
                                                       "(reproducible for a seed, no overlap: slower)")
     d_recover: float = Field(default=D_RECOVER, gt=0.0, description="recover until d_c ≥ this (scaled, 0.67 m)")
     max_recover_steps: int = Field(default=8, ge=1)
-    checkpoint_every: int = Field(default=200, ge=1, description="data points between checkpoints")
+    checkpoint_every: int = Field(default=CHECKPOINT_EVERY, ge=1, description="data points between checkpoints")
     expert_source: Literal["scripted", "teleop"] = "scripted"
     # Unset: the method's reward with NAVREN_REWARD__* variables applied (filled in by _method_reward).
     reward: RewardSettings = Field(default_factory=reward_settings)
@@ -48,7 +49,7 @@ class SessionConfig(BaseModel):
     # the hallway (frozen trunk, γ 0.9, oracle depth, seed 0): greedy safe flight 7.1 m without, 0.35 m
     # with: the glass hits it learns from look like far, open views.
     learn_collisions: bool = Field(default=False, description="store a physical collision as a crash transition")
-    depth_estimator: Literal["oracle", "learned", "file"] = "learned"
+    depth_estimator: Estimator = "learned"
     depth_model: str | None = None
     online_capacity: int = Field(default=50_000, ge=100)
     gamma: float | None = Field(default=None, ge=0.0, le=1.0, description="the discount; None: the method's")

@@ -6,6 +6,7 @@ from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from server.reward import D_RECOVER, RewardSettings
+from server.defaults import Estimator
 
 
 class FlightSettings(BaseSettings):
@@ -14,7 +15,7 @@ class FlightSettings(BaseSettings):
     policy: Literal["expert", "sl", "navren"] = "expert"
     checkpoint: str | None = Field(default=None, description="learner checkpoint for the navren policy")
     reward: RewardSettings = Field(default_factory=RewardSettings)
-    depth_estimator: Literal["oracle", "learned", "file"] = "learned"
+    depth_estimator: Estimator = "learned"
     depth_model: str | None = Field(default=None, description="checkpoint (learned) or TorchScript file (file)")
     # §IV-C: recover until the centre distance is at least d_recover (scaled units, like d_thresh).
     d_recover: float = Field(default=D_RECOVER, gt=0.0, le=0.75)

@@ -15,6 +15,7 @@ from protocol.bus import BusSettings, open_session
 from protocol.lifecycle import SAVE_GRACE_S, stop_on_signals
 from server.procs import endpoint_port, interrupt_on_sigterm, port_taken, spawn, stop_all, wait_port
 from server.session_config import SessionConfig
+from server.defaults import CHECKPOINT_EVERY, DEFAULT_BUDGET, ESTIMATORS, PRESETS
 
 
 def add_train_parser(sub) -> argparse.ArgumentParser:
@@ -24,16 +25,16 @@ def add_train_parser(sub) -> argparse.ArgumentParser:
     p = sub.add_parser("train", help="train NAVREN-RL on a sim vehicle (expert, pretrain, online)",
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--arena", default="hallway", help=f"a shipped arena ({shipped}) or an arena JSON file")
-    p.add_argument("--expert", type=int, default=700, help="expert data points n_expert")
-    p.add_argument("--online", type=int, default=2300, help="online data points")
+    p.add_argument("--expert", type=int, default=DEFAULT_BUDGET[0], help="expert data points n_expert")
+    p.add_argument("--online", type=int, default=DEFAULT_BUDGET[1], help="online data points")
     p.add_argument("--pretrain", type=int, help="pre-training updates m (default: n_expert)")
-    p.add_argument("--preset", choices=["cpu", "paper"], default="cpu",
+    p.add_argument("--preset", choices=PRESETS, default="cpu",
                    help="Q-network size: cpu (fits a CPU session) or paper (227x227, the paper's)")
     p.add_argument("--data-dir", default="data", help="replay store, checkpoints and metrics")
     p.add_argument("--session", default="train", help="session id")
     p.add_argument("--resume", action="store_true", help="continue the session from its last checkpoint")
     p.add_argument("--seed", type=int, default=0, help="seed of the learner, exploration and the sim's noise")
-    p.add_argument("--depth", choices=["oracle", "learned", "file"], default="learned",
+    p.add_argument("--depth", choices=ESTIMATORS, default="learned",
                    help="depth estimator for the reward")
     p.add_argument("--depth-model", help="depth checkpoint (learned) or TorchScript file (file)")
     add_method_options(p)
@@ -49,7 +50,7 @@ def add_train_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--inprocess", action="store_true",
                    help="fly the sim in this process, no bus (the same session for a seed, without its cost)")
     p.add_argument("--vehicle", help="vehicle id (default: the first one alive)")
-    p.add_argument("--checkpoint-every", type=int, default=200, help="data points between checkpoints")
+    p.add_argument("--checkpoint-every", type=int, default=CHECKPOINT_EVERY, help="data points between checkpoints")
     p.add_argument("--no-progress", action="store_true", help="no progress bars (logs and the summary only)")
     p.add_argument("--eval-steps", type=int, default=300,
                    help="cap of the quick greedy evaluation at the end, per start (0: none)")
@@ -82,8 +83,7 @@ def add_trunk_options(p) -> None:
 
 
 def run_train(args) -> int:
-    over = {k: v for k, v in (("router", args.router), ("prefix", args.prefix)) if v}
-    bus = BusSettings(**over)
+    bus = BusSettings.from_cli(args)
     data_dir = Path(args.data_dir)
     (data_dir / "logs").mkdir(parents=True, exist_ok=True)
     from server.method import DEFAULT_METHOD, REWARD_DEPARTURES, reward_settings

@@ -2,13 +2,14 @@
 
 import json
 import sys
+from server.defaults import PRESETS
 
 
 def add_trunk_parser(sub) -> None:
     p = sub.add_parser("trunk", help="pre-train the Q-network's conv trunk on depth-dataset renders")
     p.add_argument("--data", required=True, nargs="+", help="depth dataset folder(s) (navren depth dataset)")
     p.add_argument("--out", default="server/agent/weights/trunk-cpu", help="trunk path without suffix")
-    p.add_argument("--preset", choices=["cpu", "paper"], default="cpu", help="the learner layout it is for")
+    p.add_argument("--preset", choices=PRESETS, default="cpu", help="the learner layout it is for")
     p.add_argument("--epochs", type=int, default=6)
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=cmd_trunk)

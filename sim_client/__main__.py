@@ -52,7 +52,7 @@ def main(argv=None) -> int:
     from sim_client.world import SimSettings, World
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    bus = BusSettings(**{k: v for k, v in (("router", args.router), ("prefix", args.prefix)) if v})
+    bus = BusSettings.from_cli(args)
     overrides = {k: v for k, v in (("width", args.width), ("height", args.height)) if v}
     if args.no_noise:
         overrides.update(noise_dist_m=0.0, noise_yaw_deg=0.0, noise_drift_m=0.0)

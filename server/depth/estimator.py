@@ -10,8 +10,10 @@ from pathlib import Path
 
 import numpy as np
 
+from server.defaults import ESTIMATORS
+
 WEIGHTS = Path(__file__).parent / "weights" / "depthnet"  # the shipped checkpoint (safetensors + JSON)
-NAMES = ("oracle", "learned", "file")
+NAMES = ESTIMATORS
 
 
 def check_frame(frame) -> np.ndarray:

@@ -12,8 +12,9 @@ from starlette.background import BackgroundTask
 
 from protocol import PROTOCOL_VERSION
 from server.panel.manager import PanelError, PanelSession, SessionManager
-from server.panel.models import BUDGETS, ID, CreateSession
+from server.panel.models import ID, CreateSession
 from server.panel.security import require_token
+from server.defaults import BUDGETS, DEFAULT_BUDGET
 
 router = APIRouter()
 Id = Annotated[str, PathParam(pattern=ID, max_length=64)]
@@ -44,7 +45,7 @@ def health(request: Request, m: Manager) -> dict:
 
 def _with_budget(v: dict) -> dict:
     """A vehicle as the directory describes it, with the budgets a new session gets by default."""
-    n_expert, n_online = BUDGETS.get((v.get("info") or {}).get("arena") or "", (700, 2300))
+    n_expert, n_online = BUDGETS.get((v.get("info") or {}).get("arena") or "", DEFAULT_BUDGET)
     return {**v, "budget": {"n_expert": n_expert, "n_online": n_online, "m_pretrain": n_expert}}
 
 

@@ -40,7 +40,7 @@ def cmd_panel(args) -> int:
     over = {k: v for k, v in (("host", args.host), ("port", args.port), ("token", args.token),
                               ("data_dir", args.data_dir), ("cors_origins", args.cors_origin),
                               ("arena_dirs", args.arena_dir)) if v}
-    bus = BusSettings(**{k: v for k, v in (("router", args.router), ("prefix", args.prefix)) if v})
+    bus = BusSettings.from_cli(args)
     return run_panel(PanelSettings(**over), bus)
 
 

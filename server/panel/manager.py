@@ -17,12 +17,13 @@ from server.commands import QueueFull
 from server.link import FlightError
 from server.panel.events import EventHub, episode_event, episode_stats, status_event, window_boxes
 from server.panel.images import depth_png, frame_jpeg
-from server.panel.models import BUDGETS, CreateSession, TeleopCommand
+from server.panel.models import CreateSession, TeleopCommand
 from server.panel.outputs import SessionOutputs
 from server.panel.vehicles import VehicleDirectory
 from server.reward import depth_values
 from server.session import TrainingSession, bus_link
 from server.session_config import SessionConfig
+from server.defaults import BUDGETS, DEFAULT_BUDGET
 
 log = logging.getLogger("navren.panel")
 ACTIVE = ("starting", "running", "stopping")
@@ -162,7 +163,7 @@ class SessionManager:
         if body.arena is not None and info.kind == "sim" and body.arena != info.arena:
             raise PanelError(409, f"vehicle {vid} flies arena {info.arena!r}, not {body.arena!r}: "
                                   f"start the sim with --arena {body.arena}")
-        n_expert, n_online = BUDGETS.get(info.arena or "", (700, 2300))
+        n_expert, n_online = BUDGETS.get(info.arena or "", DEFAULT_BUDGET)
         n_expert = n_expert if body.n_expert is None else body.n_expert
         with self._lock:
             sid = body.session or next(f"{vid}-{i}" for i in itertools.count(1)

@@ -5,10 +5,9 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from protocol.messages import ID_PATTERN
+from server.defaults import CHECKPOINT_EVERY, Estimator, Preset
 
 ID = ID_PATTERN
-# The paper's data budgets per arena (docs/architecture.md, Evaluation): expert, online.
-BUDGETS = {"hallway": (700, 2300), "sc_room": (600, 1400)}
 
 
 class CreateSession(BaseModel):
@@ -16,16 +15,16 @@ class CreateSession(BaseModel):
     vehicle: str = Field(pattern=ID, description="a live vehicle id (GET /vehicles)")
     session: str | None = Field(default=None, pattern=ID, description="session id; default <vehicle>-<n>")
     arena: str | None = Field(default=None, description="sim only: must be the arena the vehicle flies")
-    preset: Literal["cpu", "paper"] = "cpu"
+    preset: Preset = "cpu"
     method: Literal["paper", "navren"] = Field(
         default="navren", description="paper: NAVREN-RL as written; navren: plus the measured departures")
     n_expert: int | None = Field(default=None, ge=0, le=1_000_000, description="default: the arena's budget")
     n_online: int | None = Field(default=None, ge=0, le=10_000_000, description="default: the arena's budget")
     m_pretrain: int | None = Field(default=None, ge=0, le=10_000_000, description="default: n_expert")
     expert_source: Literal["scripted", "teleop"] = "scripted"
-    depth_estimator: Literal["oracle", "learned", "file"] = "learned"
+    depth_estimator: Estimator = "learned"
     depth_model: str | None = Field(default=None, max_length=4096)
-    checkpoint_every: int = Field(default=200, ge=1, le=1_000_000)
+    checkpoint_every: int = Field(default=CHECKPOINT_EVERY, ge=1, le=1_000_000)
     seed: int = Field(default=0, ge=0, le=2**32 - 1)
     resume: bool = Field(default=False, description="adopt a session that already has data in the store")
 
