@@ -6,7 +6,7 @@ from protocol import Telemetry, VehicleInfo, decode
 from protocol.bus import BusSettings, open_session
 
 from helpers import wait_until
-from procs import free_port, free_udp_port, start, stop
+from navren_testing import free_port, free_udp_port, start, stop
 
 PREFIX = "dtest"
 

@@ -8,6 +8,7 @@ import subprocess
 import sys
 import time
 
+import navren_testing
 from navren_testing import wait_until
 from server.procs import free_port, stop_all, wait_port
 
@@ -15,8 +16,7 @@ PREFIX = "tfault"
 
 
 def start(tmp_path, name, *args):
-    return subprocess.Popen([sys.executable, "-m", *args], stdout=open(tmp_path / f"{name}.log", "ab"),
-                            stderr=subprocess.STDOUT)
+    return navren_testing.start(tmp_path, name, *args, append=True)  # a restarted sim keeps its log
 
 
 def start_router(tmp_path, port):

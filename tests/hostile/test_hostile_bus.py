@@ -7,8 +7,6 @@ where it was.
 
 import json
 import signal
-import subprocess
-import sys
 
 import cv2
 import numpy as np
@@ -17,16 +15,13 @@ import zenoh
 from protocol import Command, Observation, Pose, ResetRequest, encode
 from protocol.bus import BusSettings, open_session
 from server.link import query_info
-from navren_testing import wait_until
+from navren_testing import start, wait_until
 from server.procs import stop_all
 
 PREFIX = "hostile"
 DEEP = b"[" * 30_000 + b"]" * 30_000  # past the JSON parser's recursion limit, under the header cap
 
 
-def start(tmp_path, name, *args):
-    return subprocess.Popen([sys.executable, "-m", *args], stdout=open(tmp_path / f"{name}.log", "wb"),
-                            stderr=subprocess.STDOUT)
 
 
 def rss_mb(pid: int, field: str = "VmRSS") -> float:

@@ -1,15 +1,8 @@
 """Helpers for tests that start real processes."""
 
 import json
-import subprocess
-import sys
 
-from navren_testing import wait_until  # noqa: F401 (re-exported: one copy for every test package)
-
-
-def start(tmp_path, name, *args):
-    log = open(tmp_path / f"{name}.log", "wb")
-    return subprocess.Popen([sys.executable, "-m", *args], stdout=log, stderr=subprocess.STDOUT)
+from navren_testing import start, wait_until  # noqa: F401 (re-exported: one copy for every test package)
 
 
 def json_lines(path, event):

@@ -11,6 +11,7 @@ import httpx
 
 from protocol.bus import BusSettings, open_session
 from server.link import reset_vehicle
+from navren_testing import wait_until
 from server.procs import free_port, spawn, wait_port
 
 PREFIX = "tpanel"
@@ -41,12 +42,7 @@ def start_panel(router: str, data: Path, log: Path, *extra: str) -> tuple[subpro
 
 
 def wait_for(pred, timeout_s=30.0, what="condition"):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if (v := pred()):
-            return v
-        time.sleep(0.1)
-    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+    return wait_until(pred, timeout_s, what, poll_s=0.1)
 
 
 def reset_sim(stack: Stack, start: int = 0) -> None:

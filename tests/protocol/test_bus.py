@@ -2,7 +2,6 @@
 
 import json
 import queue
-import socket
 import time
 
 import numpy as np
@@ -11,6 +10,7 @@ import pytest
 import zenoh
 
 from protocol import bus
+from navren_testing import free_port
 from protocol.bus import BusSettings, open_session, zenoh_config
 from protocol.codec import DEFAULT_MAX_BYTES, decode, encode
 from protocol.keys import Keys
@@ -21,10 +21,6 @@ def get(conf: zenoh.Config, key: str):
     return json.loads(conf.get_json(key))
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 # --------------------------------------------------------------------------- zenoh_config

@@ -1,12 +1,44 @@
-"""Shared by the test packages (a pytest plugin, `-p navren_testing`): a real Zenoh router, and waiting."""
+"""Shared by the test packages (a pytest plugin, `-p navren_testing`): real processes and a real
+Zenoh router on free loopback ports, waiting on conditions, arenas, and the test markers."""
 
+import socket
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
 from server.procs import free_port, stop_all, wait_port
+
+__all__ = ["free_port", "free_udp_port", "start", "stop", "wait_port", "wait_until"]
+stop = stop_all  # SIGTERM in reverse order, then kill what has not exited after 5 s
+
+# Folders whose tests start processes, a bus or a browser: `make test-unit` leaves them out.
+E2E = ("integration", "deploy", "hostile", "panel")
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "e2e: starts real processes, a bus or a browser (tests/" + ", ".join(E2E) + ")")
+    config.addinivalue_line("markers", "slow: takes more than a few seconds on 2 cores (training, rendering sets)")
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if Path(str(item.fspath)).parent.name in E2E:
+            item.add_marker(pytest.mark.e2e)
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def start(folder, name: str, *module_args: str, append: bool = False) -> subprocess.Popen:
+    """`python -m module_args...`, its output in folder/name.log (appended to, for a restart)."""
+    log = open(Path(folder) / f"{name}.log", "ab" if append else "wb")
+    return subprocess.Popen([sys.executable, "-m", *module_args], stdout=log, stderr=subprocess.STDOUT)
 
 
 @pytest.fixture
@@ -22,11 +54,12 @@ def router(tmp_path):
     stop_all([proc])
 
 
-def wait_until(pred, timeout_s: float = 20.0, what: str = "condition", poll_s: float = 0.05) -> None:
+def wait_until(pred, timeout_s: float = 20.0, what: str = "condition", poll_s: float = 0.05):
+    """pred()'s first true value, polled until timeout_s; an AssertionError naming `what` after that."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
-        if pred():
-            return
+        if v := pred():
+            return v
         time.sleep(poll_s)
     raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
 
