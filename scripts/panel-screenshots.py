@@ -12,8 +12,8 @@ from pathlib import Path
 
 from playwright.sync_api import sync_playwright
 
-from server.panel.bench import find_chromium
-from server.procs import endpoint_port, free_port, spawn, stop_all, wait_port
+from server.cli.bench_panel import find_chromium
+from server.runtime.procs import endpoint_port, free_port, spawn, stop_all, wait_port
 
 
 def main() -> int:

@@ -7,7 +7,7 @@ from typing import Literal, get_args
 
 Estimator = Literal["oracle", "learned", "file"]  # server/depth/estimator.py makes each
 ESTIMATORS: tuple[str, ...] = get_args(Estimator)
-Preset = Literal["cpu", "paper"]  # the learner's layouts (server/agent/learner.py PRESETS)
+Preset = Literal["cpu", "paper"]  # the learner's layouts (server/rl/learner.py PRESETS)
 PRESETS: tuple[str, ...] = get_args(Preset)
 
 # The paper's data budgets per arena (§V): (expert, online) data points. Another arena gets the hallway's.

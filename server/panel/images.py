@@ -3,7 +3,7 @@
 import cv2
 import numpy as np
 
-from server.reward import RewardSettings, depth_values
+from server.rl.reward import RewardSettings, depth_values
 
 SCALE = 3  # sim frames are small (160x90): draw the depth map larger so the labels read
 

@@ -12,17 +12,17 @@ from pathlib import Path
 from protocol import Action
 from protocol.bus import BusSettings
 from protocol.messages import LEARNED_ACTIONS
-from server.agent.replay import ReplayStore
-from server.commands import QueueFull
-from server.link import FlightError
+from server.rl.replay import ReplayStore
+from server.runtime.commands import QueueFull
+from server.runtime.link import FlightError
 from server.panel.events import EventHub, episode_event, episode_stats, status_event, window_boxes
 from server.panel.images import depth_png, frame_jpeg
 from server.panel.models import CreateSession, TeleopCommand
 from server.panel.outputs import SessionOutputs
 from server.panel.vehicles import VehicleDirectory
-from server.reward import depth_values
-from server.session import TrainingSession, bus_link
-from server.session_config import SessionConfig
+from server.rl.reward import depth_values
+from server.runtime.session import TrainingSession, bus_link
+from server.runtime.session_config import SessionConfig
 from server.defaults import BUDGETS, DEFAULT_BUDGET
 
 log = logging.getLogger("navren.panel")

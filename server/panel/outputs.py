@@ -32,7 +32,7 @@ class SessionOutputs:
 
     def plot(self, title: str) -> None:
         """curves.png from metrics.jsonl, as `navren train` draws it at the end of a session."""
-        from server.curves import plot_curves
+        from server.runtime.curves import plot_curves
 
         if self.metrics.is_file():
             try:
@@ -60,7 +60,7 @@ class SessionOutputs:
         return self.evaluation
 
     def _evaluate(self, arena: Path, max_steps: int) -> None:
-        from server.eval_cli import run_eval
+        from server.cli.eval import run_eval
 
         try:
             r = run_eval(str(arena), "navren", str(self.ckpt), seeds=1, max_steps=max_steps, progress=False)

@@ -13,7 +13,7 @@ import zenoh
 
 from protocol import ProtocolError, SessionStatus, Telemetry, VehicleInfo, decode
 from protocol.bus import BusSettings
-from server.link import FlightError, query_info
+from server.runtime.link import FlightError, query_info
 
 log = logging.getLogger("navren.panel")
 BUSY_S = 3.0  # a session that published its status this recently still flies its vehicle

@@ -18,7 +18,7 @@ from pathlib import Path
 
 from compose_file import environment, interpolate, load
 
-from server.procs import endpoint_port, free_port, wait_port
+from server.runtime.procs import endpoint_port, free_port, wait_port
 
 
 @dataclass

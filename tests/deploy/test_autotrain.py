@@ -4,7 +4,7 @@ import logging
 
 import pytest
 
-from server.autotrain import AutoTrainer, AutoTrainSettings
+from server.cli.autotrain import AutoTrainer, AutoTrainSettings
 
 
 class FakePanel:

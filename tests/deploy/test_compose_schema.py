@@ -9,9 +9,9 @@ import pytest
 from compose_file import COMPOSE, GPU, SCHEMA, env_names, load, variables
 
 from protocol.bus import BusSettings
-from server.autotrain import AutoTrainSettings
+from server.cli.autotrain import AutoTrainSettings
 from server.panel.settings import PanelSettings
-from server.settings import FlightSettings
+from server.runtime.settings import FlightSettings
 from sim_client.world import SimSettings
 
 SETTINGS = (BusSettings, FlightSettings, PanelSettings, SimSettings, AutoTrainSettings)

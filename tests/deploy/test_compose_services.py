@@ -12,11 +12,11 @@ from compose_file import ROOT, environment, interpolate, load
 import drone_client.__main__ as drone_main
 import sim_client.__main__ as sim_main
 from protocol.bus import BusSettings
-from server.cli import build_parser
+from server.cli.main import build_parser
 from server.panel.security import Guard
 from server.panel.settings import PanelSettings
-from server.probe import expand_hostname
-from server.procs import endpoint_port
+from server.cli.probe import expand_hostname
+from server.runtime.procs import endpoint_port
 
 NAVREN_IMAGES = ("navren-server", "navren-client")
 
@@ -151,8 +151,8 @@ def test_client_image_runs_its_verbs_without_the_server_dependencies():
     assert left_out == set(modules), f"map these to modules: {left_out - set(modules)}"
     code = ("import sys\n"
             f"for m in {sorted(modules.values())!r}: sys.modules[m] = None\n"
-            "import sim_client.__main__, drone_client.__main__, server.autotrain, server.probe\n"
-            "from server.cli import build_parser\n"
+            "import sim_client.__main__, drone_client.__main__, server.cli.autotrain, server.cli.probe\n"
+            "from server.cli.main import build_parser\n"
             "build_parser().parse_args(['probe', 'vehicle', 'sim-{hostname}'])\n"
             "build_parser().parse_args(['autotrain', '--panel', 'http://server:8000'])\n")
     r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)

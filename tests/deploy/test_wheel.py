@@ -18,7 +18,7 @@ import numpy as np
 import server, sim_client
 assert server.__file__.startswith(sys.argv[1]), server.__file__  # the wheel's copy, not the checkout
 from safetensors.torch import load_file
-from server.agent.trunk import FORMAT, SHIPPED, read_pair_json
+from server.rl.trunk import FORMAT, SHIPPED, read_pair_json
 info, st = read_pair_json(SHIPPED, FORMAT, "trunk")
 assert load_file(str(st)), "empty trunk"
 from server.depth.estimator import LearnedDepth
@@ -56,7 +56,7 @@ def test_the_wheel_holds_every_tracked_data_file_the_code_loads(wheel):
     tracked = subprocess.run(["git", "ls-files", "protocol", "server", "sim_client", "drone_client"], cwd=ROOT,
                              capture_output=True, text=True, check=True).stdout.split()
     loaded = [f for f in tracked if not f.endswith(".py") and not f.endswith(".png")]  # figures are docs
-    assert loaded and {"server/agent/weights/trunk-cpu.safetensors", "server/agent/weights/trunk-cpu.json"} <= set(loaded)
+    assert loaded and {"server/rl/weights/trunk-cpu.safetensors", "server/rl/weights/trunk-cpu.json"} <= set(loaded)
     assert not [f for f in loaded if f not in names]
 
 

@@ -11,7 +11,7 @@ import pytest
 import zenoh
 
 from protocol.bus import zenoh_config
-from server.procs import free_port, stop_all, wait_port
+from server.runtime.procs import free_port, stop_all, wait_port
 
 PREFIX = "navren"
 

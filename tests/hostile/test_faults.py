@@ -10,7 +10,7 @@ import time
 
 import navren_testing
 from navren_testing import wait_until
-from server.procs import free_port, stop_all, wait_port
+from server.runtime.procs import free_port, stop_all, wait_port
 
 PREFIX = "tfault"
 

@@ -14,9 +14,9 @@ import zenoh
 
 from protocol import Command, Observation, Pose, ResetRequest, encode
 from protocol.bus import BusSettings, open_session
-from server.link import query_info
+from server.runtime.link import query_info
 from navren_testing import start, wait_until
-from server.procs import stop_all
+from server.runtime.procs import stop_all
 
 PREFIX = "hostile"
 DEEP = b"[" * 30_000 + b"]" * 30_000  # past the JSON parser's recursion limit, under the header cap

@@ -12,7 +12,7 @@ import pytest
 from navren_testing import wait_until
 from protocol import SessionStatus, decode
 from protocol.bus import BusSettings, open_session
-from server.procs import stop_all
+from server.runtime.procs import stop_all
 
 PREFIX = "tresume"
 ROOM = {"name": "small_room", "flight_height": 0.8,  # a small room with a pillar: crashes come often

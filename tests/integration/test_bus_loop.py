@@ -5,7 +5,7 @@ import queue
 
 from protocol import Command, Observation, decode
 from protocol.bus import BusSettings, open_session
-from server.procs import stop_all
+from server.runtime.procs import stop_all
 
 from procs_util import json_lines, start, wait_until
 

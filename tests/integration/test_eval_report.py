@@ -9,8 +9,8 @@ import sys
 import numpy as np
 import pytest
 
-from server.eval_cli import run_eval
-from server.report import ABLATION_DEPARTURES
+from server.cli.eval import run_eval
+from server.evaluation.report import ABLATION_DEPARTURES
 
 
 def navren(*args, timeout=600):
@@ -136,7 +136,7 @@ def test_report_quick(tmp_path):
 
 
 def test_a_report_cut_short_resumes_at_the_same_commit_only(tmp_path, monkeypatch):
-    import server.report as report
+    import server.evaluation.report as report
 
     def sl_report(commit, **kw):
         monkeypatch.setattr(report, "_commit", lambda out=None: commit)

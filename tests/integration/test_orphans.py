@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from navren_testing import wait_until
-from server.procs import free_port
+from server.runtime.procs import free_port
 
 
 def children_of(pid: int) -> dict[int, str]:

@@ -8,7 +8,7 @@ import sys
 import time
 from pathlib import Path
 
-from server.procs import free_port, stop_all
+from server.runtime.procs import free_port, stop_all
 
 from navren_testing import tensorboard_scalars
 from procs_util import start, wait_until
@@ -172,7 +172,7 @@ def test_lockstep_sessions_are_the_same_for_a_seed_over_the_bus_and_in_process(t
     """Issue 19: the in-process link gives the very session the bus gives (and lock-step repeats it)."""
     from safetensors.numpy import load_file
 
-    from server.train import train_session
+    from server.cli.train import train_session
 
     arena = tmp_path / "small_room.json"
     arena.write_text(json.dumps(ROOM))

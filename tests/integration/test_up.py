@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from server.procs import free_port
+from server.runtime.procs import free_port
 from sim_client.arena import ARENA_DIR
 
 

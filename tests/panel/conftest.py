@@ -5,7 +5,7 @@ import shutil
 import pytest
 
 from panel_util import ARTIFACTS, PREFIX, Stack, start_panel, wait_for
-from server.procs import free_port, spawn, stop_all, wait_port
+from server.runtime.procs import free_port, spawn, stop_all, wait_port
 
 
 @pytest.fixture(scope="session")

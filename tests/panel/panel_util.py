@@ -10,9 +10,9 @@ from pathlib import Path
 import httpx
 
 from protocol.bus import BusSettings, open_session
-from server.link import reset_vehicle
+from server.runtime.link import reset_vehicle
 from navren_testing import wait_until
-from server.procs import free_port, spawn, wait_port
+from server.runtime.procs import free_port, spawn, wait_port
 
 PREFIX = "tpanel"
 ARTIFACTS = Path(os.environ.get("NAVREN_TEST_ARTIFACTS", Path(__file__).resolve().parents[2] / ".navren" / "test-artifacts"))

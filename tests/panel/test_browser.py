@@ -9,7 +9,7 @@ import pytest
 from playwright.sync_api import sync_playwright
 
 from panel_util import ARTIFACTS
-from server.panel.bench import find_chromium
+from server.cli.bench_panel import find_chromium
 
 
 def chromium() -> str:

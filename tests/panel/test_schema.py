@@ -8,7 +8,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis.errors import Unsatisfiable
 
 from panel_util import start_panel, wait_for
-from server.procs import stop_all
+from server.runtime.procs import stop_all
 
 
 def test_generated_requests_get_no_server_errors(stack):

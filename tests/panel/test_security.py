@@ -8,7 +8,7 @@ import httpx
 from websockets.sync.client import connect
 
 from panel_util import start_panel, stop_and_delete, wait_for
-from server.procs import stop_all
+from server.runtime.procs import stop_all
 
 
 def test_exposed_panel_generates_a_token_and_refuses_calls_without_it(stack):

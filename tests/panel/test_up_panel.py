@@ -8,7 +8,7 @@ import sys
 import httpx
 
 from panel_util import wait_for
-from server.procs import free_port
+from server.runtime.procs import free_port
 
 
 def test_up_with_the_panel_leaves_the_vehicle_to_a_panel_session(tmp_path):

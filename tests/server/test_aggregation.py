@@ -1,6 +1,6 @@
 import pytest
 
-from server.agent.aggregation import FORWARD, LEFT, RIGHT, aggregated_transitions
+from server.rl.aggregation import FORWARD, LEFT, RIGHT, aggregated_transitions
 
 
 def test_forward_crash_adds_only_forward_from_the_crash_state():

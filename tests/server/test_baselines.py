@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 
 from protocol import Action
-from server.baselines.classifier import FrameClassifier
-from server.baselines.lrs import CLASSES as LRS_CLASSES
-from server.baselines.lrs import LRSPolicy, collect_lrs
-from server.baselines.ss import CLASSES as SS_CLASSES
-from server.baselines.ss import SSPolicy, collect_ss, label_flight, windows
-from server.methods import policy_factory
+from server.evaluation.baselines.classifier import FrameClassifier
+from server.evaluation.baselines.lrs import CLASSES as LRS_CLASSES
+from server.evaluation.baselines.lrs import LRSPolicy, collect_lrs
+from server.evaluation.baselines.ss import CLASSES as SS_CLASSES
+from server.evaluation.baselines.ss import SSPolicy, collect_ss, label_flight, windows
+from server.evaluation.methods import policy_factory
 
 
 def test_label_flight_by_hand():
@@ -110,7 +110,7 @@ def test_lrs_policy_argmax_respects_the_mask():
 def test_sb3_dqn_trains_saves_and_flies_without_litter(tmp_path, monkeypatch):
     import tempfile
 
-    from server.baselines.sb3_dqn import SB3Policy, train_sb3
+    from server.evaluation.baselines.sb3_dqn import SB3Policy, train_sb3
 
     scratch = tmp_path / "tmp"
     scratch.mkdir()

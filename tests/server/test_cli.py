@@ -1,6 +1,6 @@
 import pytest
 
-from server.cli import build_parser
+from server.cli.main import build_parser
 
 
 def test_every_subcommand_parses():
@@ -52,7 +52,7 @@ def test_train_names_a_bad_arena_at_once_and_a_sim_that_fails_with_its_log(tmp_p
     import sys
     import time
 
-    from server.procs import free_port
+    from server.runtime.procs import free_port
 
     t0 = time.monotonic()
     r = subprocess.run([sys.executable, "-m", "server", "train", "--arena", "hallwy", "--data-dir", str(tmp_path),

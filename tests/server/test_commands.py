@@ -5,7 +5,7 @@ import queue
 import pytest
 
 from protocol import Action
-from server.commands import CommandQueue, QueueFull
+from server.runtime.commands import CommandQueue, QueueFull
 
 
 def test_moves_queue_in_order_up_to_the_bound():

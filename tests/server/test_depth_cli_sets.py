@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from protocol.depth_shards import write_manifest, write_shard
-from server.depth.cli import _load_sets
+from server.cli.depth import _load_sets
 
 
 def _set(path, n, h, w, value):

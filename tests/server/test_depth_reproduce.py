@@ -4,7 +4,7 @@ import json
 import re
 from pathlib import Path
 
-from server.depth.cli import REPRODUCE
+from server.cli.depth import REPRODUCE
 
 ROOT = Path(__file__).resolve().parents[2]
 

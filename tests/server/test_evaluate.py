@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from protocol import Action
-from server.evaluate import FlightResult, eval_link, evaluate_link, fly, summarize
-from server.policies import StraightLine
+from server.evaluation.evaluate import FlightResult, eval_link, evaluate_link, fly, summarize
+from server.runtime.policies import StraightLine
 
 
 class Turner:

@@ -13,9 +13,9 @@ import pytest
 import torch
 from torch import nn
 
-from server.agent.learner import PRESETS, Batch, Learner, LearnerConfig
-from server.agent.network import QNetwork, preprocess
-from server.agent.schedule import greedy_probability
+from server.rl.learner import PRESETS, Batch, Learner, LearnerConfig
+from server.rl.network import QNetwork, preprocess
+from server.rl.schedule import greedy_probability
 
 
 class TableQ(nn.Module):

@@ -11,8 +11,8 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from server.agent.replay import ReplayStore
-from server.lerobot_dataset import IMAGE_KEY, LeRobotError, export_lerobot, import_lerobot
+from server.rl.replay import ReplayStore
+from server.runtime.lerobot_dataset import IMAGE_KEY, LeRobotError, export_lerobot, import_lerobot
 
 
 def frame(i: int) -> bytes:

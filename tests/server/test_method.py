@@ -1,4 +1,4 @@
-"""The two methods (server/method.py): departures, their order of precedence, and the
+"""The two methods (server/rl/method.py): departures, their order of precedence, and the
 NAVREN_REWARD__* variables that training and reward-greedy must honour."""
 
 import os
@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from protocol.messages import Action
-from server.method import DEPARTURES, METHODS, departure, reward_settings
-from server.reward import D_RECOVER, RewardSettings, compute_reward
-from server.session_config import SessionConfig
-from server.settings import FlightSettings
+from server.rl.method import DEPARTURES, METHODS, departure, reward_settings
+from server.rl.reward import D_RECOVER, RewardSettings, compute_reward
+from server.runtime.session_config import SessionConfig
+from server.runtime.settings import FlightSettings
 
 
 def test_paper_is_the_paper_and_navren_departs():
@@ -87,7 +87,7 @@ def test_turn_cost_is_charged_on_turns_only():
 
 
 def test_reward_greedy_honours_reward_variables(monkeypatch):
-    from server.policies import RewardGreedy
+    from server.runtime.policies import RewardGreedy
 
     class Link:
         def preview(self, action):
@@ -115,14 +115,14 @@ def test_crash_windows_all_crashes_on_a_near_side_window():
 
 @pytest.mark.parametrize("raw, n", [("", 1), ("2", 2), ("0", 1), ("two", 1)])
 def test_torch_threads_setting(monkeypatch, raw, n):
-    from server.threads import torch_threads
+    from server.runtime.threads import torch_threads
 
     monkeypatch.setenv("NAVREN_TORCH_THREADS", raw)
     assert torch_threads() == n
 
 
 def test_openmp_waits_passively_unless_the_user_chose(monkeypatch):
-    from server.threads import passive_openmp
+    from server.runtime.threads import passive_openmp
 
     monkeypatch.delenv("OMP_WAIT_POLICY", raising=False)
     passive_openmp()
@@ -133,7 +133,7 @@ def test_openmp_waits_passively_unless_the_user_chose(monkeypatch):
 
 
 def test_the_cli_sets_the_wait_policy_before_torch_loads():
-    code = ("import os, sys\nfrom server.cli import main\ntry:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
+    code = ("import os, sys\nfrom server.cli.main import main\ntry:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
             "print(os.environ.get('OMP_WAIT_POLICY'), 'torch' in sys.modules)")
     env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True,
@@ -153,8 +153,8 @@ def test_the_frozen_conv_departure_takes_its_layers_from_the_shipped_trunk(metho
 
     import torch
 
-    from server.agent.trunk import SHIPPED, load_trunk
-    from server.session import TrainingSession
+    from server.rl.trunk import SHIPPED, load_trunk
+    from server.runtime.session import TrainingSession
 
     cfg = SessionConfig(method=method, preset=preset, trunk=trunk, frozen_convs=frozen, device="cpu")
     lrn = TrainingSession._make_learner(SimpleNamespace(cfg=cfg, ckpt=Path("/nonexistent/learner")), False)

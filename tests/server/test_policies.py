@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from protocol import Action
-from server.policies import ScriptedExpert, StraightLine, make_policy
+from server.runtime.policies import ScriptedExpert, StraightLine, make_policy
 
 H, W, HFOV, VFOV = 90, 160, 84.1, 53.8
 
@@ -89,8 +89,8 @@ class PreviewLink:
 
 
 def test_reward_greedy_takes_the_best_one_step_reward():
-    from server.policies import RewardGreedy
-    from server.reward import RewardSettings
+    from server.runtime.policies import RewardGreedy
+    from server.rl.reward import RewardSettings
 
     rs = RewardSettings()
     s = np.full((H, W), 3.0, np.float32)
@@ -111,7 +111,7 @@ def test_reward_greedy_takes_the_best_one_step_reward():
 
 
 def test_reward_greedy_needs_a_link_that_can_preview():
-    from server.policies import RewardGreedy
+    from server.runtime.policies import RewardGreedy
 
     with pytest.raises(ValueError, match="in-process env"):
         RewardGreedy(object())
@@ -126,19 +126,19 @@ class ScriptedQ:
         self.rows, self.cfg = iter(rows), SimpleNamespace(no_reversal=no_reversal)
 
     def reversal(self, last):
-        from server.agent.learner import Learner
+        from server.rl.learner import Learner
 
         return Learner.reversal(self, last)
 
     def greedy(self, frame, mask=()):
-        from server.agent.learner import Learner
+        from server.rl.learner import Learner
 
         return Learner._argmax(np.asarray(next(self.rows)), mask)
 
 
 @pytest.mark.parametrize("no_reversal, second", [(False, Action.right), (True, Action.left)])
 def test_greedy_q_masks_the_turn_straight_back(no_reversal, second):
-    from server.policies import GreedyQ
+    from server.runtime.policies import GreedyQ
 
     rows = [[0.0, 1.0, 0.9], [0.0, 0.5, 0.9], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]  # L, then R is best, F, R
     p = GreedyQ(ScriptedQ(rows, no_reversal))

@@ -1,4 +1,4 @@
-"""The persistent replay store (server/agent/replay.py) and `navren data` (server/data_cli.py)."""
+"""The persistent replay store (server/rl/replay.py) and `navren data` (server/cli/data.py)."""
 
 import argparse
 import json
@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from server.agent.replay import ReplayStore, Transition
-from server.data_cli import add_data_parser
+from server.rl.replay import ReplayStore, Transition
+from server.cli.data import add_data_parser
 
 REPO = Path(__file__).resolve().parents[2]
 KEYS = {"transitions", "expert", "online", "aggregated", "episodes"}
@@ -321,7 +321,7 @@ def test_actor_writes_while_learner_samples(store):
 
 CHILD = """
 import sys
-from server.agent.replay import ReplayStore
+from server.rl.replay import ReplayStore
 store = ReplayStore(sys.argv[1])
 prev = store.add_observation("crash", b"\\xff\\xd8" + bytes(4000), (0.1, 0.2, 0.3), 0, 0)
 k = 0

@@ -1,7 +1,7 @@
 """REPORT.md checks the paper's claims on the numbers, hand-computed here."""
 
-from server.report import LABELS
-from server.report_figures import claims
+from server.evaluation.report import LABELS
+from server.evaluation.report_figures import claims
 
 
 def _ms(**sf):
@@ -25,7 +25,7 @@ def test_the_oracle_and_paper_ratios():
 
 
 def test_the_ablation_table_gives_each_departures_share():
-    from server.report_figures import ablation_table
+    from server.evaluation.report_figures import ablation_table
 
     ms = {"navren": {"safe_flight_mean": 30.0, "safe_flight_std": 1.0, "seeds": 5},
           "paper": {"safe_flight_mean": 10.0, "safe_flight_std": 2.0, "seeds": 5}}

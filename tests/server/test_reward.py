@@ -10,7 +10,7 @@ import pydantic
 import pytest
 
 from protocol.messages import Action
-from server.reward import (
+from server.rl.reward import (
     DepthWindows,
     Reward,
     RewardSettings,

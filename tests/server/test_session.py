@@ -7,9 +7,9 @@ import pytest
 
 from navren_testing import arena_file
 from protocol import Action
-from server.session import TrainingSession
-from server.session_config import SessionConfig
-from server.sim_link import SimLink
+from server.runtime.session import TrainingSession
+from server.runtime.session_config import SessionConfig
+from server.runtime.sim_link import SimLink
 
 N_EXPERT, M_PRETRAIN, N_ONLINE = 10, 6, 30
 
@@ -53,7 +53,7 @@ def test_the_budgets_of_each_phase_are_spent_exactly(finished):
 
 
 def test_each_virtual_crash_stores_its_aggregated_data_points(finished):
-    """The paper's rule (§IV-D.b, server/agent/aggregation.py): a forward crash adds one point, a turn
+    """The paper's rule (§IV-D.b, server/rl/aggregation.py): a forward crash adds one point, a turn
     crash 1 + 2 per recovery state; the recovery states are what was observed after the crash."""
     data, ts, st = finished
     rs, obs = rows(data), observations(data)

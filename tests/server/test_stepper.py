@@ -1,4 +1,4 @@
-"""The one loop (server/stepper.py) on the in-process sim: Algorithm 1's reward per step, the
+"""The one loop (server/runtime/stepper.py) on the in-process sim: Algorithm 1's reward per step, the
 virtual crash's recovery and mask (§IV-C), and a recovery that hits glass it cannot see."""
 
 import copy
@@ -8,9 +8,9 @@ import pytest
 from navren_testing import SMALL_ROOM, arena_file
 from protocol import Action
 from server.depth.estimator import make_estimator
-from server.reward import D_RECOVER, RewardSettings, clearance, depth_values, reward_from_windows
-from server.sim_link import SimLink
-from server.stepper import OPPOSITE, Stepper
+from server.rl.reward import D_RECOVER, RewardSettings, clearance, depth_values, reward_from_windows
+from server.runtime.sim_link import SimLink
+from server.runtime.stepper import OPPOSITE, Stepper
 
 EXACT = {"noise_dist_m": 0.0, "noise_yaw_deg": 0.0, "noise_drift_m": 0.0}
 RS = RewardSettings()

@@ -3,7 +3,7 @@
 from types import SimpleNamespace
 
 from navren_testing import tensorboard_scalars as scalars
-from server.tensorboard_log import TensorBoardLog
+from server.runtime.tensorboard_log import TensorBoardLog
 
 
 def test_steps_and_episodes_become_sb3_style_scalars(tmp_path):

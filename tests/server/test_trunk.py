@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import torch
 
-from server.agent.learner import PRESETS, Batch, Learner, LearnerConfig
-from server.agent.network import QNetwork
-from server.agent.trunk import (
+from server.rl.learner import PRESETS, Batch, Learner, LearnerConfig
+from server.rl.network import QNetwork
+from server.rl.trunk import (
     SHIPPED,
     apply_trunk,
     depth_targets,
@@ -122,8 +122,8 @@ def test_features_need_a_frozen_trunk():
 def test_the_worker_samples_features_once_per_frame_when_the_trunk_is_frozen(tmp_path):
     import cv2
 
-    from server.agent.replay import ReplayStore
-    from server.agent.worker import LearnerWorker
+    from server.rl.replay import ReplayStore
+    from server.rl.worker import LearnerWorker
 
     lr, _ = _frozen_pair(tmp_path)
     store = ReplayStore(tmp_path / "replay.sqlite")

@@ -1,6 +1,6 @@
 """The virtual-crash rates `navren up` prints, on hand-computed cases."""
 
-from server.up import crash_rates
+from server.cli.up import crash_rates
 
 
 def test_rates_per_1000_steps_and_per_100_m():

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from server.reward import RewardSettings, depth_values
+from server.rl.reward import RewardSettings, depth_values
 from sim_client.arena import Arena
 from sim_client.glass import BAND_M, MULLION_WIDTH_M, RAIL_HEIGHT_M, frame_parts
 from sim_client.world import CAMERA_X, SimSettings, World

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from server.procs import free_port, stop_all, wait_port
+from server.runtime.procs import free_port, stop_all, wait_port
 
 __all__ = ["free_port", "free_udp_port", "start", "stop", "wait_port", "wait_until"]
 stop = stop_all  # SIGTERM in reverse order, then kill what has not exited after 5 s

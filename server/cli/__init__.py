@@ -1,0 +1,1 @@
+"""Every `navren` verb, one module each; `main.py` is the entry point."""

@@ -1,0 +1,204 @@
+"""`navren depth dataset|train|eval` and `navren bench depth`.
+
+Rendering belongs to the sim: `dataset` and `eval` run `python -m sim_client.depth_dataset`
+as a process and read back the shards it writes (format in protocol/depth_shards.py).
+"""
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from protocol.depth_shards import read_manifest, read_shards
+from server.cli.benchio import write_json
+
+# The shipped checkpoint: 4 epochs, 4 more from it, then 2 on a set with farther close-up views
+# (head-on walls at 1-2.5 m had been read as 0.3 m: false virtual crashes in flight).
+REPRODUCE = ("navren depth dataset --out data/depth-train --n 24000 --seed 1 && "
+             "navren depth dataset --out data/depth-train2 --n 24000 --seed 2 && "
+             "navren depth dataset --out data/depth-train3 --n 24000 --seed 3 --approach-m 0.15 2.5 && "
+             "export OMP_NUM_THREADS=2 && "
+             "navren depth train --data data/depth-train data/depth-train2 --epochs 4 --seed 0 --out data/depthnet-a && "
+             "navren depth train --data data/depth-train data/depth-train2 --init data/depthnet-a --epochs 4 "
+             "--lr 1e-3 --seed 0 --out data/depthnet-b && "
+             "navren depth train --data data/depth-train2 data/depth-train3 --init data/depthnet-b --epochs 2 "
+             "--lr 5e-4 --seed 0 --out server/depth/weights/depthnet")
+RANGE_BINS = ((0.1, 0.5), (0.5, 1.0), (1.0, 2.0), (2.0, 4.0), (4.0, 20.0))
+
+
+def add_depth_parser(sub, bsub) -> None:
+    p = sub.add_parser("depth", help="monocular depth: dataset, train, eval")
+    dsub = p.add_subparsers(dest="depth", required=True)
+    d = dsub.add_parser("dataset", help="render RGB + depth pairs from procedural indoor scenes")
+    d.add_argument("--out", required=True)
+    d.add_argument("--n", type=int, default=24000)
+    d.add_argument("--seed", type=int, default=1)
+    d.add_argument("--width", type=int, default=160)
+    d.add_argument("--height", type=int, default=90)
+    d.add_argument("--approach-m", type=float, nargs=2, metavar=("LO", "HI"),
+                   help="distances of the close-up views of a body (default 0.15 0.9 m)")
+    d.set_defaults(func=cmd_dataset)
+    t = dsub.add_parser("train", help="train the depth network (safetensors + JSON, loss curve PNG)")
+    t.add_argument("--data", required=True, nargs="+", help="dataset folder(s)")
+    t.add_argument("--out", default="server/depth/weights/depthnet", help="checkpoint path without suffix")
+    t.add_argument("--epochs", type=int, default=3)
+    t.add_argument("--batch", type=int, default=32)
+    t.add_argument("--lr", type=float, default=2e-3)
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--init", help="train this checkpoint further instead of a fresh network")
+    t.add_argument("--no-coords", dest="coords", action="store_false",
+                   help="leave out the row/column input channels (DepthNetConfig.coords)")
+    t.set_defaults(func=cmd_train)
+    e = dsub.add_parser("eval", help="AbsRel/RMSE/δ1 and reward agreement on held-out arenas")
+    e.add_argument("--arena", action="append", help="arena name or path (default: hallway and sc_room)")
+    e.add_argument("--model", help="checkpoint (default: the shipped one)")
+    e.add_argument("--n", type=int, default=300, help="renders per arena")
+    e.add_argument("--seed", type=int, default=7)
+    e.add_argument("--json", required=True)
+    e.set_defaults(func=cmd_eval)
+    b = bsub.add_parser("depth", help="depth network speed and accuracy")
+    b.add_argument("--json", required=True)
+    b.add_argument("--model")
+    b.add_argument("--n", type=int, default=300)
+    b.add_argument("--seed", type=int, default=7)
+    b.add_argument("--arena", action="append")
+    b.set_defaults(func=cmd_bench)
+
+
+def _render(out: Path, *args: str) -> int:
+    return subprocess.call([sys.executable, "-m", "sim_client.depth_dataset", "--out", str(out), *args])
+
+
+def cmd_dataset(args) -> int:
+    extra = ["--approach-m", *map(str, args.approach_m)] if args.approach_m else []
+    return _render(Path(args.out), "--n", str(args.n), "--seed", str(args.seed),
+                   "--width", str(args.width), "--height", str(args.height), *extra)
+
+
+def _load_sets(dirs) -> tuple[np.ndarray, np.ndarray]:
+    """All sets in one pair of arrays, filled set by set: peak memory is the total plus one set."""
+    sizes = [read_manifest(d) for d in dirs]
+    shapes = {(int(m["height"]), int(m["width"])) for m in sizes}
+    if len(shapes) > 1:
+        raise ValueError(f"the sets differ in frame size (height, width): {sorted(shapes)}; train on one size")
+    (h, w), n = shapes.pop(), sum(int(m["n"]) for m in sizes)
+    rgb, depth, at = np.empty((n, h, w, 3), np.uint8), np.empty((n, h, w), np.float32), 0
+    for d in dirs:
+        r, g = read_shards(d)
+        rgb[at:at + len(r)], depth[at:at + len(r)] = r, g
+        at += len(r)
+    return rgb, depth
+
+
+def cmd_train(args) -> int:
+    from server.depth.model import DepthNetConfig
+    from server.depth.train import train_depth
+
+    try:
+        rgb, depth = _load_sets(args.data)
+    except ValueError as e:
+        print(f"navren depth train: {e}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    command = "navren " + " ".join(sys.argv[1:])
+    datasets = [{k: read_manifest(d)[k] for k in ("seed", "n", "width", "height")} for d in args.data]
+    try:
+        result = train_depth(rgb, depth, epochs=args.epochs, batch=args.batch, lr=args.lr, seed=args.seed, out=out,
+                             curve_png=out.with_name(out.name + "-loss.png"), command=command, init=args.init,
+                             cfg=DepthNetConfig(coords=args.coords),
+                             dataset={"datasets": datasets, "reproduce": REPRODUCE})
+    except ValueError as e:
+        print(f"navren depth train: {e}", file=sys.stderr)
+        return 2
+    print(json.dumps({k: v for k, v in result.items() if k not in ("step_losses", "history")}, default=str))
+    return 0
+
+
+def evaluate_depth(arenas: list[str], model: str | None, n: int, seed: int) -> dict:
+    """Metrics of the learned estimator against oracle renders of arenas it never saw."""
+    from server.depth.estimator import make_estimator
+    from server.depth.metrics import MetricAccumulator
+    from server.rl.reward import RewardSettings, depth_values
+
+    est = make_estimator("learned", model)
+    rs = RewardSettings()
+    out, acc_all = {}, MetricAccumulator()
+    # Error by true distance: near walls are what a virtual crash is about.
+    bins = [(lo, hi, MetricAccumulator(lo, hi, clamp_pred=False)) for lo, hi in RANGE_BINS]
+    dc_l, dc_o = [], []
+    for i, arena in enumerate(arenas):
+        with tempfile.TemporaryDirectory() as tmp:
+            if _render(Path(tmp), "--arena", arena, "--eval", "--n", str(n), "--seed", str(seed + i)):
+                raise ValueError(f"rendering arena {arena} failed")
+            rgb, gt = read_shards(tmp)
+        acc = MetricAccumulator()
+        for frame, g in zip(rgb, gt):
+            p = est.estimate(frame)
+            acc.add(p, g)
+            acc_all.add(p, g)
+            for _, _, b in bins:
+                b.add(np.clip(p, 0.1, 20.0), g)
+            dc_l.append(depth_values(p, rs).scaled[1])
+            dc_o.append(depth_values(g, rs).scaled[1])
+        out[Path(arena).stem] = acc.result()
+    dl, do = np.array(dc_l), np.array(dc_o)
+    crash_l, crash_o = dl < rs.d_thresh, do < rs.d_thresh
+    tp = int((crash_l & crash_o).sum())
+    by_range = {f"{lo:g}-{hi:g} m": {k: round(v, 4) for k, v in b.result().items()} for lo, hi, b in bins}
+    return {**acc_all.result(), "per_arena": out, "by_range": by_range,
+            "dc_correlation": round(float(np.corrcoef(dl, do)[0, 1]), 4),
+            "crash_recall": round(tp / max(1, int(crash_o.sum())), 4),
+            "crash_precision": round(tp / max(1, int(crash_l.sum())), 4),
+            "crash_states": int(crash_o.sum()), "frames": int(len(dl)), "model": model or "shipped"}
+
+
+def cmd_eval(args) -> int:
+    try:
+        r = evaluate_depth(args.arena or ["hallway", "sc_room"], args.model, args.n, args.seed)
+    except ValueError as e:
+        print(f"navren depth eval: {e}", file=sys.stderr)
+        return 2
+    _table(r)
+    write_json(args.json, r)
+    return 0
+
+
+def cmd_bench(args) -> int:
+    import torch
+
+    from server.depth.estimator import make_estimator
+
+    torch.set_num_threads(2)
+    est = make_estimator("learned", args.model)
+    frame = np.random.default_rng(0).integers(0, 256, (90, 160, 3), dtype=np.uint8)
+    for _ in range(5):
+        est.estimate(frame)
+    t0, k = time.perf_counter(), 100
+    for _ in range(k):
+        est.estimate(frame)
+    ms = (time.perf_counter() - t0) / k * 1e3
+    r = evaluate_depth(args.arena or ["hallway", "sc_room"], args.model, args.n, args.seed)
+    result = {"ms_per_frame": round(ms, 2), "frame": "160x90", "threads": 2, "cpu_count": os.cpu_count(),
+              **{k: r[k] for k in ("abs_rel", "rmse", "delta1", "crash_recall", "crash_precision",
+                                   "dc_correlation", "crash_states", "frames")}}
+    print(f"ms per frame (160x90, 2 threads): {ms:.2f}")
+    _table(r)
+    write_json(args.json, result)
+    return 0
+
+
+def _table(r: dict) -> None:
+    print(f"{'arena':<12}{'AbsRel':>8}{'RMSE m':>8}{'δ1':>8}")
+    for name, m in r["per_arena"].items():
+        print(f"{name:<12}{m['abs_rel']:>8.3f}{m['rmse']:>8.3f}{m['delta1']:>8.3f}")
+    print(f"{'all':<12}{r['abs_rel']:>8.3f}{r['rmse']:>8.3f}{r['delta1']:>8.3f}")
+    for name, m in r.get("by_range", {}).items():
+        print(f"{'  ' + name:<12}{m['abs_rel']:>8.3f}{m['rmse']:>8.3f}{m['delta1']:>8.3f}")
+    print(f"centre distance correlation {r['dc_correlation']:.3f}; crash recall {r['crash_recall']:.3f}, "
+          f"precision {r['crash_precision']:.3f} over {r['crash_states']} oracle crash states in {r['frames']} frames")

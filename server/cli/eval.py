@@ -1,0 +1,130 @@
+"""`navren eval` (greedy flights from every start: docs/architecture.md, Evaluation) and `navren baseline` (train LRS/SS/SB3).
+
+    navren eval --arena hallway --method sl --json reports/sl.json
+    navren eval --arena hallway --method navren --checkpoint data/checkpoints/S/learner --seeds 3 --bus --json r.json
+    navren baseline lrs --arena hallway --frames 700 --out data/baselines/lrs-hallway
+"""
+
+import argparse
+import sys
+from contextlib import closing, contextmanager
+from pathlib import Path
+
+from server.cli.benchio import write_json
+from server.defaults import PRESETS
+
+
+def add_eval_parser(sub) -> None:
+    from server.evaluation.methods import METHODS
+
+    p = sub.add_parser("eval", help="greedy flights from each arena start: safe flight and total distance",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--arena", default="hallway", help="arena name or JSON path")
+    p.add_argument("--method", required=True, choices=METHODS)
+    p.add_argument("--checkpoint", help="the method's checkpoint (lrs, ss, navren, sb3-dqn)")
+    p.add_argument("--seeds", type=int, default=1, help="flights per start (noise seeds)")
+    p.add_argument("--seed", type=int, default=1000, help="base seed: flight k of start i uses seed + 1000 k + i")
+    p.add_argument("--max-steps", type=int, default=1000, help="step cap per flight")
+    p.add_argument("--stuck-after", type=int, default=10, help="actions without a forward move that end a flight")
+    p.add_argument("--bus", action="store_true", help="fly a sim client over Zenoh instead of the in-process env")
+    p.add_argument("--json", metavar="PATH", help="also write the results as JSON here")
+    p.set_defaults(func=cmd_eval)
+
+    b = sub.add_parser("baseline", help="train a baseline: lrs, ss (supervised) or sb3-dqn (stable-baselines3)")
+    b.add_argument("method", choices=["lrs", "ss", "sb3-dqn"])
+    b.add_argument("--arena", default="hallway")
+    b.add_argument("--frames", type=int, default=700, help="data budget in steps (lrs: expert steps; ss, sb3: all)")
+    b.add_argument("--out", required=True, help="checkpoint path without suffix")
+    b.add_argument("--epochs", type=int, default=8)
+    b.add_argument("--offset-deg", type=float, default=30.0, help="LRS side-camera yaw offset")
+    b.add_argument("--preset", choices=PRESETS, default="cpu")
+    b.add_argument("--seed", type=int, default=0)
+    b.set_defaults(func=cmd_baseline)
+
+
+@contextmanager
+def bus_link(arena: str, seed: int = 0):
+    """A router and a sim client on a free loopback port, and a VehicleLink to the vehicle."""
+    import tempfile
+    import uuid
+
+    from protocol.bus import BusSettings, open_session
+    from server.runtime.link import VehicleLink, wait_for_vehicle
+    from server.runtime.procs import endpoint_port, free_port, spawn, stop_all, wait_port
+
+    bus = BusSettings(router=f"tcp/127.0.0.1:{free_port()}", prefix="eval")
+    logs = Path(tempfile.mkdtemp(prefix="navren-eval-"))
+    procs = [spawn("server", "router", "--listen", bus.router, log_path=logs / "router.log")]
+    try:
+        wait_port(*endpoint_port(bus.router), proc=procs[0])
+        procs.append(spawn("sim_client", "--arena", arena, "--router", bus.router, "--prefix", bus.prefix,
+                           "--encoding", "rgb8", "--stay-on-collision", "--seed", str(seed),
+                           log_path=logs / "sim.log"))
+        with open_session(bus) as zs:
+            link = VehicleLink(zs, bus, wait_for_vehicle(zs, bus, None, 60.0), f"eval-{uuid.uuid4().hex[:8]}")
+            try:
+                yield link
+            finally:
+                link.close()
+    finally:
+        stop_all(procs)
+
+
+def run_eval(arena: str, method: str, checkpoint: str | None = None, seeds: int = 1, seed: int = 1000,
+             max_steps: int = 1000, stuck_after: int = 10, bus: bool = False, progress: bool = True) -> dict:
+    from tqdm import tqdm
+
+    from server.evaluation.evaluate import eval_link, evaluate_link
+    from server.evaluation.methods import policy_factory
+
+    make = policy_factory(method, checkpoint)
+    with (bus_link(arena) if bus else closing(eval_link(arena))) as link:
+        bar = tqdm(total=seeds * link.info.starts, desc=f"eval {method} {Path(arena).stem}", unit="flight",
+                   disable=not progress, leave=False)
+        try:
+            r = evaluate_link(link, make, seeds, seed, max_steps, stuck_after, progress=lambda f: bar.update(1))
+        finally:
+            bar.close()
+    return {"arena": Path(arena).stem, "method": method, "checkpoint": checkpoint, "link": "bus" if bus else "env",
+            "max_steps": max_steps, "stuck_after": stuck_after, "seed": seed, **r}
+
+
+def cmd_eval(args) -> int:
+    try:
+        r = run_eval(args.arena, args.method, args.checkpoint, args.seeds, args.seed, args.max_steps,
+                     args.stuck_after, args.bus)
+    except (ValueError, FileNotFoundError, RuntimeError) as e:
+        print(f"navren eval: {e}", file=sys.stderr)
+        return 2
+    print(f"{'start':>5} {'seed':>6} {'distance m':>11} {'steps':>6}  end")
+    for f in r["per_start"]:
+        print(f"{f['start']:>5} {f['seed']:>6} {f['distance_m']:>11.2f} {f['steps']:>6}  {f['end']}")
+    print(f"{r['method']} in {r['arena']}: safe flight {r['safe_flight_mean']:.2f} ± {r['safe_flight_std']:.2f} m, "
+          f"total {r['total_mean']:.2f} m ({r['flights']} flights, {r['link']})")
+    if args.json:
+        write_json(args.json, r)
+    return 0
+
+
+def cmd_baseline(args) -> int:
+    try:
+        if args.method == "lrs":
+            from server.evaluation.baselines.lrs import train_lrs
+
+            clf = train_lrs(args.arena, args.frames, args.out, args.offset_deg, args.epochs, args.preset, args.seed)
+        elif args.method == "ss":
+            from server.evaluation.baselines.ss import train_ss
+
+            clf = train_ss(args.arena, args.frames, args.out, args.epochs, args.preset, args.seed)
+        else:
+            from server.evaluation.baselines.sb3_dqn import train_sb3
+
+            train_sb3(args.arena, args.frames, args.out, args.seed)
+            print(f"wrote {args.out}.zip")
+            return 0
+    except (ValueError, FileNotFoundError, ImportError) as e:
+        print(f"navren baseline: {e}", file=sys.stderr)
+        return 2
+    print(f"wrote {args.out}.safetensors ({args.method}, loss per epoch "
+          f"{', '.join(f'{x:.3f}' for x in clf.meta['history'])})")
+    return 0

@@ -1,0 +1,1 @@
+"""Greedy flights, the baselines and the report (the paper's §V)."""

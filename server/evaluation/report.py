@@ -1,0 +1,405 @@
+"""`navren report [--quick]`: the paper's evaluation (§V; docs/architecture.md, Evaluation) reproduced in our arenas.
+
+For each arena and training seed it trains every method on the paper's data budget, flies each
+greedy policy from the arena's starts (the same placements and noise seeds for all methods) and
+writes reports/REPORT.md (Table II analogue), reports/results.json, Fig. 4 (convergence with and
+without DDQN and clipping) and Fig. 5 (trajectories on the floor plan, one panel per method).
+
+NAVREN-RL appears as two methods (docs/architecture.md): `navren` (the default, the paper plus measured
+departures) and `paper` (the method as written), each learning from the learned depth estimator
+(camera-only, as in the paper; the headline) and from the sim's true depth (`-oracle`, a
+reference row). The ablation table turns each `navren` departure back to the paper's value.
+The row `reward-greedy` trains nothing: it tries each action in the sim and takes the best
+one-step reward, which shows what maximising Algorithm 1's reward itself flies in the arena.
+
+Runs go to `--jobs` worker processes, one torch thread each; every learned run is lock-step,
+so a run's numbers do not depend on how many run beside it.
+"""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from multiprocessing import get_context
+from pathlib import Path
+
+from tqdm import tqdm
+
+from server.cli.benchio import machine, write_json
+from server.rl.method import DEPARTURES
+from server.defaults import BUDGETS
+
+QUICK_BUDGET = (24, 40)
+RL = {"navren": ("navren", "learned"), "navren-oracle": ("navren", "oracle"),
+      "paper": ("paper", "learned"), "paper-oracle": ("paper", "oracle")}  # key: (method, depth)
+METHODS = ["sl", "lrs", "ss", "sb3-dqn", "sb3-dqn-oracle", *RL, "reward-greedy"]
+LABELS = {"sl": "SL", "lrs": "LRS", "ss": "SS", "sb3-dqn": "SB3 DQN", "sb3-dqn-oracle": "SB3 DQN (oracle depth)",
+          "navren": "NAVREN-RL", "navren-oracle": "NAVREN-RL (oracle depth)",
+          "paper": "NAVREN-RL as written (`paper`)", "paper-oracle": "NAVREN-RL as written (`paper`, oracle depth)",
+          "expert": "scripted expert", "reward-greedy": "reward-greedy (tries each action)"}
+# The ablation: `navren` with one departure turned back to the paper's value (server/rl/method.py).
+ABLATION_DEPARTURES = [d for d in DEPARTURES if d.paper != d.navren]
+PAPER = {"hallway": {"sl": 16.1, "lrs": 32.6, "ss": 65.0, "navren": 71.9},
+         "sc_room": {"sl": 1.3, "lrs": 2.2, "ss": 5.0, "navren": 5.8}}  # Table II safe flight (m)
+FIG4 = {"DDQN + clip": (True, True), "DDQN, no clip": (True, False), "DQN + clip": (False, True),
+             "DQN, no clip": (False, False)}
+EVAL_SEED = 1000  # every method flies the same placements and noise
+
+
+def add_report_parser(sub) -> None:
+    p = sub.add_parser("report", help="train and evaluate every method: REPORT.md, results.json, Fig. 4 and 5")
+    p.add_argument("--quick", action="store_true", help="a small smoke version (tiny budgets, 1 seed)")
+    p.add_argument("--out", default="reports", help="output folder")
+    p.add_argument("--seeds", type=int, help="training seeds per method (default 5, quick 1)")
+    p.add_argument("--arena", action="append", choices=sorted(BUDGETS), help="default: both")
+    p.add_argument("--method", action="append", choices=METHODS, help="default: all")
+    p.add_argument("--max-steps", type=int, help="evaluation step cap (default 1000, quick 30)")
+    p.add_argument("--no-ablation", action="store_true", help="skip the Fig. 4 and departure ablation runs")
+    p.add_argument("--ablation-seeds", type=int, help="training seeds of the departure ablation (default 3, quick 1)")
+    p.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1),
+                   help="runs at once, each a process with one torch thread (default: 2 on 2+ cores)")
+    p.add_argument("--fresh", action="store_true",
+                   help="run everything again (by default a report at the same commit keeps the runs it finished)")
+    p.add_argument("--render", metavar="RUNS_JSON", help="only draw the report again from a report's runs.json")
+    p.set_defaults(func=cmd_report)
+
+
+def _sb3_available() -> bool:
+    try:
+        import stable_baselines3  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _commit(out: Path | None = None) -> str:
+    """HEAD, "+dirty" if tracked files differ from it (the report's own outputs in `out` aside)."""
+    try:
+        rev = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
+        spec = ["--", ".", f":(exclude){out.resolve()}"] if out is not None else []
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", *spec], capture_output=True,
+                               text=True).stdout.strip()
+        return rev + ("+dirty" if dirty else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+class Runner:
+    """Trains one method for one (arena, seed) and evaluates it; records wall times."""
+
+    def __init__(self, work: Path, quick: bool, max_steps: int, log):
+        self.work, self.quick, self.max_steps, self.log = work, quick, max_steps, log
+        self.epochs = 2 if quick else 8
+
+    def _eval(self, arena, method, checkpoint=None) -> dict:
+        from server.cli.eval import run_eval
+
+        return run_eval(arena, method, checkpoint, seeds=1, seed=EVAL_SEED, max_steps=self.max_steps, progress=False)
+
+    def _navren(self, arena, d, seed, ne, no, depth, double=True, clip=True, method="navren", sid=None,
+                **over) -> Path:
+        from server.cli.train import train_session
+
+        sid = sid or self.sid(depth, double, clip, method)
+        pretrain = ne if not self.quick else 8
+        # Each run gets its own, fresh data folder: a replay store samples every session it holds,
+        # and a session refuses an id that exists (an earlier report's).
+        shutil.rmtree(d / sid, ignore_errors=True)
+        # Lock-step: the same seed trains the same network, so the report can be reproduced.
+        rc = train_session(arena, d / sid, sid, seed, ne, no, depth, progress=False, pretrain=pretrain,
+                           double=double, clip=clip, lockstep=True, method=method, **over)
+        if rc:
+            raise RuntimeError(f"training {sid} in {arena} (seed {seed}) failed with exit code {rc}")
+        return d / sid / "sessions" / sid / "metrics.jsonl"
+
+    @staticmethod
+    def sid(depth: str, double: bool = True, clip: bool = True, method: str = "navren") -> str:
+        return f"{method}-{depth}" + ("" if (double, clip) == (True, True) else f"-d{int(double)}c{int(clip)}")
+
+    def curve(self, arena: str, seed: int, budget, double: bool, clip: bool) -> tuple[str, str]:
+        """A Fig. 4 variant of `navren` on learned depth: (its metrics file, a log line)."""
+        t0 = time.perf_counter()
+        d = self.work / arena / f"seed{seed}"
+        d.mkdir(parents=True, exist_ok=True)
+        metrics = self._navren(arena, d, seed, *budget, "learned", double, clip)
+        t = time.perf_counter() - t0
+        return str(metrics), f"Fig. 4 variant d{int(double)}c{int(clip)} in {arena}: {t:.0f} s", round(t, 1)
+
+    def departure(self, name: str, arena: str, seed: int, budget, depth: str) -> dict:
+        """`navren` with departure `name` at the paper's value, trained and flown."""
+        from server.rl.method import BY_NAME
+
+        d = self.work / arena / f"seed{seed}"
+        d.mkdir(parents=True, exist_ok=True)
+        t0 = time.perf_counter()
+        sid = f"navren-{depth}-no-{name}"
+        self._navren(arena, d, seed, *budget, depth, sid=sid, **{name: BY_NAME[name].paper})
+        t_train = time.perf_counter() - t0
+        r = self._eval(arena, "navren", str(d / sid / "checkpoints" / sid / "learner"))
+        r.update(method=f"navren-no-{name}", train_seed=seed, train_s=round(t_train, 1),
+                 eval_s=round(time.perf_counter() - t0 - t_train, 1))
+        r["log"] = f"{arena} seed {seed} navren without {name}: safe flight {r['safe_flight_mean']:.2f} m"
+        return r
+
+    def run(self, method: str, arena: str, seed: int, budget: tuple[int, int]) -> dict:
+        ne, no = budget
+        d = self.work / arena / f"seed{seed}"
+        d.mkdir(parents=True, exist_ok=True)
+        t0 = time.perf_counter()
+        if method in ("sl", "reward-greedy"):
+            ckpt = None
+        elif method == "lrs":
+            from server.evaluation.baselines.lrs import train_lrs
+
+            ckpt = str(d / "lrs")
+            train_lrs(arena, ne, ckpt, epochs=self.epochs, seed=seed, progress=False)
+        elif method == "ss":
+            from server.evaluation.baselines.ss import train_ss
+
+            ckpt = str(d / "ss")
+            train_ss(arena, ne + no, ckpt, epochs=self.epochs, seed=seed, progress=False)
+        elif method in ("sb3-dqn", "sb3-dqn-oracle"):
+            from server.evaluation.baselines.sb3_dqn import train_sb3
+
+            ckpt = str(d / method)
+            train_sb3(arena, ne + no, ckpt, seed=seed, depth="oracle" if method.endswith("oracle") else "learned",
+                      progress=False)
+            ckpt += ".zip"
+        else:
+            rl_method, depth = RL[method]
+            self._navren(arena, d, seed, ne, no, depth, method=rl_method)
+            sid = self.sid(depth, method=rl_method)
+            ckpt = str(d / sid / "checkpoints" / sid / "learner")
+        t_train = time.perf_counter() - t0
+        policy = "navren" if method in RL else "sb3-dqn" if method.startswith("sb3-dqn") else method
+        r = self._eval(arena, policy, ckpt)
+        r.update(method=method, train_seed=seed, train_s=round(t_train, 1),
+                 eval_s=round(time.perf_counter() - t0 - t_train, 1))
+        r["log"] = (f"{arena} seed {seed} {method}: safe flight {r['safe_flight_mean']:.2f} m "
+                    f"(train {t_train:.0f} s, eval {r['eval_s']:.0f} s)")
+        return r
+
+
+def _worker_init() -> None:
+    import signal
+
+    from server.runtime.procs import die_with_parent
+
+    # A report killed outright: its results have nowhere to go, so the worker ends at once (and
+    # the kernel sends its router and sim SIGTERM in turn).
+    die_with_parent(signal.SIGKILL)
+    # One torch thread per run: two runs on two cores, instead of four threads spinning on two.
+    os.environ["OMP_NUM_THREADS"] = "1"
+    import torch
+
+    torch.set_num_threads(1)
+
+
+def _stop_workers(pool: ProcessPoolExecutor, timeout_s: float = 30.0) -> None:
+    """Stops the running workers now, not after their runs: SIGTERM lets each stop its router and sim
+    (which also get SIGTERM from the kernel when their worker dies)."""
+    workers = list((pool._processes or {}).values())  # the pool has no public way to stop a running task
+    pool.shutdown(wait=False, cancel_futures=True)
+    for w in workers:
+        w.terminate()
+    deadline = time.monotonic() + timeout_s
+    for w in workers:
+        w.join(max(0.1, deadline - time.monotonic()))
+        if w.is_alive():
+            w.kill()
+
+
+def _call(runner: "Runner", what: str, *args):
+    return getattr(runner, what)(*args)
+
+
+def _log_line(r) -> str:
+    return r["log"] if isinstance(r, dict) else r[1]
+
+
+class RunStore:
+    """Each finished run of a report, one JSON file, so that a report cut short resumes where it stopped.
+
+    A run is kept only for the same commit (a clean tree: a dirty one may not be the code that made it)
+    and the same settings (quick, step cap, evaluation seed, budget); `--fresh` keeps none.
+    """
+
+    def __init__(self, folder: Path, commit: str, settings: dict, fresh: bool = False):
+        self.folder, self.fresh = folder, fresh
+        self.stamp = {"commit": commit, **settings}
+        self.usable = not fresh and commit != "unknown" and not commit.endswith("+dirty")
+
+    def _path(self, key: tuple) -> Path:
+        return self.folder / ("-".join(str(k) for k in key).replace(" ", "_").replace(",", "") + ".json")
+
+    def get(self, key: tuple, budget) -> object | None:
+        p = self._path(key)
+        if not self.usable or not p.is_file():
+            return None
+        try:
+            saved = json.loads(p.read_text())
+        except (OSError, ValueError):
+            return None  # half-written by a killed report: run it again
+        if saved.get("stamp") != {**self.stamp, "budget": list(budget)} or saved.get("key") != list(key):
+            return None
+        return saved["result"]
+
+    def put(self, key: tuple, budget, result) -> None:
+        self.folder.mkdir(parents=True, exist_ok=True)
+        tmp = self._path(key).with_suffix(".tmp")
+        tmp.write_text(json.dumps({"key": list(key), "stamp": {**self.stamp, "budget": list(budget)},
+                                   "result": result}))
+        tmp.replace(self._path(key))
+
+
+def run_report(out: Path, quick: bool = False, seeds: int | None = None, arenas=None, methods=None,
+               max_steps: int | None = None, ablation: bool = True, progress: bool = True,
+               ablation_seeds: int | None = None, jobs: int = 1, fresh: bool = False) -> dict:
+    seeds = seeds or (1 if quick else 5)
+    ablation_seeds = ablation_seeds or (1 if quick else 3)
+    arenas = arenas or list(BUDGETS)
+    requested = methods or METHODS
+    skipped = ["sb3-dqn"] if "sb3-dqn" in requested and not _sb3_available() else []
+    methods = [m for m in requested if m not in skipped]
+    max_steps = max_steps or (30 if quick else 1000)
+    out.mkdir(parents=True, exist_ok=True)
+    work = out / ("work-quick" if quick else "work")
+    lines: list[str] = []
+
+    def log(msg: str) -> None:
+        lines.append(msg)
+        if progress:
+            tqdm.write(msg)
+
+    runner = Runner(work, quick, max_steps, print)
+    t_start, commit = time.perf_counter(), _commit(out)  # the code the runs are made with
+
+    def budget(arena):
+        return QUICK_BUDGET if quick else BUDGETS[arena]
+
+    tasks = {("run", a, m, s): ("run", m, a, s, budget(a)) for a in arenas for s in range(seeds) for m in methods}
+    if ablation and "navren" in methods:
+        for a in arenas:
+            for s in range(ablation_seeds):
+                for d in ABLATION_DEPARTURES:
+                    tasks[("ablation", a, d.name, s)] = ("departure", d.name, a, s, budget(a), "learned")
+        for name, (double, clip) in FIG4.items():
+            if (double, clip) != (True, True):  # the main curve is the navren run of seed 0
+                tasks[("fig4", arenas[0], name, 0)] = ("curve", arenas[0], 0, budget(arenas[0]), double, clip)
+    store = RunStore(work / "done", commit, {"quick": quick, "max_steps": max_steps, "eval_seed": EVAL_SEED},
+                     fresh=fresh)
+    done: dict[tuple, object] = {k: r for k in tasks if (r := store.get(k, budget(k[1]))) is not None}
+    for k in done:
+        log(f"{_log_line(done[k])} (kept from an earlier run at this commit)")
+    bar = tqdm(total=len(tasks), initial=len(done), desc="report", unit="run", disable=not progress)
+    pool = ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=get_context("spawn"), initializer=_worker_init)
+    try:
+        futures = {pool.submit(_call, runner, *spec): key for key, spec in tasks.items() if key not in done}
+        for f in as_completed(futures):
+            key = futures[f]
+            done[key] = r = f.result()
+            store.put(key, budget(key[1]), r)  # a report cut short resumes from here
+            log(_log_line(r))
+            bar.update(1)
+    except BaseException:  # Ctrl-C, SIGTERM or a failed run: no worker, router or sim is left behind
+        _stop_workers(pool)
+        raise
+    pool.shutdown()
+    bar.close()
+    order = sorted(done, key=lambda k: (k[0], arenas.index(k[1]), k[3]))  # seeds in order, whatever finished first
+    runs: dict[str, dict[str, list[dict]]] = {a: {m: [] for m in methods} for a in arenas}
+    abl: dict[str, dict[str, list[dict]]] = {a: {d.name: [] for d in ABLATION_DEPARTURES} for a in arenas}
+    for key in order:
+        kind, a, m, _ = key
+        if kind == "run":
+            runs[a][m].append(done[key])
+        elif kind == "ablation":
+            abl[a][m].append(done[key])
+    curves = {}
+    if ablation and "navren" in methods:
+        main = work / arenas[0] / "seed0" / "navren-learned" / "sessions" / "navren-learned" / "metrics.jsonl"
+        for name in FIG4:
+            metrics = main if FIG4[name] == (True, True) else Path(done[("fig4", arenas[0], name, 0)][0])
+            curves[name] = str(metrics.resolve().relative_to(out.resolve()))  # relative: the folder can move
+
+    wall = time.perf_counter() - t_start
+    run_s = sum(r["train_s"] + r["eval_s"] if isinstance(r, dict) else r[2] for r in done.values())
+    record = {"quick": quick, "seeds": seeds, "ablation_seeds": ablation_seeds if ablation else 0, "jobs": jobs,
+              "arenas": arenas, "methods": methods, "skipped": skipped, "kept": len(tasks) - len(futures),
+              "runs": len(tasks), "run_s": round(run_s, 1),
+              "budgets": {a: (QUICK_BUDGET if quick else BUDGETS[a]) for a in arenas}, "eval_seed": EVAL_SEED,
+              "max_steps": max_steps, "stuck_after": 10, "lockstep": True, "commit": commit,
+              "wall_s": round(wall, 1),
+              "command": "navren " + " ".join(sys.argv[1:]), "machine": machine(), "log": lines,
+              "curves": curves}
+    write_json(out / "runs.json", {"settings": record, "runs": runs, "ablation": abl})
+    return _render(out, runs, record, abl)
+
+
+def _render(out: Path, runs: dict, record: dict, ablation: dict | None = None) -> dict:
+    """Figures, results.json and REPORT.md from the runs (a report's, or one read back by --render)."""
+    from server.evaluation.report_figures import plot_convergence, plot_trajectories, write_markdown
+
+    results = {a: {m: _aggregate(rs) for m, rs in ms.items() if rs} for a, ms in runs.items()}
+    record["ablation"] = {a: {n: _aggregate(rs) for n, rs in v.items() if rs} for a, v in (ablation or {}).items()}
+    curves = {k: p for k, v in record.get("curves", {}).items() if (p := _curve_path(out, v))}
+    figures = {}
+    if curves:
+        figures["fig4"] = str(plot_convergence(curves, out / "fig4-convergence.png", record["arenas"][0]))
+    for a in record["arenas"]:
+        panels = {LABELS[m]: {f"start {f['start']}": f["trajectory"] for f in rs[0]["per_start"]}
+                  for m, rs in runs[a].items() if rs}
+        figures[f"fig5-{a}"] = str(plot_trajectories(a, panels, out / f"fig5-{a}.png"))
+    write_json(out / "results.json", results)
+    write_markdown(out / "REPORT.md", results, runs, record, figures, curves, PAPER, LABELS)
+    return {"results": results, "settings": record, "figures": figures}
+
+
+def _curve_path(out: Path, recorded: str) -> str | None:
+    """A Fig. 4 metrics file: relative to the report folder (or, in older runs.json, to the working dir)."""
+    for p in (out / recorded, Path(recorded)):
+        if p.is_file():
+            return str(p)
+    return None
+
+
+def render_report(runs_json: Path) -> dict:
+    """Draws the report again from a runs.json, in its folder: no training, no flights."""
+    try:
+        saved = json.loads(Path(runs_json).read_text())
+        record, runs = saved["settings"], saved["runs"]
+        arenas = record["arenas"]
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise ValueError(f"{runs_json} is not a report's runs.json: {e}") from e
+    out = Path(runs_json).parent
+    if "curves" not in record:  # runs.json from before curves were recorded: the ablations' usual paths
+        d = out / ("work-quick" if record.get("quick") else "work") / arenas[0] / "seed0"
+        record["curves"] = {n: str(d / Runner.sid("learned", *dc) / "sessions" / Runner.sid("learned", *dc)
+                                   / "metrics.jsonl") for n, dc in FIG4.items()}
+    record["rendered"] = {"commit": _commit(out), "command": "navren " + " ".join(sys.argv[1:])}
+    return _render(out, runs, record, saved.get("ablation"))
+
+
+def _aggregate(rs: list[dict]) -> dict:
+    import numpy as np
+
+    sf = np.array([r["safe_flight_mean"] for r in rs])
+    return {"safe_flight_mean": round(float(sf.mean()), 3), "safe_flight_std": round(float(sf.std()), 3),
+            "total_mean": round(float(np.mean([r["total_mean"] for r in rs])), 3), "seeds": len(rs)}
+
+
+def cmd_report(args) -> int:
+    try:
+        r = render_report(Path(args.render)) if args.render else run_report(
+            Path(args.out), args.quick, args.seeds, args.arena, args.method, args.max_steps, not args.no_ablation,
+            ablation_seeds=args.ablation_seeds, jobs=args.jobs, fresh=args.fresh)
+    except (RuntimeError, ValueError) as e:
+        print(f"navren report: {e}", file=sys.stderr)
+        return 2
+    print(json.dumps(r["results"], indent=1))
+    where = Path(args.render).parent if args.render else Path(args.out)
+    print(f"wrote {where / 'REPORT.md'}" + ("" if args.render else f" in {r['settings']['wall_s']:.0f} s"))
+    return 0

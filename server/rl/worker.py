@@ -1,0 +1,126 @@
+"""The learner thread: samples mini-batches from the replay store and updates the network.
+
+The actor hands it a budget of updates (`allow(n)`); acting waits only when the learner
+is behind the update-to-data ratio (`wait_until`). Torch releases the GIL in its kernels,
+so acting and learning overlap on separate cores.
+"""
+
+import logging
+import threading
+from collections import OrderedDict
+
+import cv2
+import numpy as np
+
+from server.rl.learner import Batch, Learner
+from server.rl.replay import ReplayStore
+
+log = logging.getLogger("navren.learner")
+
+
+class FrameCache:
+    """Decoded frames by observation id (JPEG decode is the costly part of sampling)."""
+
+    def __init__(self, store: ReplayStore, size: int = 20_000):
+        self.store, self.size = store, size
+        self._cache: OrderedDict[int, np.ndarray] = OrderedDict()
+
+    def get(self, ids: list[int]) -> np.ndarray:
+        missing = [i for i in dict.fromkeys(ids) if i not in self._cache]
+        if missing:
+            for i, jpeg in zip(missing, self.store.frames(missing)):
+                bgr = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
+                self._cache[i] = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+            while len(self._cache) > self.size:
+                self._cache.popitem(last=False)
+        return np.stack([self._cache[i] for i in ids])
+
+
+class FeatureCache:
+    """The frozen first layers' output by observation id (Learner.features): fixed layers give a
+    frame the same output forever, so each is computed once and updates skip those layers."""
+
+    def __init__(self, frames: FrameCache, learner: Learner, floats: int = 50_000_000):
+        self.frames, self.learner, self.floats = frames, learner, floats  # ~200 MB of float32
+        self.size = 1_000
+        self._cache: OrderedDict[int, np.ndarray] = OrderedDict()
+
+    def get(self, ids: list[int]) -> np.ndarray:
+        missing = [i for i in dict.fromkeys(ids) if i not in self._cache]
+        if missing:
+            feats = self.learner.features(self.frames.get(missing)).cpu().numpy()
+            self.size = max(1_000, self.floats // max(1, feats[0].size))
+            self._cache.update(zip(missing, feats))
+            while len(self._cache) > self.size:
+                self._cache.popitem(last=False)
+        return np.stack([self._cache[i] for i in ids])
+
+
+class LearnerWorker(threading.Thread):
+    def __init__(self, learner: Learner, store: ReplayStore, seed: int = 0):
+        super().__init__(daemon=True, name="navren-learner")
+        self.learner, self.store = learner, store
+        self.frames = FrameCache(store)
+        self.features = FeatureCache(self.frames, learner) if learner.n_frozen else None
+        self.rng = np.random.default_rng(seed)
+        self.lock = threading.Lock()  # guards the online network between acting and learning
+        self._cv = threading.Condition()
+        self._budget = learner.updates
+        self._stopping = False
+        self.error: BaseException | None = None
+        self.last: dict = {}
+        self.expert_only = False  # pre-training samples D_E alone
+
+    @property
+    def updates(self) -> int:
+        return self.learner.updates
+
+    def allow(self, total_updates: int) -> None:
+        with self._cv:
+            self._budget = max(self._budget, total_updates)
+            self._cv.notify_all()
+
+    def wait_until(self, updates: int, stop: threading.Event | None = None, watch=None) -> None:
+        """Blocks until the learner has done `updates` updates (or failed, or `stop`). `watch()` is
+        called while waiting (it may raise: the trainer keeps an eye on its vehicle meanwhile)."""
+        with self._cv:
+            while self.learner.updates < updates and self.error is None and not (stop and stop.is_set()):
+                self._cv.wait(0.2)
+                if watch is not None:
+                    watch()
+        if self.error is not None:
+            raise RuntimeError("the learner thread failed") from self.error
+
+    def stop(self) -> None:
+        with self._cv:
+            self._stopping = True
+            self._cv.notify_all()
+
+    def run(self) -> None:
+        try:
+            while True:
+                with self._cv:
+                    while not self._stopping and self.learner.updates >= self._budget:
+                        self._cv.wait()
+                    if self._stopping:
+                        return
+                batch = self._batch()
+                with self.lock:
+                    self.last = self.learner.update(batch)
+                with self._cv:
+                    self._cv.notify_all()
+        except BaseException as e:  # surfaced to the actor by wait_until
+            log.exception("learner thread failed")
+            self.error = e
+            with self._cv:
+                self._cv.notify_all()
+
+    def _batch(self) -> Batch:
+        ts = self.store.sample(self.learner.cfg.batch, self.rng, self.expert_only)
+        src = self.features or self.frames
+        s = src.get([t.s for t in ts])
+        s2 = src.get([t.s2 for t in ts])
+        return Batch(s=s, a=np.array([t.action for t in ts], np.int64), r=np.array([t.reward for t in ts], np.float32),
+                     s2=s2, terminal=np.array([t.terminal for t in ts], bool),
+                     demo=np.array([t.expert and not t.aggregated and not t.terminal for t in ts], bool),
+                     features=self.features is not None)

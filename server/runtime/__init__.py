@@ -1,0 +1,1 @@
+"""The flight runtime: links to vehicles, the one loop, sessions, flights, processes."""

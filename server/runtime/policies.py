@@ -1,0 +1,140 @@
+"""Flight policies: `sl` (always forward), a scripted depth `expert`, `navren` (greedy Q) and
+`reward-greedy` (the paper's reward maximised by trying every action in the sim).
+
+A policy maps (RGB frame, metric depth, masked actions) to an action. The scripted ones
+use the depth map only; the learned one uses the camera frame only.
+"""
+
+import math
+
+import numpy as np
+
+from protocol import Action
+from protocol.messages import LEARNED_ACTIONS
+from server.rl.reward import RewardSettings, depth_values, reward_from_windows
+
+
+class StraightLine:
+    """The SL baseline: always forward (the next allowed action when forward is masked)."""
+
+    name = "sl"
+
+    def act(self, frame: np.ndarray | None, depth: np.ndarray, mask: frozenset = frozenset()) -> Action:
+        for a in (Action.forward, Action.left, Action.right):
+            if a not in mask:
+                return a
+        return Action.forward
+
+
+class ScriptedExpert:
+    """Steers away from the nearest obstacle in the hull's path, seen in the depth map.
+
+    Each pixel is back-projected with the camera's field of view; the ones inside a tube
+    as wide and tall as the hull plus a margin are "in the path". If the nearest of them
+    is beyond `clearance_m` the expert flies forward; otherwise it turns toward the side
+    with more free space and keeps turning that way until the path is clear (hysteresis,
+    so that it does not dither left-right in front of a wall).
+    """
+
+    name = "expert"
+
+    # Defaults from a sweep over both arenas (5 starts each): a tube wider than the hull
+    # (0.225 m half-width) keeps side walls far enough for the hull's corners to turn.
+    def __init__(self, hfov_deg: float, vfov_deg: float, clearance_m: float = 0.6,
+                 half_width_m: float = 0.42, half_height_m: float = 0.14, cap_m: float = 10.0):
+        self.tan_h = math.tan(math.radians(hfov_deg) / 2)
+        self.tan_v = math.tan(math.radians(vfov_deg) / 2)
+        self.clearance, self.half_w, self.half_h, self.cap = clearance_m, half_width_m, half_height_m, cap_m
+        self.turning: Action | None = None
+        self._grid: tuple | None = None
+
+    def _rays(self, shape):
+        if self._grid is None or self._grid[0] != shape:
+            h, w = shape
+            u = ((np.arange(w) + 0.5) / w * 2 - 1) * self.tan_h
+            v = ((np.arange(h) + 0.5) / h * 2 - 1) * self.tan_v
+            self._grid = (shape, np.abs(u)[None, :], np.abs(v)[:, None])
+        return self._grid[1], self._grid[2]
+
+    def path_distance(self, depth: np.ndarray) -> float:
+        au, av = self._rays(depth.shape)
+        in_tube = (au * depth < self.half_w) & (av * depth < self.half_h)
+        return float(depth[in_tube].min()) if in_tube.any() else math.inf
+
+    def act(self, frame: np.ndarray | None, depth: np.ndarray, mask: frozenset = frozenset()) -> Action:
+        if self.path_distance(depth) > self.clearance and Action.forward not in mask:
+            self.turning = None
+            return Action.forward
+        if self.turning is None:
+            d = np.clip(depth, 0.0, self.cap)
+            half = d.shape[1] // 2
+            self.turning = Action.left if d[:, :half].mean() >= d[:, -half:].mean() else Action.right
+        if self.turning in mask:
+            self.turning = Action.right if self.turning == Action.left else Action.left
+        return self.turning
+
+
+class GreedyQ:
+    """NAVREN-RL's learned policy flown greedily: argmax over unmasked Q(s, a)."""
+
+    name = "navren"
+
+    def __init__(self, learner):
+        self.learner = learner
+        self.last: int | None = None  # the previous action (the learner may mask its reversal)
+
+    def act(self, frame: np.ndarray, depth: np.ndarray | None, mask: frozenset = frozenset()) -> Action:
+        masked = {LEARNED_ACTIONS.index(a) for a in mask if a in LEARNED_ACTIONS}
+        self.last = self.learner.greedy(frame, masked | self.learner.reversal(self.last))
+        return LEARNED_ACTIONS[self.last]
+
+
+class RewardGreedy:
+    """Greedy on Algorithm 1's one-step reward, each action tried in the sim first.
+
+    No drone can fly this (it sees every action's outcome, with true depth): it measures
+    what maximising the reward itself flies in an arena, i.e. a perfect learner of the
+    immediate reward (γ = 0). A physical collision scores r_crash, as virtual crashes do,
+    so it knows of glass that the reward alone cannot see. Ties go to forward.
+    """
+
+    name = "reward-greedy"
+
+    def __init__(self, link, settings: RewardSettings | None = None, method: str = "paper"):
+        from server.rl.method import reward_settings
+
+        if not hasattr(link, "preview"):
+            raise ValueError("reward-greedy tries each action in the sim first: it needs the in-process env, not --bus")
+        # The paper's reward by default (what maximising Algorithm 1 flies), NAVREN_REWARD__* applied.
+        self.link, self.settings = link, settings or reward_settings(method)
+
+    def values(self, depth: np.ndarray, mask: frozenset = frozenset()) -> dict[Action, float]:
+        rs = self.settings
+        w0 = depth_values(depth, rs)
+        out = {}
+        for a in LEARNED_ACTIONS:
+            if a in mask:
+                continue
+            _, depth1, collided = self.link.preview(a)
+            r = reward_from_windows(w0, a, depth_values(depth1, rs), rs)
+            out[a] = rs.r_crash if collided or r.crashed else r.value
+        return out
+
+    def act(self, frame: np.ndarray | None, depth: np.ndarray, mask: frozenset = frozenset()) -> Action:
+        v = self.values(depth, mask)
+        return max(v, key=v.get) if v else Action.forward  # max keeps the first of equals: forward
+
+
+def make_policy(name: str, hfov_deg: float, vfov_deg: float, cap_m: float = 10.0, checkpoint: str | None = None):
+    if name == "sl":
+        return StraightLine()
+    if name == "expert":
+        return ScriptedExpert(hfov_deg, vfov_deg, cap_m=cap_m)
+    if name == "navren":
+        if not checkpoint:
+            raise ValueError("the navren policy needs --checkpoint (a trained learner checkpoint)")
+        from server.rl.learner import Learner
+        from server.runtime.checkpoint_files import resolve_learner
+
+        return GreedyQ(Learner.load(resolve_learner(checkpoint)))
+    raise ValueError(f"unknown policy {name!r}; choose sl, expert or navren")

@@ -1,0 +1,466 @@
+"""A NAVREN-RL training session: Algorithm 2 as an explicit, persisted state machine.
+
+    expert ──(n_expert data points)──▶ pretrain ──(m updates on D_E)──▶ online ⇄ recover
+       └──────────────── stopped (from any state) ◀────────────────────────┘
+
+- expert: the scripted sim expert (or expert commands from the session API) flies;
+  every transition is stored as D_E.
+- pretrain: m mini-batch updates on D_E.
+- online: ε-greedy on Q (the paper's ε = probability of the greedy action, §IV-G); each
+  transition is stored, the learner thread keeps the update-to-data ratio.
+- recover: after a virtual crash, opposite actions until d_c ≥ d_recover, aggregating
+  the knowledge-based data points of §IV-D.b; the next episode masks the crash action.
+The state is saved with each checkpoint; `resume` continues from the last one, and
+every transition committed since is still in the replay store.
+
+The loop itself (act, reward, virtual crash, recovery, mask) is the stepper's (server/runtime/stepper.py);
+this module decides what is flown and what is stored. A session flies any Link: the bus's
+(`bus_link`) or the in-process sim (server/runtime/sim_link.py); the store, learner and estimator can be
+given too, and `snapshot()` is what a live view reads.
+"""
+
+import json
+import logging
+import os
+import queue
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+import zenoh
+
+from protocol import Action, Observation, SessionStatus, VehicleInfo
+from protocol.bus import BusSettings
+from protocol.messages import LEARNED_ACTIONS
+from server.rl.aggregation import aggregated_transitions
+from server.rl.learner import PRESETS, Learner
+from server.rl.replay import ReplayStore, open_store
+from server.rl.schedule import greedy_probability
+from server.rl.worker import LearnerWorker
+from server.runtime.checkpoint_files import keep_previous, previous
+from server.runtime.commands import CommandQueue
+from server.depth.estimator import make_estimator
+from server.runtime.link import Link, VehicleLink, VehicleLost
+from server.rl.method import LEARNER_DEPARTURES
+from server.runtime.policies import ScriptedExpert
+from server.rl.reward import depth_values
+from server.runtime.stepper import Step, Stepper
+from server.runtime.session_config import SessionConfig, SessionState
+from server.runtime.tensorboard_log import TensorBoardLog
+from server.runtime.threads import pin_torch_threads
+
+log = logging.getLogger("navren.session")
+
+TELEOP_ACTIONS = (*LEARNED_ACTIONS, Action.hover, Action.takeoff, Action.land, Action.emergency)
+
+
+def bus_link(zsession: zenoh.Session, bus: BusSettings, cfg: SessionConfig, vehicle: str,
+             info: VehicleInfo | None = None) -> VehicleLink:
+    """The session's vehicle over the bus (its status is published under the session's id)."""
+    return VehicleLink(zsession, bus, vehicle, cfg.session, need_depth=cfg.depth_estimator == "oracle", info=info)
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """A running session as a live view sees it (the panel), read between steps."""
+    state: SessionState
+    updates: int
+    loss: float | None
+    depth_estimator: str
+    recording: bool
+    obs: Observation | None  # the newest observation, its depth the estimator's
+    rejects_by_reason: dict[str, int] = field(default_factory=dict)
+
+
+class TrainingSession:
+    """`link`: the vehicle (closed at the end). `store`, `learner`, `depth`: made from `cfg` unless
+    given (a given store stays open: its owner closes it)."""
+
+    def __init__(self, link: Link, cfg: SessionConfig, data_dir: str | Path, resume: bool = False, on_step=None,
+                 *, store: ReplayStore | None = None, learner: Learner | None = None, depth=None):
+        self.cfg, self.link, self.vid, self.info, self.on_step = cfg, link, link.vid, link.info, on_step
+        self._own_store, self.store = store is None, store
+        try:
+            self._setup(data_dir, resume, learner, depth)
+        except BaseException:  # a session that cannot start leaves no link or store of its own open
+            link.close()
+            if self._own_store and self.store is not None:
+                self.store.close()
+            raise
+
+    def _setup(self, data_dir, resume: bool, learner: Learner | None, depth) -> None:
+        cfg = self.cfg
+        pin_torch_threads()  # before the learner and the estimator exist: acting and learning share the cores
+        self.sid = cfg.session
+        self.dir = Path(data_dir)
+        for sub in ("sessions", "checkpoints"):  # an id never leaves its folder (ID_PATTERN forbids "..", "/")
+            if os.path.dirname(os.path.abspath(self.dir / sub / self.sid)) != os.path.abspath(self.dir / sub):
+                raise ValueError(f"session id {self.sid!r} would write outside {self.dir / sub}")
+        (self.dir / "sessions" / self.sid).mkdir(parents=True, exist_ok=True)
+        self.ckpt = self.dir / "checkpoints" / self.sid / "learner"
+        self.ckpt.parent.mkdir(parents=True, exist_ok=True)
+        if self._own_store:
+            self.store = open_store(self.dir, cfg.online_capacity)
+        if not resume and self.store.load_state(self.sid) is not None:
+            raise ValueError(f"session {self.sid!r} already exists in {self.dir}: use --resume or another name")
+        self.learner = learner or self._make_learner(resume)
+        # An expert set imported into this session (`navren data import`) counts as D_E.
+        self.state = (self._load_state() if resume
+                      else SessionState(n_expert_done=self.store.data_points(self.sid, expert=True)))
+        self.worker = LearnerWorker(self.learner, self.store, seed=cfg.seed)
+        self.rng = np.random.default_rng(cfg.seed)
+        if self.state.rng:
+            self.rng.bit_generator.state = self.state.rng
+        self.expert = ScriptedExpert(self.info.hfov_deg, self.info.vfov_deg, cap_m=cfg.reward.depth_cap_m)
+        self.expert_commands = CommandQueue()  # bounded; land and emergency go first
+        # Hooks for a live view (the panel): each SessionStatus and metrics record as it happens.
+        self.on_status = None  # callable(session, SessionStatus)
+        self.on_record = None  # callable(session, dict)
+        self.recording = True  # teleop: learned moves are stored as D_E only while on
+        self._new_episode = threading.Event()
+        self.depth = depth or make_estimator(cfg.depth_estimator, cfg.depth_model)
+        self.stepper = Stepper(self.link, self.depth, cfg.reward, cfg.d_recover, cfg.max_recover_steps)
+        self._s_id: int | None = None  # the store's id of the stepper's current observation
+        self.metrics = open(self.dir / "sessions" / self.sid / "metrics.jsonl", "a", buffering=1)
+        self.tensorboard = TensorBoardLog(self.dir / "sessions" / self.sid)  # event files beside it
+        self.stop_event = threading.Event()
+        self._episode_return, self._episode_len, self._episode_dist = 0.0, 0, 0.0
+        self._prev_pose = None
+        self._last: int | None = None  # the previous learned action (no_reversal masks its opposite turn)
+
+    # -- setup -------------------------------------------------------------------------
+    def _make_learner(self, resume: bool) -> Learner:
+        import torch
+
+        device = self.cfg.device
+        if device == "auto":
+            device = "cuda" if torch.cuda.is_available() else "cpu"
+        if resume and self.ckpt.with_suffix(".json").exists():
+            try:
+                return Learner.load(self.ckpt, device=device)
+            except Exception as e:  # noqa: BLE001 - torn or damaged files: say which, and what to do
+                prev = previous(self.ckpt)
+                raise ValueError(
+                    f"checkpoint {self.ckpt} (.json/.safetensors) cannot be read ({type(e).__name__}: {e}). "
+                    f"`navren data check --data-dir {self.dir}` tests every file; the checkpoint before it is "
+                    f"kept at {prev}.*: copy both files over {self.ckpt}.* to resume from there") from None
+        over = {k: getattr(self.cfg, k) for k in ("lr", "double", "clip", "target_net", "trunk",
+                                                  "freeze_trunk") if getattr(self.cfg, k) is not None}
+        for name in LEARNER_DEPARTURES:
+            over[name] = self.cfg.resolved(name)
+        if over.get("frozen_convs") and "trunk" not in over:
+            # Fixed random layers are no trunk: they come from the shipped one, which has the cpu
+            # preset's shape; other presets train every layer (docs/architecture.md).
+            if self.cfg.preset == "cpu":
+                over["trunk"] = "shipped"
+            else:
+                over["frozen_convs"] = 0
+        if over.get("trunk") == "none":
+            over["trunk"] = None
+        return Learner(PRESETS[self.cfg.preset].model_copy(update={**over, "seed": self.cfg.seed}), device=device)
+
+    def _load_state(self) -> SessionState:
+        raw = self.store.load_state(self.sid)
+        if raw is None:
+            raise ValueError(f"no session {self.sid!r} to resume in {self.dir}")
+        st = SessionState.model_validate(raw["state"])
+        # Data committed after the checkpoint is in the store: count it, lose nothing.
+        st.n_expert_done = self.store.data_points(self.sid, expert=True)
+        st.n_online_done = self.store.data_points(self.sid, expert=False)
+        if st.phase == "stopped":
+            st.phase = st.resume_phase or "online"
+        if st.phase == "recover":
+            st.phase = "online"
+        if st.phase == "pretrain" and self.learner.updates >= self.cfg.m_pretrain:
+            st.phase = "online"
+        step, episode = self.store.last_step(self.sid)
+        st.steps = max(st.steps, step)
+        st.episode = max(st.episode, episode) + 1  # the vehicle is wherever it is now: a new episode
+        return st
+
+    def submit_expert(self, action: Action | str) -> None:
+        """An expert command from the session API (teleop).
+
+        forward/left/right are recorded as D_E in the expert phase (while `recording`);
+        hover/takeoff/land/emergency are executed in any phase and never stored. Outside
+        the expert phase land and emergency end the session: the agent cannot fly a
+        landed vehicle.
+        """
+        a = Action(action)
+        if a not in TELEOP_ACTIONS:
+            raise ValueError(f"teleop actions are {[x.value for x in TELEOP_ACTIONS]}, got {a.value}")
+        self.expert_commands.put(a)
+
+    def new_episode(self) -> None:
+        """Teleop: close the current episode before the next command."""
+        self._new_episode.set()
+
+    # -- the loop -----------------------------------------------------------------------
+    def run(self) -> SessionState:
+        st, cfg = self.state, self.cfg
+        self.worker.start()
+        if st.phase == "online":  # resumed: catch up on data committed after the checkpoint
+            self.worker.allow(self._update_target())
+        log.info(json.dumps({"event": "session", "session": self.sid, "vehicle": self.vid, "phase": st.phase,
+                             "preset": cfg.preset, "depth_estimator": self.depth.name,
+                             "camera_only": self.depth.camera_only, "resume_at": st.n_online_done}))
+        self._save_state()  # resumable (with its config) even if killed before the first checkpoint
+        try:
+            try:
+                obs = self.stepper.observe()
+            except VehicleLost as e:
+                obs = self._wait_for_vehicle(e)
+                if obs is None:
+                    return st
+            self._s_id = self._store_obs(obs)
+            while not self.stop_event.is_set():
+                if st.phase in ("expert", "pretrain") and st.n_expert_done >= cfg.n_expert:
+                    self._pretrain()
+                if st.phase == "online" and st.n_online_done >= cfg.n_online:
+                    self.worker.wait_until(self._update_target(), self.stop_event)  # the last updates
+                    break
+                if st.phase == "stopped":
+                    break
+                try:
+                    if not self._step():
+                        break
+                except VehicleLost as e:
+                    # Everything committed stays; the pending move is dropped and a new episode
+                    # starts where the vehicle is when it answers again.
+                    obs = self._wait_for_vehicle(e)
+                    if obs is None:
+                        break
+                    self._end_episode(obs)
+                    self._s_id = self._store_obs(obs)
+        finally:
+            self.worker.stop()
+            st.resume_phase = "online" if st.phase == "recover" else st.phase
+            st.phase = "stopped"
+            self.checkpoint(final=True)
+            self.link.close()
+            self.metrics.close()
+            self.tensorboard.close()
+            if self._own_store:
+                self.store.close()
+        return st
+
+    def stop(self) -> None:
+        self.stop_event.set()
+
+    def snapshot(self) -> Snapshot:
+        rejected = getattr(self.link, "rejected", None)
+        return Snapshot(self.state.model_copy(), self.learner.updates, self.worker.last.get("loss"), self.depth.name,
+                        self.recording, self.stepper.obs, dict(rejected.by_reason) if rejected else {})
+
+    def _step(self) -> bool:
+        """One command of Algorithm 2: act, observe, reward, store; a virtual crash recovers.
+        False when the session ends (a teleop land outside the expert phase)."""
+        st, cfg = self.state, self.cfg
+        s_id = self._s_id
+        action, q, greedy = self._choose(self.stepper.obs, self.stepper.mask)
+        self._last = LEARNED_ACTIONS.index(action) if action in LEARNED_ACTIONS else None
+        step = self.stepper.step(action)
+        nxt, r = step.obs, step.reward
+        st.steps += 1
+        expert = st.phase == "expert"
+        if step.collided:
+            # A physical collision (what the virtual crash failed to prevent, e.g. glass the
+            # camera cannot see). The vehicle restarted, so there is no s'; the action that
+            # hit is stored as a crash of s (terminal: s' is never read), as SS learns from it.
+            st.collisions += 1
+            if cfg.learn_collisions and action in LEARNED_ACTIONS and not (expert and not self.recording):
+                self.store.add_transitions(self.sid, [(s_id, LEARNED_ACTIONS.index(action), cfg.reward.r_crash,
+                                                       s_id, True, expert, False, st.episode, st.steps)])
+                self._count_data_point(expert)
+            self._end_episode(nxt)
+            self._s_id = self._store_obs(nxt)
+            return True
+        if action not in LEARNED_ACTIONS or (expert and not self.recording):
+            # A teleop control, or teleop with recording off: the vehicle acted, nothing is stored.
+            self._publish_status(action, r)
+            if action in (Action.land, Action.emergency) and not self._teleop_expert():
+                return False
+            self._s_id = self._store_obs(nxt)
+            return True
+        self._s_id = self._store_obs(nxt)
+        self.store.add_transitions(self.sid, [(s_id, LEARNED_ACTIONS.index(action), r.value, self._s_id, r.crashed,
+                                               expert, False, st.episode, st.steps)])
+        self._count_data_point(expert)
+        self._log_step(action, r, q, greedy, nxt)
+        self._episode_return += r.value
+        if r.crashed:
+            st.crashes += 1
+            self._recover(action, expert)
+        if (st.n_expert_done + st.n_online_done) % cfg.checkpoint_every == 0:
+            self.checkpoint()
+        return True
+
+    def _wait_for_vehicle(self, why: VehicleLost) -> Observation | None:
+        """Pauses (status `waiting`) until the vehicle answers again; None if stopped meanwhile."""
+        tick = lambda: self._publish_status(None, None, phase="waiting")  # noqa: E731
+        return self.stepper.wait_back(why, self.stop_event, tick, f"session {self.sid} ({self.state.phase})")
+
+    def _teleop_expert(self) -> bool:
+        return self.state.phase == "expert" and self.cfg.expert_source == "teleop"
+
+    def _choose(self, obs: Observation, mask: frozenset):
+        st = self.state
+        while not self.stop_event.is_set():
+            if self._new_episode.is_set():
+                self._new_episode.clear()
+                self._end_episode(obs)
+            teleop = self._teleop_expert()
+            try:  # the teleop expert is waited for; in other phases a pending control goes first
+                a = self.expert_commands.get(timeout=0.2) if teleop else self.expert_commands.get_nowait()
+            except queue.Empty:
+                if teleop:
+                    continue
+                break
+            if a not in LEARNED_ACTIONS or teleop:
+                return a, None, None
+            log.info("session %s: teleop %s ignored in the %s phase", self.sid, a.value, st.phase)
+        if self.stop_event.is_set():
+            return Action.hover, None, None
+        if st.phase == "expert":
+            return self.expert.act(obs.frame, obs.depth, mask), None, None
+        # Acting waits only while the learner is behind the update-to-data ratio (one
+        # update of slack, so the last update overlaps this step's acting; none in lock-step).
+        self.worker.wait_until(self._update_target() - (0 if self.cfg.lockstep else 1), self.stop_event,
+                               watch=self.link.watch)
+        p = greedy_probability(st.n_online_done + 1, self.cfg.b_eps or max(1, self.cfg.n_online))
+        masked = {LEARNED_ACTIONS.index(a) for a in mask if a in LEARNED_ACTIONS} | self.learner.reversal(self._last)
+        with self.worker.lock:
+            a, greedy, q = self.learner.act(obs.frame, p, self.rng, masked)
+        return LEARNED_ACTIONS[a], q, greedy
+
+    def _update_target(self) -> int:
+        return self.cfg.m_pretrain + int(round(self.cfg.utd * self.state.n_online_done))
+
+    def _count_data_point(self, expert: bool) -> None:
+        st = self.state
+        if expert:
+            st.n_expert_done += 1
+        else:
+            st.n_online_done += 1
+            self.worker.allow(self._update_target())
+            if self.cfg.lockstep:  # the updates sample the store as it is now, whatever the timing
+                self.worker.wait_until(self._update_target(), self.stop_event, watch=self.link.watch)
+
+    def _pretrain(self) -> None:
+        st = self.state
+        st.phase = "pretrain"
+        self._publish_status(None, None)
+        log.info(json.dumps({"event": "pretrain", "session": self.sid, "updates": self.cfg.m_pretrain,
+                             "expert": st.n_expert_done}))
+        if st.n_expert_done:
+            self.worker.expert_only = True
+            self.worker.allow(self.cfg.m_pretrain)
+            self.worker.wait_until(self.cfg.m_pretrain, self.stop_event)
+            self.worker.expert_only = False
+        st.phase = "online"
+        self.checkpoint()
+
+    def _recover(self, crash_action: Action, expert: bool) -> None:
+        """The stepper recovers; this stores the §IV-D.b aggregated data points of its states.
+        The episode ends at the recovered state (or where a contact restarted the vehicle)."""
+        st, cfg = self.state, self.cfg
+        crash_id = self._s_id
+        before, st.phase = st.phase, "recover"
+        states, crashing = [], []
+
+        def stored(step: Step) -> None:
+            st.steps += 1
+            states.append(self._store_obs(step.obs))
+            crashing.append(step.reward.clearance < cfg.reward.d_thresh)
+            self._publish_status(step.action, None)
+
+        try:  # a vehicle lost meanwhile: the crash is stored; a recovery cut short stores nothing more
+            rec = self.stepper.recover(crash_action, stored, self.stop_event)
+        finally:
+            st.phase = before
+        if rec.gave_up:
+            log.warning("session %s: recovery gave up after %d steps", self.sid, cfg.max_recover_steps)
+        rows = aggregated_transitions(LEARNED_ACTIONS.index(crash_action), crash_id, states,
+                                      cfg.reward.r_crash, cfg.turn_label,
+                                      crashing if cfg.resolved("recover_forward") == "crashing" else None)
+        self.store.add_transitions(self.sid, [(s, a, r, s2, True, expert, True, st.episode, st.steps)
+                                              for s, a, s2, r in rows])
+        self._end_episode(self.stepper.obs)
+        if rec.collision is not None:  # nothing of the restart pose is a recovery state
+            st.steps += 1
+            st.collisions += 1
+            self._s_id = self._store_obs(self.stepper.obs)
+        else:
+            self._s_id = states[-1] if states else crash_id
+
+    def _end_episode(self, start: Observation) -> None:
+        """Closes the episode; the next one starts at `start` (a recovered or restarted pose)."""
+        st = self.state
+        self._write({"event": "episode", "episode": st.episode, "return": round(self._episode_return, 4),
+                     "length": self._episode_len, "distance_m": round(self._episode_dist, 3), "phase": st.phase})
+        st.episode += 1
+        self._last = None
+        self._episode_return, self._episode_len, self._episode_dist = 0.0, 0, 0.0
+        self._prev_pose = start.pose  # a jump to a restart pose is not distance flown
+
+    # -- persistence and reporting -----------------------------------------------------------
+    def _store_obs(self, obs: Observation) -> int:
+        ok, jpeg = cv2.imencode(".jpg", cv2.cvtColor(obs.frame, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 90])
+        w = depth_values(obs.depth, self.cfg.reward).scaled
+        return self.store.add_observation(self.sid, jpeg.tobytes(), w, self.state.episode, self.state.steps)
+
+    def checkpoint(self, final: bool = False) -> None:
+        st = self.state
+        st.rng = self.rng.bit_generator.state
+        with self.worker.lock:
+            keep_previous(self.ckpt)
+            self.learner.save(self.ckpt)
+        self._save_state()
+        if final:
+            log.info(json.dumps({"event": "checkpoint", "session": self.sid, "final": True, "path": str(self.ckpt)}))
+
+    def _save_state(self) -> None:
+        st = self.state
+        self.store.save_state(self.sid, {"state": st.model_dump(), "config": self.cfg.model_dump(mode="json"),
+                                         "vehicle": self.vid, "arena": self.info.arena, "t": time.time()})
+
+    def _write(self, record: dict) -> None:
+        self.metrics.write(json.dumps({"t": round(time.time(), 3), **record}) + "\n")
+        self.tensorboard.record(record, self.state)
+        if self.on_record:
+            self.on_record(self, record)
+
+    def _log_step(self, action: Action, r, q, greedy, obs: Observation) -> None:
+        st = self.state
+        self._episode_len += 1
+        if obs.pose is not None and self._prev_pose is not None:
+            self._episode_dist += float(np.hypot(obs.pose.x - self._prev_pose.x, obs.pose.y - self._prev_pose.y))
+        self._prev_pose = obs.pose
+        last = self.worker.last
+        rec = {"event": "step", "phase": st.phase, "step": st.steps, "episode": st.episode,
+               "expert_points": st.n_expert_done, "online_points": st.n_online_done, "action": action.value,
+               "greedy": greedy, "reward": round(r.value, 4), "d_c": round(r.d_c, 4), "crash": r.crashed,
+               "updates": self.learner.updates, "loss": last.get("loss"), "mean_max_q": last.get("mean_max_q")}
+        if st.phase == "online":
+            rec["p_greedy"] = greedy_probability(st.n_online_done, self.cfg.b_eps or max(1, self.cfg.n_online))
+        self._write(rec)
+        self._publish_status(action, r, q, rec.get("p_greedy"))
+        if self.on_step:
+            self.on_step(self)
+
+    def _publish_status(self, action, r, q=None, p_greedy=None, phase: str | None = None) -> None:
+        st = self.state
+        status = SessionStatus(
+            session=self.sid, vehicle=self.vid, phase=phase or st.phase, step=st.steps, episode=st.episode,
+            p_greedy=p_greedy, loss=self.worker.last.get("loss"), action=action,
+            reward=None if r is None else r.value, q_values=[] if q is None else [float(x) for x in q],
+            d_l=None if r is None else r.d_l, d_c=None if r is None else r.d_c, d_r=None if r is None else r.d_r,
+            crashed=bool(r and r.crashed), virtual_crashes=st.crashes, collisions=st.collisions,
+            distance_m=self._episode_dist,
+            rejects=self.link.rejects, depth_estimator=self.depth.name)
+        self.link.publish_status(status)
+        if self.on_status:
+            self.on_status(self, status)

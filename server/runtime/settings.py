@@ -1,0 +1,25 @@
+"""Server settings: defaults in code, overridable by NAVREN_* variables (nested with __)."""
+
+from typing import Literal
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from server.rl.reward import D_RECOVER, RewardSettings
+from server.defaults import Estimator
+
+
+class FlightSettings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="NAVREN_", env_nested_delimiter="__", extra="ignore")
+    vehicle: str | None = Field(default=None, description="vehicle id to fly; None takes the first one alive")
+    policy: Literal["expert", "sl", "navren"] = "expert"
+    checkpoint: str | None = Field(default=None, description="learner checkpoint for the navren policy")
+    reward: RewardSettings = Field(default_factory=RewardSettings)
+    depth_estimator: Estimator = "learned"
+    depth_model: str | None = Field(default=None, description="checkpoint (learned) or TorchScript file (file)")
+    # §IV-C: recover until the centre distance is at least d_recover (scaled units, like d_thresh).
+    d_recover: float = Field(default=D_RECOVER, gt=0.0, le=0.75)
+    max_recover_steps: int = Field(default=8, ge=1)
+    cmd_timeout_s: float = Field(default=2.0, gt=0.0)
+    cmd_retries: int = Field(default=3, ge=0)
+    vehicle_wait_s: float = Field(default=30.0, gt=0.0)
