@@ -8,6 +8,9 @@ from protocol.bus import BusSettings, open_session
 from helpers import wait_until
 from navren_testing import free_port, free_udp_port, start, stop
 
+import pytest
+pytestmark = pytest.mark.e2e  # starts navren's processes
+
 PREFIX = "dtest"
 
 

@@ -11,6 +11,8 @@ from drone_client.safety import Safety, SafetySettings
 
 from helpers import drone_for, start_emulator, wait_until
 
+pytestmark = pytest.mark.slow  # real loopback sockets and the safety timers: seconds a test
+
 
 @pytest.fixture
 def flying_pair():

@@ -64,6 +64,7 @@ def test_ss_data_labels_the_frames_before_a_crash():
     assert (labels == 0).sum() >= 3 and (labels == 1).sum() > 0  # at least one collision in 120 steps
 
 
+@pytest.mark.slow
 def test_classifier_learns_and_round_trips(tmp_path):
     rng = np.random.default_rng(0)
     dark = rng.integers(0, 60, (24, 90, 160, 3), dtype=np.uint8)
@@ -107,6 +108,7 @@ def test_lrs_policy_argmax_respects_the_mask():
     assert pol.act(frame, mask=frozenset({Action.forward})) == Action.left
 
 
+@pytest.mark.slow
 def test_sb3_dqn_trains_saves_and_flies_without_litter(tmp_path, monkeypatch):
     import tempfile
 

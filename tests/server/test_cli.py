@@ -2,6 +2,8 @@ import pytest
 
 from server.cli.main import build_parser
 
+pytestmark = pytest.mark.e2e  # starts navren's processes
+
 
 def test_every_subcommand_parses():
     ap = build_parser()

@@ -134,6 +134,7 @@ def test_inference_folds_batchnorm_exactly():
 # ------------------------------------------------------------------ checkpoints
 
 
+@pytest.mark.slow
 def test_checkpoint_round_trip(tmp_path):
     torch.manual_seed(2)
     n = DepthNet()
@@ -208,6 +209,7 @@ def ramp_data(n=40, h=32, w=32, seed=0):
     return rgb, depth.astype(np.float32)
 
 
+@pytest.mark.slow
 def test_training_lowers_loss_and_is_deterministic(tmp_path):
     rgb, depth = ramp_data()
     lines = []

@@ -353,6 +353,7 @@ def test_presets_and_config():
 
 # ---- learning happens ---------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_learning_drives_q_toward_the_reward():
     cfg = PRESETS["cpu"].model_copy(update={"input_size": 64, "batch": 8})
     lrn = Learner(cfg)
