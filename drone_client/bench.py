@@ -114,6 +114,7 @@ def _wait(pred, timeout_s: float) -> float | None:
     return None
 
 
+# Long on purpose: one benchmark scenario end to end (start, fly, cut the link, measure), in order.
 def run(args) -> dict:
     log_dir = Path(args.log_dir)
     log_dir.mkdir(parents=True, exist_ok=True)

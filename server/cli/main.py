@@ -107,18 +107,45 @@ def cmd_bench(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """Every verb, in `navren --help` order; each verb's module adds its own parser."""
+    from server.cli.autotrain import add_autotrain_parser
+    from server.cli.bench_learner import add_bench_learner_parser
+    from server.cli.bench_train import add_bench_train_parser
+    from server.cli.data import add_data_parser
+    from server.cli.depth import add_depth_parser
+    from server.cli.eval import add_eval_parser
+    from server.cli.panel import add_panel_parsers
+    from server.cli.probe import add_probe_parser
+    from server.cli.train import add_train_parser
+    from server.cli.trunk import add_trunk_parser
+    from server.evaluation.report import add_report_parser
+
     ap = argparse.ArgumentParser(prog="navren", description="NAVREN-RL flight service")
     ap.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = ap.add_subparsers(dest="command", required=True)
+    add_bus_verbs(sub)  # router, access, server, sim, drone, drone-emulator, up
+    add_train_parser(sub)
+    bench = add_bench_parser(sub)
+    add_panel_parsers(sub, bench)  # panel, teleop; bench panel
+    add_bench_learner_parser(bench)
+    add_bench_train_parser(bench)
+    add_depth_parser(sub, bench)  # depth; bench depth
+    add_data_parser(sub)
+    add_eval_parser(sub)  # eval, baseline
+    add_report_parser(sub)
+    add_autotrain_parser(sub)
+    add_trunk_parser(sub)
+    add_probe_parser(sub)
+    return ap
 
-    def depth_opts(p):
-        p.add_argument("--depth", choices=ESTIMATORS, help="depth estimator for the reward")
-        p.add_argument("--depth-model", help="depth checkpoint (learned) or TorchScript file (file)")
 
-    def bus_opts(p):
-        p.add_argument("--router", help="Zenoh router endpoint (default NAVREN_ROUTER or tcp/127.0.0.1:7447)")
-        p.add_argument("--prefix", help="key expression prefix (default NAVREN_PREFIX or navren)")
+def _depth_opts(p) -> None:
+    p.add_argument("--depth", choices=ESTIMATORS, help="depth estimator for the reward")
+    p.add_argument("--depth-model", help="depth checkpoint (learned) or TorchScript file (file)")
 
+
+def add_bus_verbs(sub) -> None:
+    """The verbs that run one part of the system on the bus, or all of them (`up`)."""
     p = sub.add_parser("router", help="run the Zenoh router (eclipse-zenoh, router mode)")
     p.add_argument("--listen", help="endpoint to listen on (default NAVREN_ROUTER or tcp/127.0.0.1:7447)")
     p.add_argument("--access", metavar="DIR", help="authentication and access control: credentials in DIR "
@@ -137,11 +164,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_access)
 
     p = sub.add_parser("server", help="fly a vehicle over the bus with a policy (sl, expert or navren)")
-    bus_opts(p)
+    p.add_argument("--router", help="Zenoh router endpoint (default NAVREN_ROUTER or tcp/127.0.0.1:7447)")
+    p.add_argument("--prefix", help="key expression prefix (default NAVREN_PREFIX or navren)")
     p.add_argument("--vehicle", help="vehicle id (default: the first one alive)")
     p.add_argument("--policy", choices=["expert", "sl", "navren"], help="flight policy (default expert)")
     p.add_argument("--checkpoint", help="learner checkpoint (without suffix) for --policy navren")
-    depth_opts(p)
+    _depth_opts(p)
     p.add_argument("--steps", type=int, help="stop after N steps")
     p.add_argument("--summary-json", help="write the final summary here")
     p.set_defaults(func=cmd_server)
@@ -157,7 +185,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=int, help="exit after N steps with a summary")
     p.add_argument("--policy", choices=["expert", "sl", "navren"], help="what flies (default expert; not with the panel)")
     p.add_argument("--checkpoint", help="learner checkpoint for --policy navren (e.g. data/checkpoints/S/learner)")
-    depth_opts(p)
+    _depth_opts(p)
     p.add_argument("--router", default=None, help="router endpoint (default tcp/127.0.0.1:7447)")
     p.add_argument("--log-dir", default="data/logs", help="where the processes' logs go (navren train's too)")
     p.add_argument("--seed", type=int, default=0)
@@ -165,10 +193,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--panel-port", type=int, help="serve the control panel on this port (default 8000); it flies the vehicle")
     p.set_defaults(func=cmd_up)
 
-    from server.cli.train import add_train_parser
 
-    add_train_parser(sub)
-
+def add_bench_parser(sub):
+    """`navren bench`: its sub-verbs, the loop's here; the others' in their modules. Returns them."""
     p = sub.add_parser("bench", help="benchmarks (print a table, write JSON)")
     bsub = p.add_subparsers(dest="bench", required=True)
     b = bsub.add_parser("loop", help="scripted-expert loop in process vs over the bus")
@@ -181,34 +208,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.set_defaults(func=cmd_bench)
     bsub.add_parser("drone", help="drone client vs emulator: frame latency, decode rate, link-loss landing",
                     add_help=False)
-    from server.cli.panel import add_panel_parsers
-
-    add_panel_parsers(sub, bsub)
-    from server.cli.bench_learner import add_bench_learner_parser
-    from server.cli.data import add_data_parser
-
-    from server.cli.bench_train import add_bench_train_parser
-
-    from server.cli.depth import add_depth_parser
-
-    add_bench_learner_parser(bsub)
-    add_bench_train_parser(bsub)
-    add_depth_parser(sub, bsub)
-    add_data_parser(sub)
-    from server.cli.eval import add_eval_parser
-    from server.evaluation.report import add_report_parser
-
-    add_eval_parser(sub)
-    add_report_parser(sub)
-    from server.cli.autotrain import add_autotrain_parser
-    from server.cli.probe import add_probe_parser
-
-    add_autotrain_parser(sub)
-    from server.cli.trunk import add_trunk_parser
-
-    add_trunk_parser(sub)
-    add_probe_parser(sub)
-    return ap
+    return bsub
 
 
 def main(argv=None) -> int:

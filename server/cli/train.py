@@ -82,6 +82,7 @@ def add_trunk_options(p) -> None:
                    help="keep the first K conv layers fixed, train the rest (default: the preset's)")
 
 
+# Long on purpose: the command's checks in the order a user meets them, then the run.
 def run_train(args) -> int:
     bus = BusSettings.from_cli(args)
     data_dir = Path(args.data_dir)

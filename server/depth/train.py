@@ -128,6 +128,7 @@ def plot_curve(step_losses: list[float], history: list[dict], path: str | Path, 
     return p
 
 
+# Long on purpose: one training loop read top to bottom (data, epochs, validation, best checkpoint), as CleanRL writes one.
 def train_depth(rgb: np.ndarray, depth_m: np.ndarray, *, epochs: int, batch: int = 32, lr: float = 2e-3,
                 seed: int = 0, val_fraction: float = 0.1, out: str | Path | None = None,
                 curve_png: str | Path | None = None, progress: bool = True,

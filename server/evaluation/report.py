@@ -255,6 +255,7 @@ class RunStore:
         tmp.replace(self._path(key))
 
 
+# Long on purpose: the report's whole plan in one place (runs, resume, figures), in the order it executes.
 def run_report(out: Path, quick: bool = False, seeds: int | None = None, arenas=None, methods=None,
                max_steps: int | None = None, ablation: bool = True, progress: bool = True,
                ablation_seeds: int | None = None, jobs: int = 1, fresh: bool = False) -> dict:

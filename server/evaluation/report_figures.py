@@ -141,6 +141,7 @@ def ablation_table(arena: str, ms: dict, abl: dict) -> list[str]:
     return L + [""]
 
 
+# Long on purpose: REPORT.md written section by section, in the order it reads.
 def write_markdown(path: Path, results: dict, runs: dict, rec: dict, figures: dict, curves: dict,
                    paper: dict, labels: dict) -> Path:
     L = ["# NAVREN-RL reproduction report", ""]

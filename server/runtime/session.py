@@ -36,19 +36,19 @@ from protocol import Action, Observation, SessionStatus, VehicleInfo
 from protocol.bus import BusSettings
 from protocol.messages import LEARNED_ACTIONS
 from server.rl.aggregation import aggregated_transitions
-from server.rl.learner import PRESETS, Learner
+from server.rl.learner import Learner
 from server.rl.replay import ReplayStore, open_store
 from server.rl.schedule import greedy_probability
 from server.rl.worker import LearnerWorker
-from server.runtime.checkpoint_files import keep_previous, previous
+from server.runtime.checkpoint_files import keep_previous
 from server.runtime.commands import CommandQueue
 from server.depth.estimator import make_estimator
 from server.runtime.link import Link, VehicleLink, VehicleLost
-from server.rl.method import LEARNER_DEPARTURES
 from server.runtime.policies import ScriptedExpert
 from server.rl.reward import depth_values
 from server.runtime.stepper import Step, Stepper
 from server.runtime.session_config import SessionConfig, SessionState
+from server.runtime.session_setup import learner_for, resumed_state
 from server.runtime.tensorboard_log import TensorBoardLog
 from server.runtime.threads import pin_torch_threads
 
@@ -106,9 +106,9 @@ class TrainingSession:
             self.store = open_store(self.dir, cfg.online_capacity)
         if not resume and self.store.load_state(self.sid) is not None:
             raise ValueError(f"session {self.sid!r} already exists in {self.dir}: use --resume or another name")
-        self.learner = learner or self._make_learner(resume)
+        self.learner = learner or learner_for(cfg, self.ckpt, self.dir, resume)
         # An expert set imported into this session (`navren data import`) counts as D_E.
-        self.state = (self._load_state() if resume
+        self.state = (resumed_state(self.store, cfg, self.learner, self.dir) if resume
                       else SessionState(n_expert_done=self.store.data_points(self.sid, expert=True)))
         self.worker = LearnerWorker(self.learner, self.store, seed=cfg.seed)
         self.rng = np.random.default_rng(cfg.seed)
@@ -130,56 +130,6 @@ class TrainingSession:
         self._episode_return, self._episode_len, self._episode_dist = 0.0, 0, 0.0
         self._prev_pose = None
         self._last: int | None = None  # the previous learned action (no_reversal masks its opposite turn)
-
-    # -- setup -------------------------------------------------------------------------
-    def _make_learner(self, resume: bool) -> Learner:
-        import torch
-
-        device = self.cfg.device
-        if device == "auto":
-            device = "cuda" if torch.cuda.is_available() else "cpu"
-        if resume and self.ckpt.with_suffix(".json").exists():
-            try:
-                return Learner.load(self.ckpt, device=device)
-            except Exception as e:  # noqa: BLE001 - torn or damaged files: say which, and what to do
-                prev = previous(self.ckpt)
-                raise ValueError(
-                    f"checkpoint {self.ckpt} (.json/.safetensors) cannot be read ({type(e).__name__}: {e}). "
-                    f"`navren data check --data-dir {self.dir}` tests every file; the checkpoint before it is "
-                    f"kept at {prev}.*: copy both files over {self.ckpt}.* to resume from there") from None
-        over = {k: getattr(self.cfg, k) for k in ("lr", "double", "clip", "target_net", "trunk",
-                                                  "freeze_trunk") if getattr(self.cfg, k) is not None}
-        for name in LEARNER_DEPARTURES:
-            over[name] = self.cfg.resolved(name)
-        if over.get("frozen_convs") and "trunk" not in over:
-            # Fixed random layers are no trunk: they come from the shipped one, which has the cpu
-            # preset's shape; other presets train every layer (docs/architecture.md).
-            if self.cfg.preset == "cpu":
-                over["trunk"] = "shipped"
-            else:
-                over["frozen_convs"] = 0
-        if over.get("trunk") == "none":
-            over["trunk"] = None
-        return Learner(PRESETS[self.cfg.preset].model_copy(update={**over, "seed": self.cfg.seed}), device=device)
-
-    def _load_state(self) -> SessionState:
-        raw = self.store.load_state(self.sid)
-        if raw is None:
-            raise ValueError(f"no session {self.sid!r} to resume in {self.dir}")
-        st = SessionState.model_validate(raw["state"])
-        # Data committed after the checkpoint is in the store: count it, lose nothing.
-        st.n_expert_done = self.store.data_points(self.sid, expert=True)
-        st.n_online_done = self.store.data_points(self.sid, expert=False)
-        if st.phase == "stopped":
-            st.phase = st.resume_phase or "online"
-        if st.phase == "recover":
-            st.phase = "online"
-        if st.phase == "pretrain" and self.learner.updates >= self.cfg.m_pretrain:
-            st.phase = "online"
-        step, episode = self.store.last_step(self.sid)
-        st.steps = max(st.steps, step)
-        st.episode = max(st.episode, episode) + 1  # the vehicle is wherever it is now: a new episode
-        return st
 
     def submit_expert(self, action: Action | str) -> None:
         """An expert command from the session API (teleop).

@@ -149,15 +149,13 @@ def test_the_cli_sets_the_wait_policy_before_torch_loads():
 ])
 def test_the_frozen_conv_departure_takes_its_layers_from_the_shipped_trunk(method, preset, trunk, frozen,
                                                                           layers_fixed):
-    from types import SimpleNamespace
-
     import torch
 
     from server.rl.trunk import SHIPPED, load_trunk
-    from server.runtime.session import TrainingSession
+    from server.runtime.session_setup import learner_for
 
     cfg = SessionConfig(method=method, preset=preset, trunk=trunk, frozen_convs=frozen, device="cpu")
-    lrn = TrainingSession._make_learner(SimpleNamespace(cfg=cfg, ckpt=Path("/nonexistent/learner")), False)
+    lrn = learner_for(cfg, Path("/nonexistent/learner"), Path("/nonexistent"), resume=False)
     assert lrn.n_frozen == layers_fixed
     convs = [m for m in lrn.online.features if isinstance(m, torch.nn.Conv2d)]
     assert [all(not p.requires_grad for p in c.parameters()) for c in convs] == [i < layers_fixed for i in range(5)]
