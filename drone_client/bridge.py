@@ -6,7 +6,6 @@ time, so it shows the drone where it now is, not where it was.
 """
 
 import logging
-import math
 import queue
 import threading
 import time
@@ -20,8 +19,8 @@ from drone_client.primitives import Pilot, PrimitiveSettings
 from drone_client.safety import Safety, SafetySettings
 from protocol import Action, Command, FlightState, Observation, ProtocolError, Telemetry, VehicleInfo, encode
 from protocol.bus import BusSettings, open_session, put
-from protocol.errors import Rejects
-from protocol.vehicle import decode_command, serve, vehicle_endpoints
+from protocol.messages import MOVES
+from protocol.vehicle import VehicleBridge, camera_fov, decode_command, serve, vehicle_endpoints
 
 log = logging.getLogger("navren.drone")
 
@@ -30,12 +29,6 @@ STATES = {CtrlState.LANDED: FlightState.landed, CtrlState.DEFAULT: FlightState.l
           CtrlState.INIT: FlightState.landed, CtrlState.FLYING: FlightState.flying,
           CtrlState.HOVERING: FlightState.hovering, CtrlState.TRANS_GOTOFIX: FlightState.hovering,
           CtrlState.TRANS_TAKEOFF: FlightState.taking_off, CtrlState.TRANS_LANDING: FlightState.landing}
-MOVES = {Action.forward, Action.backward, Action.left, Action.right}
-
-
-def camera_fov(width: int, height: int, diag_deg: float = DIAG_FOV_DEG) -> tuple[float, float]:
-    t = math.tan(math.radians(diag_deg) / 2) / math.hypot(width, height)
-    return 2 * math.degrees(math.atan(t * width)), 2 * math.degrees(math.atan(t * height))
 
 
 def flight_state(drone: Drone) -> FlightState:
@@ -47,13 +40,13 @@ def flight_state(drone: Drone) -> FlightState:
     return STATES.get(nav.demo.major, FlightState.unknown)
 
 
-class DroneBridge:
+class DroneBridge(VehicleBridge):
     def __init__(self, drone: Drone, bus: BusSettings, vehicle: str = "drone0", frame_encoding: str = "jpeg",
                  jpeg_quality: int = 90, size: tuple[int, int] | None = None, telemetry_hz: float = 5.0,
                  auto_takeoff: bool = True, primitives: PrimitiveSettings | None = None,
                  safety: SafetySettings | None = None, frame_timeout_s: float = 1.0):
-        self.drone, self.bus, self.vid = drone, bus, vehicle
-        self.keys = bus.keys
+        super().__init__(bus, vehicle, log)
+        self.drone = drone
         self.frame_encoding, self.jpeg_quality = frame_encoding, jpeg_quality
         self.size = size or (640, 360)  # the published frame size; the drone streams 640×360
         self.telemetry_period = 1.0 / telemetry_hz
@@ -65,18 +58,11 @@ class DroneBridge:
         self.pilot = Pilot(drone, primitives, self.safety.abort)
         self.inbox: queue.Queue = queue.Queue()
         self.seq = 0
-        self.last_cmd = 0
-        self.rejected = Rejects(log, f"vehicle {vehicle}")
-        self.executed = 0
         self.no_frame = 0
-
-    @property
-    def rejects(self) -> int:
-        return self.rejected.total
 
     def info(self) -> VehicleInfo:
         w, h = self.size
-        hfov, vfov = camera_fov(w, h)
+        hfov, vfov = camera_fov(w, h, DIAG_FOV_DEG)
         return VehicleInfo(vehicle=self.vid, kind="ardrone", camera_width=w, camera_height=h, hfov_deg=hfov,
                            vfov_deg=vfov, primitives=list(Action), frame_encoding=self.frame_encoding)
 
@@ -118,11 +104,10 @@ class DroneBridge:
             return
         self.safety.command_seen(executing=True)
         try:
-            moved = False if cmd.seq == self.last_cmd else self._execute(cmd.action)
+            moved = False if self.is_resend(cmd) else self._execute(cmd.action)
         finally:
             self.safety.command_seen(executing=False)
-        self.executed += 1
-        self.last_cmd = cmd.seq
+        self.executed_command(cmd)
         self._publish(cmd, t_recv, settle=moved)
 
     def _execute(self, action: Action) -> bool:

@@ -33,6 +33,7 @@ class Action(str, Enum):
 
 # The paper's action space A = {a_F, a_L, a_R}, in network-output order.
 LEARNED_ACTIONS = (Action.forward, Action.left, Action.right)
+MOVES = frozenset({Action.forward, Action.backward, Action.left, Action.right})  # the primitives that move
 
 
 class FlightState(str, Enum):

@@ -6,6 +6,8 @@ samples and queries go to one inbox as (kind, item), so that a single thread exe
 in order (lock-step). A command on a vehicle's key must name that vehicle.
 """
 
+import logging
+import math
 import queue
 import threading
 from collections.abc import Callable, Iterable
@@ -65,3 +67,31 @@ def decode_command(sample, vid: str, max_bytes: int) -> Command:
     if cmd.vehicle != vid:
         raise ProtocolError("value", f"command for vehicle {cmd.vehicle!r} on {vid!r}'s key")
     return cmd
+
+
+def camera_fov(width: int, height: int, diag_deg: float) -> tuple[float, float]:
+    """(horizontal, vertical) field of view in degrees of a camera with this diagonal FOV and size."""
+    t = math.tan(math.radians(diag_deg) / 2) / math.hypot(width, height)
+    return 2 * math.degrees(math.atan(t * width)), 2 * math.degrees(math.atan(t * height))
+
+
+class VehicleBridge:
+    """What every vehicle client's bus bridge keeps the same way: its id and keys, the counts of
+    what it refused, and resend de-duplication (a repeated seq is answered again, not flown again)."""
+
+    def __init__(self, bus, vehicle: str, log: logging.Logger):
+        self.bus, self.vid, self.keys = bus, vehicle, bus.keys
+        self.rejected = Rejects(log, f"vehicle {vehicle}")
+        self.last_cmd = 0  # seq of the last command executed
+        self.executed = 0
+
+    @property
+    def rejects(self) -> int:
+        return self.rejected.total
+
+    def is_resend(self, cmd: Command) -> bool:
+        return cmd.seq == self.last_cmd
+
+    def executed_command(self, cmd: Command) -> None:
+        self.executed += 1
+        self.last_cmd = cmd.seq

@@ -14,21 +14,19 @@ import numpy as np
 from protocol import (Action, Command, FlightState, Observation, Pose, ProtocolError, ResetRequest,
                       Telemetry, VehicleInfo, decode, encode)
 from protocol.bus import BusSettings, open_session, put
-from protocol.errors import Rejects
-from protocol.vehicle import attachment, decode_command, serve, vehicle_endpoints
+from protocol.messages import MOVES
+from protocol.vehicle import VehicleBridge, attachment, decode_command, serve, vehicle_endpoints
 from sim_client.world import World
 
 log = logging.getLogger("navren.sim")
 
-MOVES = {Action.forward, Action.backward, Action.left, Action.right}
 
-
-class SimBridge:
+class SimBridge(VehicleBridge):
     def __init__(self, world: World, bus: BusSettings, vehicle: str = "sim0",
                  frame_encoding: str = "jpeg", jpeg_quality: int = 90, telemetry_hz: float = 5.0,
                  send_depth: bool = True, reset_on_collision: bool = True):
-        self.world, self.bus, self.vid = world, bus, vehicle
-        self.keys = bus.keys
+        super().__init__(bus, vehicle, log)
+        self.world = world
         self.frame_encoding, self.jpeg_quality = frame_encoding, jpeg_quality
         self.telemetry_period = 1.0 / telemetry_hz
         self.send_depth = send_depth
@@ -39,15 +37,8 @@ class SimBridge:
         self.state = FlightState.hovering
         self.inbox: queue.Queue = queue.Queue()
         self.seq = 0
-        self.last_cmd = 0
-        self.rejected = Rejects(log, f"vehicle {vehicle}")
-        self.executed = 0
         self.t0 = time.monotonic()
         self._lock = threading.Lock()  # guards `state` between the main and telemetry threads
-
-    @property
-    def rejects(self) -> int:
-        return self.rejected.total
 
     def info(self) -> VehicleInfo:
         s = self.world.s
@@ -113,7 +104,7 @@ class SimBridge:
         collided = False
         with self._lock:
             state = self.state
-        if cmd.seq == self.last_cmd:
+        if self.is_resend(cmd):
             pass  # a resent command: answer with a fresh observation, do not move again
         elif cmd.action in MOVES and state in (FlightState.hovering, FlightState.flying):
             collided = self.world.move(cmd.action.value).collided
@@ -128,8 +119,7 @@ class SimBridge:
             state = FlightState.emergency
         with self._lock:
             self.state = state
-        self.executed += 1
-        self.last_cmd = cmd.seq
+        self.executed_command(cmd)
         self.publish_observation(cmd, collided, t_recv)
 
     def publish_observation(self, cmd: Command, collided: bool, t_recv: int) -> None:

@@ -14,6 +14,7 @@ import numpy as np
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from protocol.vehicle import camera_fov  # noqa: F401 - the depth dataset reads it from here too
 from sim_client.arena import Arena, BoxObject
 from sim_client.glass import frame_parts
 from sim_client.materials import box_mesh, cylinder_mesh, texture_key, tile_image, write_tile
@@ -51,12 +52,6 @@ class SimSettings(BaseSettings):
 class MoveResult:
     collided: bool
     moved_m: float
-
-
-def camera_fov(width: int, height: int, diag_deg: float) -> tuple[float, float]:
-    """(horizontal, vertical) field of view in degrees for a diagonal FOV and aspect."""
-    t = math.tan(math.radians(diag_deg) / 2) / math.hypot(width, height)
-    return 2 * math.degrees(math.atan(t * width)), 2 * math.degrees(math.atan(t * height))
 
 
 def _quat(yaw_rad: float):

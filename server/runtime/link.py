@@ -16,6 +16,7 @@ from protocol import (Action, Command, Observation, Pose, ProtocolError, ResetRe
                       decode, encode)
 from protocol.bus import BusSettings, put
 from protocol.errors import Rejects
+from protocol.messages import MOVES
 
 log = logging.getLogger("navren.server")
 
@@ -49,7 +50,6 @@ class VehicleNotExecuting(VehicleLost):
     a session waits until the vehicle comes back anew (its liveliness token declared again)."""
 
 
-MOVES = {Action.forward, Action.backward, Action.left, Action.right}
 STILL_LIMIT = 5  # moves in a row answered by the very same frame: the vehicle is not executing them
 
 

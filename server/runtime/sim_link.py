@@ -12,9 +12,9 @@ import time
 import gymnasium as gym
 
 from protocol import Action, Observation, Pose, SessionStatus, VehicleInfo, decode, encode
+from protocol.messages import MOVES
 
 ENV_ID = "sim_client:navren/Arena-v0"
-MOVES = {Action.forward, Action.backward, Action.left, Action.right}
 
 
 class SimLink:
