@@ -10,7 +10,6 @@ same pybullet, OpenCV, numpy and zlib builds).
 """
 
 import argparse
-import json
 import math
 import sys
 from pathlib import Path
@@ -20,7 +19,7 @@ import numpy as np
 import pybullet as p
 from tqdm import tqdm
 
-from protocol.depth_shards import FORMAT, VERSION, save_npz
+from protocol.depth_shards import write_manifest, write_shard
 from sim_client.arena import Arena, ArenaError, load_arena
 from sim_client.materials import PATTERNS, TILE_M
 from sim_client.world import AR_DRONE_DIAG_FOV_DEG, CAMERA_X, HULL, SimSettings, World, camera_fov
@@ -329,10 +328,8 @@ def _write(out_dir, samples, n, seed, width, height, shard_size, settings, desc)
     shards, buf = [], []
 
     def flush():
-        name = f"shard-{len(shards):05d}.npz"
         rgb, depth, cam = (np.stack(x) for x in zip(*buf))
-        mm = np.round(depth * 1000.0).astype(np.uint16)
-        shards.append({"file": name, "n": len(buf), "sha256": save_npz(out / name, rgb=rgb, depth_mm=mm, camera=cam)})
+        shards.append(write_shard(out, len(shards), rgb, depth, camera=cam))
         buf.clear()
 
     for sample in tqdm(samples, total=n, desc=desc, unit="img"):
@@ -341,11 +338,7 @@ def _write(out_dir, samples, n, seed, width, height, shard_size, settings, desc)
             flush()
     if buf:
         flush()
-    manifest = {"format": FORMAT, "version": VERSION, "seed": seed, "n": n, "width": width, "height": height,
-                "shards": shards, "settings": settings}
-    path = out / "manifest.json"
-    path.write_text(json.dumps(manifest, indent=1) + "\n", encoding="utf-8")
-    return path
+    return write_manifest(out, shards, seed, width, height, settings)
 
 
 def generate(out_dir, n: int, seed: int, width: int = 160, height: int = 90, shard_size: int = 500,

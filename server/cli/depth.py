@@ -140,10 +140,10 @@ def evaluate_depth(arenas: list[str], model: str | None, n: int, seed: int) -> d
         acc = MetricAccumulator()
         for frame, g in zip(rgb, gt):
             p = est.estimate(frame)
-            acc.add(p, g)
-            acc_all.add(p, g)
+            acc.update(p, g)
+            acc_all.update(p, g)
             for _, _, b in bins:
-                b.add(np.clip(p, 0.1, 20.0), g)
+                b.update(np.clip(p, 0.1, 20.0), g)
             dc_l.append(depth_values(p, rs).scaled[1])
             dc_o.append(depth_values(g, rs).scaled[1])
         out[Path(arena).stem] = acc.result()

@@ -49,8 +49,6 @@ class MetricAccumulator:
         self.delta1_count += int(np.count_nonzero(ratio < DELTA))
         return self
 
-    add = update  # alias
-
     def result(self) -> dict:
         """{abs_rel, rmse, delta1, n}; the three metrics are NaN when no pixel was valid."""
         if self.n == 0:
@@ -58,7 +56,3 @@ class MetricAccumulator:
         return {"abs_rel": self.abs_rel_sum / self.n, "rmse": math.sqrt(self.sq_err_sum / self.n),
                 "delta1": self.delta1_count / self.n, "n": self.n}
 
-
-def depth_metrics(pred, gt, min_depth: float = 0.1, max_depth: float = 20.0, clamp_pred: bool = True) -> dict:
-    """Metrics of one prediction (any shape, e.g. [H, W] or [B, H, W], metres) against gt."""
-    return MetricAccumulator(min_depth, max_depth, clamp_pred).update(pred, gt).result()

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from server.depth.metrics import MetricAccumulator, depth_metrics
+from server.depth.metrics import MetricAccumulator
 from server.depth.model import (
     DepthNet,
     DepthNetConfig,
@@ -27,6 +27,9 @@ def gt_map(shape=(4, 12, 20)) -> np.ndarray:
 
 
 # ------------------------------------------------------------------ metrics
+def depth_metrics(pred, gt, **kw) -> dict:
+    return MetricAccumulator(**kw).update(pred, gt).result()
+
 
 
 def test_metrics_oracle():
@@ -65,7 +68,7 @@ def test_accumulator_pools_pixels():
     for a, b in ((0, 1), (1, 4)):
         acc.update(torch.from_numpy(p[a:b]), g[a:b])  # torch tensors are accepted too
     for frame_p, frame_g in zip(p[4:], g[4:], strict=True):
-        acc.add(frame_p, frame_g)  # frame by frame, through the alias
+        acc.update(frame_p, frame_g)  # frame by frame
     split, pooled = acc.result(), depth_metrics(p, g)
     assert split["n"] == pooled["n"]
     for k in ("abs_rel", "rmse", "delta1"):
