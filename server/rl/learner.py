@@ -99,10 +99,7 @@ PRESETS: dict[str, LearnerConfig] = {
     # layout survives into the FC layers; at 84 the map is 1x1 and no faster: preprocessing and
     # per-layer overheads dominate). lr 1e-4 (the CleanRL/SB3 DQN default) so that it learns
     # within the paper's budget of ~3000 data points (~1 update each); Table I's 1e-6 suits a
-    # GPU and a far longer run.
-    # Measured (navren bench learner: full update incl. preprocess of 2x32 90x160 frames, torch
-    # 2.13 CPU, this 2-core x86_64 box, 2 threads): cpu preset at 103 -> 19.1 updates/s
-    # (52 ms); 84 gave ~20/s, 1.5x the widths ~15/s; the paper preset at 227 -> 0.40 updates/s.
+    # GPU and a far longer run. Its measured speed: docs/architecture.md, "The cost of an update".
     "cpu": LearnerConfig(lr=1e-4, n_target=200, batch=32, beta=0.001, input_size=103,
                          widths=(32, 64, 96, 96, 64), fc=(256, 128)),
 }
