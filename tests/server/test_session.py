@@ -103,3 +103,20 @@ def test_a_session_that_exists_is_refused_and_closes_its_link(finished, tmp_path
         TrainingSession(link, config(), data)
     with pytest.raises(Exception, match="[Nn]ot connected"):  # closed: pybullet has no world left to step
         link.request(Action.forward)
+
+
+@pytest.mark.parametrize("method", ["paper", "navren"])
+def test_the_one_loop_flies_the_expert_phase_as_the_three_copies_did(tmp_path, method):
+    """No behaviour change: the transitions the code before the stepper stored over the bus
+    (tests/server/golden_expert_session.json), now in process. No learner decides here."""
+    import json
+    from pathlib import Path
+
+    from server.cli.train import train_session
+
+    golden = json.loads((Path(__file__).parent / "golden_expert_session.json").read_text())[method]
+    d = tmp_path / method
+    assert train_session(arena_file(tmp_path), d, "pin", seed=4, expert=40, online=0, pretrain=0, depth="oracle",
+                         method=method, progress=False, lockstep=True, inprocess=True) == 0
+    got = [[a, round(r, 4), bool(term), bool(agg)] for a, r, term, _, agg, *_ in rows(d)]
+    assert got == golden
