@@ -20,7 +20,7 @@ from server.runtime.policies import ScriptedExpert
 from server.runtime.procs import free_port, spawn, stop_all, wait_port
 from server.rl.reward import RewardSettings, depth_values, reward_from_windows
 from server.runtime.settings import FlightSettings
-from server.cli.benchio import machine, write_json
+from server.evaluation.benchio import machine, write_json
 
 ENV_ID = "sim_client:navren/Arena-v0"
 INDEX = {Action.forward: 0, Action.left: 1, Action.right: 2}

@@ -12,7 +12,7 @@ import os
 import time
 
 import numpy as np
-from server.cli.benchio import machine, write_json
+from server.evaluation.benchio import machine, write_json
 from server.defaults import PRESETS
 
 BATCH = 32

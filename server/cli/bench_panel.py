@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from server.cli.benchio import machine, write_json
+from server.evaluation.benchio import machine, write_json
 from server.runtime.procs import free_port, spawn, stop_all, wait_port
 
 PREFIX = "benchpanel"

@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 
 from server.evaluation.evaluate import evaluate
-from server.cli.benchio import machine, write_json
+from server.evaluation.benchio import machine, write_json
 from server.cli.train import add_method_options, add_trunk_options
 from server.defaults import DEFAULT_BUDGET, PRESETS
 

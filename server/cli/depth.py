@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from protocol.depth_shards import read_manifest, read_shards
-from server.cli.benchio import write_json
+from server.evaluation.benchio import write_json
 
 # The shipped checkpoint: 4 epochs, 4 more from it, then 2 on a set with farther close-up views
 # (head-on walls at 1-2.5 m had been read as 0.3 m: false virtual crashes in flight).

@@ -74,7 +74,7 @@ def run_up(args) -> int:
 
 def _problem(args, bus: BusSettings) -> str | None:
     """What would make a child fail, found before starting any: the flags, the checkpoint, the arena, the port."""
-    from server.runtime.checkpoint_files import MissingCheckpoint, resolve_learner
+    from server.rl.checkpoint_files import MissingCheckpoint, resolve_learner
     from server.cli.train import _arena_problem
 
     if args.panel_port or args.panel_host:

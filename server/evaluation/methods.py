@@ -22,7 +22,7 @@ def policy_factory(method: str, checkpoint: str | None = None) -> Callable:
         return lambda link: RewardGreedy(link)
     if method == "navren":
         from server.rl.learner import Learner
-        from server.runtime.checkpoint_files import resolve_learner
+        from server.rl.checkpoint_files import resolve_learner
 
         learner = Learner.load(resolve_learner(checkpoint))
         return lambda link: GreedyQ(learner)

@@ -28,7 +28,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from server.cli.benchio import machine, write_json
+from server.evaluation.benchio import machine, write_json
 from server.rl.method import DEPARTURES
 from server.defaults import BUDGETS
 
@@ -95,13 +95,13 @@ class Runner:
         self.epochs = 2 if quick else 8
 
     def _eval(self, arena, method, checkpoint=None) -> dict:
-        from server.cli.eval import run_eval
+        from server.evaluation.flights import run_eval
 
         return run_eval(arena, method, checkpoint, seeds=1, seed=EVAL_SEED, max_steps=self.max_steps, progress=False)
 
     def _navren(self, arena, d, seed, ne, no, depth, double=True, clip=True, method="navren", sid=None,
                 **over) -> Path:
-        from server.cli.train import train_session
+        from server.cli.train import train_session  # trained exactly as `navren train` trains
 
         sid = sid or self.sid(depth, double, clip, method)
         pretrain = ne if not self.quick else 8

@@ -40,7 +40,7 @@ from torch import nn
 
 from server.rl.network import ALEXNET_FC, ALEXNET_WIDTHS, QNetwork, preprocess
 from server.rl.trunk import apply_trunk
-from server.runtime.checkpoint_files import pair_paths
+from server.rl.checkpoint_files import pair_paths
 
 __all__ = ["N_ACTIONS", "PRESETS", "Batch", "Learner", "LearnerConfig"]
 

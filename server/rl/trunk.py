@@ -26,7 +26,7 @@ from safetensors.torch import load_file, save_file
 from tqdm import tqdm
 
 from server.rl.network import QNetwork, preprocess
-from server.runtime.checkpoint_files import pair_paths, read_pair_json
+from server.rl.checkpoint_files import pair_paths, read_pair_json
 
 FORMAT = "navren-trunk/1"
 ROWS, COLS, N_PCT, CAP_M = 3, 8, 10.0, 10.0

@@ -134,7 +134,7 @@ def make_policy(name: str, hfov_deg: float, vfov_deg: float, cap_m: float = 10.0
         if not checkpoint:
             raise ValueError("the navren policy needs --checkpoint (a trained learner checkpoint)")
         from server.rl.learner import Learner
-        from server.runtime.checkpoint_files import resolve_learner
+        from server.rl.checkpoint_files import resolve_learner
 
         return GreedyQ(Learner.load(resolve_learner(checkpoint)))
     raise ValueError(f"unknown policy {name!r}; choose sl, expert or navren")

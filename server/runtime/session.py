@@ -40,7 +40,7 @@ from server.rl.learner import Learner
 from server.rl.replay import ReplayStore, open_store
 from server.rl.schedule import greedy_probability
 from server.rl.worker import LearnerWorker
-from server.runtime.checkpoint_files import keep_previous
+from server.rl.checkpoint_files import keep_previous
 from server.runtime.commands import CommandQueue
 from server.depth.estimator import make_estimator
 from server.runtime.link import Link, VehicleLink, VehicleLost

@@ -9,7 +9,7 @@ from pathlib import Path
 from server.rl.learner import PRESETS, Learner
 from server.rl.method import LEARNER_DEPARTURES
 from server.rl.replay import ReplayStore
-from server.runtime.checkpoint_files import previous
+from server.rl.checkpoint_files import previous
 from server.runtime.session_config import SessionConfig, SessionState
 
 

@@ -2,7 +2,7 @@
 
 import pytest
 
-from server.runtime.checkpoint_files import MissingCheckpoint, read_pair_json
+from server.rl.checkpoint_files import MissingCheckpoint, read_pair_json
 
 
 def test_each_kind_of_bad_pair_is_named(tmp_path):
@@ -23,7 +23,7 @@ def test_each_kind_of_bad_pair_is_named(tmp_path):
 
 
 def test_a_learner_checkpoint_is_found_from_what_a_user_types(tmp_path):
-    from server.runtime.checkpoint_files import resolve_learner
+    from server.rl.checkpoint_files import resolve_learner
 
     folder = tmp_path / "checkpoints" / "S"
     folder.mkdir(parents=True)

@@ -20,7 +20,7 @@ from tqdm import tqdm
 from server.rl.learner import PRESETS
 from server.rl.network import QNetwork, preprocess
 from server.rl.trunk import apply_trunk
-from server.runtime.checkpoint_files import pair_paths, read_pair_json
+from server.rl.checkpoint_files import pair_paths, read_pair_json
 
 FORMAT = "navren-classifier/1"
 

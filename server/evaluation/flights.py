@@ -1,0 +1,52 @@
+"""Evaluation runs as the CLI, the panel and the report ask for them: a method's greedy flights
+from every start of an arena, in process or over a bus of their own (server/evaluation/evaluate.py)."""
+
+from contextlib import closing, contextmanager
+from pathlib import Path
+
+
+@contextmanager
+def bus_link(arena: str, seed: int = 0):
+    """A router and a sim client on a free loopback port, and a VehicleLink to the vehicle."""
+    import tempfile
+    import uuid
+
+    from protocol.bus import BusSettings, open_session
+    from server.runtime.link import VehicleLink, wait_for_vehicle
+    from server.runtime.procs import endpoint_port, free_port, spawn, stop_all, wait_port
+
+    bus = BusSettings(router=f"tcp/127.0.0.1:{free_port()}", prefix="eval")
+    logs = Path(tempfile.mkdtemp(prefix="navren-eval-"))
+    procs = [spawn("server", "router", "--listen", bus.router, log_path=logs / "router.log")]
+    try:
+        wait_port(*endpoint_port(bus.router), proc=procs[0])
+        procs.append(spawn("sim_client", "--arena", arena, "--router", bus.router, "--prefix", bus.prefix,
+                           "--encoding", "rgb8", "--stay-on-collision", "--seed", str(seed),
+                           log_path=logs / "sim.log"))
+        with open_session(bus) as zs:
+            link = VehicleLink(zs, bus, wait_for_vehicle(zs, bus, None, 60.0), f"eval-{uuid.uuid4().hex[:8]}")
+            try:
+                yield link
+            finally:
+                link.close()
+    finally:
+        stop_all(procs)
+
+
+def run_eval(arena: str, method: str, checkpoint: str | None = None, seeds: int = 1, seed: int = 1000,
+             max_steps: int = 1000, stuck_after: int = 10, bus: bool = False, progress: bool = True) -> dict:
+    from tqdm import tqdm
+
+    from server.evaluation.evaluate import eval_link, evaluate_link
+    from server.evaluation.methods import policy_factory
+
+    make = policy_factory(method, checkpoint)
+    with (bus_link(arena) if bus else closing(eval_link(arena))) as link:
+        bar = tqdm(total=seeds * link.info.starts, desc=f"eval {method} {Path(arena).stem}", unit="flight",
+                   disable=not progress, leave=False)
+        try:
+            r = evaluate_link(link, make, seeds, seed, max_steps, stuck_after, progress=lambda f: bar.update(1))
+        finally:
+            bar.close()
+    return {"arena": Path(arena).stem, "method": method, "checkpoint": checkpoint, "link": "bus" if bus else "env",
+            "max_steps": max_steps, "stuck_after": stuck_after, "seed": seed, **r}
