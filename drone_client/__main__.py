@@ -10,7 +10,7 @@ from drone_client.bridge import DroneBridge
 from drone_client.drone import Drone, DroneError, Ports
 from drone_client.primitives import PrimitiveSettings
 from drone_client.safety import SafetySettings
-from protocol.bus import BusSettings
+from protocol.bus import BusSettings, add_bus_args
 from protocol.lifecycle import LAND_GRACE_S, stop_on_signals
 
 
@@ -21,8 +21,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--navdata-port", type=int, default=5554)
     ap.add_argument("--video-port", type=int, default=5555)
     ap.add_argument("--vehicle", default="drone0", help="vehicle id on the bus")
-    ap.add_argument("--router", help="Zenoh endpoint to connect to (default: NAVREN_ROUTER or tcp/127.0.0.1:7447)")
-    ap.add_argument("--prefix", help="key expression prefix (default: NAVREN_PREFIX or navren)")
+    add_bus_args(ap)
     ap.add_argument("--width", type=int, default=640, help="published frame width (frames are resized)")
     ap.add_argument("--height", type=int, default=360, help="published frame height")
     ap.add_argument("--encoding", choices=["jpeg", "rgb8"], default="jpeg", help="frame encoding on the wire")

@@ -72,8 +72,7 @@ class DroneBridge(VehicleBridge):
         with open_session(self.bus) as session, vehicle_endpoints(session, k, vid, self.inbox) as (obs, tele_pub):
             self.obs_pub = obs
             servers = session.liveliness().declare_subscriber(k.alive_server("*"), self._on_server, history=True)
-            tele = threading.Thread(target=self._telemetry_loop, args=(tele_pub, stop), daemon=True)
-            tele.start()
+            tele = self.start_telemetry(tele_pub, stop, self.telemetry_period)
             log.info("ardrone vehicle %s up (drone %s) on %s", vid, self.drone.host, self.bus.router)
             try:
                 serve(self.inbox, self._handle, stop, self.rejected)
@@ -158,11 +157,10 @@ class DroneBridge(VehicleBridge):
                           frame=img)
         put(self.obs_pub, obs, frame_encoding=self.frame_encoding, jpeg_quality=self.jpeg_quality)
 
-    def _telemetry_loop(self, pub, stop: threading.Event) -> None:
-        while not stop.wait(self.telemetry_period):
-            nav = self.drone.navdata.latest()
-            demo = nav.demo if nav else None
-            put(pub, Telemetry(vehicle=self.vid, t_ns=time.time_ns(),
-                               battery_pct=float(min(100, max(0, demo.battery_pct))) if demo else 0.0,
-                               altitude_m=max(-10.0, min(100.0, demo.altitude_mm / 1000.0)) if demo else 0.0,
-                               state=flight_state(self.drone)))
+    def telemetry(self) -> Telemetry:
+        nav = self.drone.navdata.latest()
+        demo = nav.demo if nav else None
+        return Telemetry(vehicle=self.vid, t_ns=time.time_ns(),
+                         battery_pct=float(min(100, max(0, demo.battery_pct))) if demo else 0.0,
+                         altitude_m=max(-10.0, min(100.0, demo.altitude_mm / 1000.0)) if demo else 0.0,
+                         state=flight_state(self.drone))

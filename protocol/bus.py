@@ -51,6 +51,12 @@ class BusSettings(BaseSettings):
         return Keys(self.prefix)
 
 
+def add_bus_args(parser, router_help: str = "Zenoh router endpoint to connect to") -> None:
+    """`--router` and `--prefix`, as every command on the bus takes them (read by BusSettings.from_cli)."""
+    parser.add_argument("--router", help=f"{router_help} (default NAVREN_ROUTER or tcp/127.0.0.1:7447)")
+    parser.add_argument("--prefix", help="key expression prefix (default NAVREN_PREFIX or navren)")
+
+
 def zenoh_config(mode: str, connect: list[str] = (), listen: list[str] = (),
                  credentials: tuple[str, str] | None = None) -> zenoh.Config:
     conf = zenoh.Config()

@@ -15,10 +15,11 @@ from contextlib import contextmanager
 
 import zenoh
 
+from protocol.bus import put
 from protocol.codec import decode
 from protocol.errors import ProtocolError, Rejects
 from protocol.keys import Keys
-from protocol.messages import Command
+from protocol.messages import Command, Telemetry
 
 
 @contextmanager
@@ -95,3 +96,17 @@ class VehicleBridge:
     def executed_command(self, cmd: Command) -> None:
         self.executed += 1
         self.last_cmd = cmd.seq
+
+    def telemetry(self) -> Telemetry:
+        """How the vehicle is now (battery, altitude, flight state): each vehicle says it its own way."""
+        raise NotImplementedError
+
+    def start_telemetry(self, pub, stop: threading.Event, period_s: float) -> threading.Thread:
+        """A thread that publishes telemetry() every period_s until `stop`."""
+        def loop():
+            while not stop.wait(period_s):
+                put(pub, self.telemetry())
+
+        t = threading.Thread(target=loop, name=f"telemetry-{self.vid}", daemon=True)
+        t.start()
+        return t

@@ -8,7 +8,7 @@ import socket
 import sys
 import threading
 
-from protocol.bus import BusSettings
+from protocol.bus import BusSettings, add_bus_args
 from protocol.lifecycle import stop_on_signals
 from sim_client.arena import ArenaError, arena_names, load_arena
 
@@ -20,8 +20,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help=f"a shipped arena ({', '.join(arena_names())}) or an arena JSON file")
     ap.add_argument("--vehicle", default="sim0",
                     help="vehicle id on the bus; {hostname} stands for this host's name (distinct per container)")
-    ap.add_argument("--router", help="Zenoh endpoint to connect to (default: NAVREN_ROUTER or tcp/127.0.0.1:7447)")
-    ap.add_argument("--prefix", help="key expression prefix (default: NAVREN_PREFIX or navren)")
+    add_bus_args(ap)
     ap.add_argument("--width", type=int, help="camera width (default 160)")
     ap.add_argument("--height", type=int, help="camera height (default 90)")
     ap.add_argument("--encoding", choices=["jpeg", "rgb8"], default="jpeg", help="frame encoding on the wire")

@@ -56,8 +56,7 @@ class SimBridge(VehicleBridge):
         with open_session(self.bus) as session, vehicle_endpoints(
                 session, k, vid, self.inbox, [("reset", k.sim_reset(vid)), ("pose", k.sim_pose(vid))]) as (obs, tele_pub):
             self.obs_pub = obs
-            tele = threading.Thread(target=self._telemetry_loop, args=(tele_pub, stop), daemon=True)
-            tele.start()
+            tele = self.start_telemetry(tele_pub, stop, self.telemetry_period)
             log.info("sim vehicle %s up in arena %s on %s", vid, self.world.arena.name, self.bus.router)
             try:
                 serve(self.inbox, self._handle, stop, self.rejected)
@@ -133,13 +132,11 @@ class SimBridge(VehicleBridge):
                           frame=rgb, depth=depth if self.send_depth else None)
         put(self.obs_pub, obs, frame_encoding=self.frame_encoding, jpeg_quality=self.jpeg_quality)
 
-    def _telemetry_loop(self, pub, stop: threading.Event) -> None:
-        while not stop.wait(self.telemetry_period):
-            with self._lock:
-                state = self.state
-            minutes = (time.monotonic() - self.t0) / 60.0
-            battery = max(0.0, 100.0 - 100.0 * minutes / 60.0)  # an hour of "flight"
-            altitude = 0.0 if state == FlightState.landed else self.world.z
-            put(pub, Telemetry(vehicle=self.vid, t_ns=time.time_ns(), battery_pct=battery,
-                               altitude_m=altitude, state=state))
+    def telemetry(self) -> Telemetry:
+        with self._lock:
+            state = self.state
+        minutes = (time.monotonic() - self.t0) / 60.0
+        battery = max(0.0, 100.0 - 100.0 * minutes / 60.0)  # an hour of "flight"
+        altitude = 0.0 if state == FlightState.landed else self.world.z
+        return Telemetry(vehicle=self.vid, t_ns=time.time_ns(), battery_pct=battery, altitude_m=altitude, state=state)
 

@@ -8,7 +8,7 @@ import sys
 import threading
 from pathlib import Path
 
-from protocol.bus import BusSettings
+from protocol.bus import BusSettings, add_bus_args
 from protocol.lifecycle import stop_on_signals
 from server.defaults import ESTIMATORS
 
@@ -164,8 +164,7 @@ def add_bus_verbs(sub) -> None:
     p.set_defaults(func=cmd_access)
 
     p = sub.add_parser("server", help="fly a vehicle over the bus with a policy (sl, expert or navren)")
-    p.add_argument("--router", help="Zenoh router endpoint (default NAVREN_ROUTER or tcp/127.0.0.1:7447)")
-    p.add_argument("--prefix", help="key expression prefix (default NAVREN_PREFIX or navren)")
+    add_bus_args(p)
     p.add_argument("--vehicle", help="vehicle id (default: the first one alive)")
     p.add_argument("--policy", choices=["expert", "sl", "navren"], help="flight policy (default expert)")
     p.add_argument("--checkpoint", help="learner checkpoint (without suffix) for --policy navren")

@@ -13,8 +13,9 @@ def add_panel_parsers(sub, bsub) -> None:
     p.add_argument("--data-dir", help="replay store, checkpoints and metrics (default data)")
     p.add_argument("--cors-origin", action="append", help="an origin allowed cross-origin (repeatable)")
     p.add_argument("--arena-dir", action="append", help="a folder of arena JSON files for the floor plan (repeatable)")
-    p.add_argument("--router", help="Zenoh router endpoint (default NAVREN_ROUTER or tcp/127.0.0.1:7447)")
-    p.add_argument("--prefix", help="key expression prefix (default NAVREN_PREFIX or navren)")
+    from protocol.bus import add_bus_args  # here: importing this module stays light
+
+    add_bus_args(p)
     p.set_defaults(func=cmd_panel)
 
     p = sub.add_parser("teleop", help="fly a panel session from the keyboard (a terminal, no X server)")

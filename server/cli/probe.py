@@ -23,8 +23,9 @@ def add_probe_parser(sub) -> None:
     b.set_defaults(func=probe_panel)
     b = psub.add_parser("vehicle", help="the vehicle answers its info query on the bus")
     b.add_argument("vehicle", help="vehicle id; {hostname} stands for this host's name (as in navren sim --vehicle)")
-    b.add_argument("--router", help="Zenoh router endpoint (default NAVREN_ROUTER or tcp/127.0.0.1:7447)")
-    b.add_argument("--prefix", help="key expression prefix (default NAVREN_PREFIX or navren)")
+    from protocol.bus import add_bus_args  # here: importing this module stays light
+
+    add_bus_args(b)
     b.add_argument("--timeout", type=float, default=3.0)
     b.set_defaults(func=probe_vehicle)
     b = psub.add_parser("fresh", help="a heartbeat file was touched within --max-age seconds")
