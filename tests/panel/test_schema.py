@@ -47,9 +47,9 @@ def test_an_exposed_panel_gives_no_server_errors_with_or_without_its_token(stack
         for op, headers in [(op, h) for op in ops for h in ({}, {"Authorization": f"Bearer {token}"})]:
             @given(case=op.as_strategy(GenerationMode.POSITIVE))
             @settings(max_examples=5, deadline=None, database=None, suppress_health_check=list(HealthCheck))
-            def check(case, headers=headers):
-                r = case.call(base_url=url, headers=headers, timeout=60)
-                seen[(bool(headers), r.status_code)] = seen.get((bool(headers), r.status_code), 0) + 1
+            def check(case):  # run at once below, in this iteration: the headers it reads are this one's
+                r = case.call(base_url=url, headers=headers, timeout=60)  # noqa: B023
+                seen[(bool(headers), r.status_code)] = seen.get((bool(headers), r.status_code), 0) + 1  # noqa: B023
                 assert r.status_code < 500, (case.method, case.formatted_path, r.text[:500])
 
             check()
