@@ -11,8 +11,10 @@ import pytest
 from local_stack import LocalStack
 
 # Small budgets through the trainer's pass-through variables (a user's .env could say the same):
-# 50 steps cover the expert phase, pre-training and online steps with learner updates.
-BUDGET = {"NAVREN_TRAIN_EXPERT": "30", "NAVREN_TRAIN_PRETRAIN": "10", "NAVREN_TRAIN_ONLINE": "40",
+# 50 steps cover the expert phase, pre-training and online steps with learner updates. The online
+# budget is far past 50 so that the session is still running when the stack is stopped: on a fast
+# machine a 40-step budget finished first, and the stop then had nothing to stop.
+BUDGET = {"NAVREN_TRAIN_EXPERT": "30", "NAVREN_TRAIN_PRETRAIN": "10", "NAVREN_TRAIN_ONLINE": "5000",
           "NAVREN_TRAIN_CHECKPOINT_EVERY": "20"}
 STEPS = 50
 
