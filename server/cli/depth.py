@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from protocol.depth_shards import read_manifest, read_shards
+from server.depth.flight_set import SET_DIR
 from server.evaluation.benchio import write_json
 
 # The shipped checkpoint: 4 epochs, 4 more from it, then 2 on a set with farther close-up views
@@ -51,6 +52,9 @@ def add_depth_parser(sub, bsub) -> None:
     t.add_argument("--lr", type=float, default=2e-3)
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--init", help="train this checkpoint further instead of a fresh network")
+    t.add_argument("--device", default="cpu", help="cpu, or cuda (the whole set is copied to the GPU once)")
+    t.add_argument("--amp", action="store_true", help="bfloat16 autocast for the forward pass (for a GPU)")
+    t.add_argument("--max-minutes", type=float, help="end training after this long, keeping the best epoch")
     t.add_argument("--no-coords", dest="coords", action="store_false",
                    help="leave out the row/column input channels (DepthNetConfig.coords)")
     t.set_defaults(func=cmd_train)
@@ -61,8 +65,19 @@ def add_depth_parser(sub, bsub) -> None:
     e.add_argument("--seed", type=int, default=7)
     e.add_argument("--json", required=True)
     e.set_defaults(func=cmd_eval)
-    b = bsub.add_parser("depth", help="depth network speed and accuracy")
+    f = dsub.add_parser("poses", help="record the flight-pose set: views along expert and NAVREN-RL flights")
+    f.add_argument("--out", default=str(SET_DIR))
+    f.add_argument("--navren", action="append", default=[], metavar="ARENA=CKPT",
+                   help="a trained NAVREN-RL checkpoint flown in ARENA (a shipped name, or * for every arena)")
+    f.add_argument("--per-arena", type=int, default=300, help="pose pairs kept per arena")
+    f.add_argument("--seed", type=int, default=0)
+    f.set_defaults(func=cmd_poses)
+    b = bsub.add_parser("depth", help="depth speed and accuracy: on flight poses, or on random poses")
     b.add_argument("--json", required=True)
+    b.add_argument("--poses", choices=("flight", "random"), default="flight",
+                   help="flight: the flight-pose set (server/depth/flight_set); random: random views of --arena")
+    b.add_argument("--set", default=str(SET_DIR), help="the flight-pose set's folder")
+    b.add_argument("--estimator", choices=("learned", "motion"), default="learned")
     b.add_argument("--model")
     b.add_argument("--n", type=int, default=300)
     b.add_argument("--seed", type=int, default=7)
@@ -111,7 +126,8 @@ def cmd_train(args) -> int:
     try:
         result = train_depth(rgb, depth, epochs=args.epochs, batch=args.batch, lr=args.lr, seed=args.seed, out=out,
                              curve_png=out.with_name(out.name + "-loss.png"), command=command, init=args.init,
-                             cfg=DepthNetConfig(coords=args.coords),
+                             cfg=DepthNetConfig(coords=args.coords), device=args.device, amp=args.amp,
+                             max_seconds=args.max_minutes * 60 if args.max_minutes else None,
                              dataset={"datasets": datasets, "reproduce": REPRODUCE})
     except ValueError as e:
         print(f"navren depth train: {e}", file=sys.stderr)
@@ -169,12 +185,34 @@ def cmd_eval(args) -> int:
     return 0
 
 
+def cmd_poses(args) -> int:
+    from server.depth.flight_set import record_set
+
+    navren = {}
+    for item in args.navren:
+        arena, sep, ckpt = item.partition("=")
+        if not sep or not ckpt:
+            print(f"navren depth poses: --navren takes ARENA=CKPT, got {item!r}", file=sys.stderr)
+            return 2
+        navren[arena] = ckpt
+    try:
+        doc = record_set(Path(args.out), navren, per_arena=args.per_arena, seed=args.seed)
+    except ValueError as e:
+        print(f"navren depth poses: {e}", file=sys.stderr)
+        return 2
+    for a in doc["arenas"]:
+        print(f"{a['name']:<18} {len(a['pairs']):>5} pairs of {a['flown']} flown")
+    return 0
+
+
 def cmd_bench(args) -> int:
     import torch
 
     from server.depth.estimator import make_estimator
 
     torch.set_num_threads(2)
+    if args.poses == "flight":
+        return _bench_flight(args)
     est = make_estimator("learned", args.model)
     frame = np.random.default_rng(0).integers(0, 256, (90, 160, 3), dtype=np.uint8)
     for _ in range(5):
@@ -190,6 +228,25 @@ def cmd_bench(args) -> int:
     print(f"ms per frame (160x90, 2 threads): {ms:.2f}")
     _table(r)
     write_json(args.json, result)
+    return 0
+
+
+def _bench_flight(args) -> int:
+    from server.depth.estimator import make_estimator
+    from server.depth.flight_bench import print_table, score_flight_set
+    from server.depth.flight_set import load_set
+
+    try:
+        arenas = load_set(args.set)
+        est = make_estimator(args.estimator, args.model)
+    except ValueError as e:
+        print(f"navren bench depth: {e}", file=sys.stderr)
+        return 2
+    r = score_flight_set(est, arenas)
+    print_table(r, f"flight poses ({args.set}), estimator {args.estimator}, model {args.model or 'shipped'}")
+    top = r.get("unseen", {})
+    write_json(args.json, {**top, "estimator": args.estimator, "model": args.model or "shipped", "threads": 2,
+                           "poses": "flight", "arenas": r["arenas"], "shipped": r.get("shipped")})
     return 0
 
 

@@ -61,6 +61,12 @@ class SimLink:
         self.cmd_seq += 1
         return self._observation(False)
 
+    def at(self, x: float, y: float, yaw_deg: float) -> Observation:
+        """The observation from this pose, without a move (the depth flight-pose set renders its poses so)."""
+        self._frame, self._info = self.env.reset(options={"pose": (x, y, yaw_deg)})
+        self.cmd_seq += 1
+        return self._observation(False)
+
     def preview(self, action: Action):
         """(frame, depth, collided) after `action`, without taking it (search policies: server/runtime/policies.py)."""
         from protocol.messages import LEARNED_ACTIONS

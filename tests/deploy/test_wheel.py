@@ -25,6 +25,9 @@ from server.depth.estimator import LearnedDepth
 depth = LearnedDepth().estimate(np.zeros((90, 160, 3), np.uint8))
 assert depth.shape == (90, 160) and np.isfinite(depth).all()
 from sim_client.arena import arena_names, load_arena
+from server.depth.flight_set import load_set
+fset = load_set()
+assert len(fset) == 5 and all(load_arena(a.arena) for a in fset)
 names = arena_names()
 assert {"hallway", "sc_room"} <= set(names), names
 for n in names:
