@@ -31,6 +31,16 @@ class Action(str, Enum):
     emergency = "emergency"
 
 
+# The commanded forward step, both vehicles' default (the sim's step_m; the drone's primitive closes
+# it on integrated velocity): what a motion cue may take as the camera's baseline between frames.
+FORWARD_STEP_M = 0.25
+
+
+def axis_step_m(action: "Action | None") -> float | None:
+    """The camera's commanded displacement along its axis for a move; None for a turn or no move."""
+    return {Action.forward: FORWARD_STEP_M, Action.backward: -FORWARD_STEP_M}.get(action)
+
+
 # The paper's action space A = {a_F, a_L, a_R}, in network-output order.
 LEARNED_ACTIONS = (Action.forward, Action.left, Action.right)
 MOVES = frozenset({Action.forward, Action.backward, Action.left, Action.right})  # the primitives that move

@@ -2,6 +2,8 @@
 
 - `oracle`: the sim's evaluation-only depth part; refuses frames that come without one.
 - `learned`: our own monocular network (server/depth/model.py), trained on sim renders.
+- `motion`: `learned`, its scale fixed by the image expansion of a known forward step
+  (server/depth/motion.py); it keeps the previous frame, and the stepper tells it each move.
 - `file`: a user-supplied TorchScript model, e.g. for a real drone.
 Only an estimator with `camera_only = True` lets a session call itself camera-only.
 """
@@ -100,6 +102,10 @@ def make_estimator(name: str, model: str | None = None):
         return OracleDepth()
     if name == "learned":
         return LearnedDepth(model or WEIGHTS)
+    if name == "motion":
+        from server.depth.motion import MotionDepth
+
+        return MotionDepth(model or WEIGHTS)
     if name == "file":
         if not model:
             raise ValueError("the file depth estimator needs a model path (--depth-model)")

@@ -18,6 +18,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from protocol import Action, Observation
+from protocol.messages import axis_step_m
 from server.runtime.link import Link, VehicleLost, VehicleNotExecuting
 from server.rl.reward import D_RECOVER, DepthWindows, Reward, RewardSettings, clearance, depth_values, reward_from_windows
 
@@ -123,9 +124,12 @@ class Stepper:
         self.windows = windows if windows is not None or self.rs is None else depth_values(obs.depth, self.rs)
 
     def _request(self, action: Action, last: Observation | None = None) -> Observation:
-        return self._estimated(self.link.request(action, last))
+        return self._estimated(self.link.request(action, last), action)
 
-    def _estimated(self, obs: Observation) -> Observation:
+    def _estimated(self, obs: Observation, action: Action | None = None) -> Observation:
+        moved = getattr(self.depth, "moved", None)
+        if moved is not None:  # a motion-cue estimator: the camera's known step since its last frame
+            moved(axis_step_m(action))
         # From here on `obs.depth` is the selected estimator's output (for oracle, the sim's).
         obs.depth = self.depth.estimate(obs.frame, obs.depth)
         return obs

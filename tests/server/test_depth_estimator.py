@@ -23,13 +23,13 @@ class WrongShape(torch.nn.Module):
 def estimators(tmp_path):
     ts = tmp_path / "const.pt"
     torch.jit.script(Constant()).save(str(ts))
-    return [make_estimator("oracle"), make_estimator("learned"), make_estimator("file", str(ts))]
+    return [make_estimator("oracle"), make_estimator("learned"), make_estimator("motion"), make_estimator("file", str(ts))]
 
 
 def test_names_and_camera_only(tmp_path):
     ests = estimators(tmp_path)
     assert [e.name for e in ests] == list(NAMES)
-    assert [e.camera_only for e in ests] == [False, True, True]
+    assert [e.camera_only for e in ests] == [False, True, True, True]
 
 
 @pytest.mark.parametrize("shape", [(90, 160, 3), (48, 64, 3)])
