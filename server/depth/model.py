@@ -247,11 +247,11 @@ def predict(net: DepthNet, frames, batch_size: int = 64) -> np.ndarray:
     was_training = net.training
     if was_training:  # eval() walks every module (~0.5 ms): only when needed
         net.eval()
-    out = []
+    out, dev = [], next(net.parameters()).device
     try:
         with torch.inference_mode():
             for i in range(0, len(x), batch_size):
-                out.append(net(to_input(x[i:i + batch_size], net.cfg))[:, 0].numpy())
+                out.append(net(to_input(x[i:i + batch_size], net.cfg).to(dev))[:, 0].float().cpu().numpy())
     finally:
         if was_training:
             net.train()

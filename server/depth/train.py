@@ -16,6 +16,11 @@ Deterministic for a seed: the net's init, the shuffles and the augmentation draw
 seeded generators, the thread count is fixed for the run and torch's deterministic algorithms
 are on (CPU); two runs with the same data, seed and thread count give identical losses.
 
+On a GPU (`device="cuda"`) the whole set is copied to the device once (uint8 frames, float32
+depth: 7 GB for 72k frames at 160x90), so batches are gathered and augmented there and the
+device never waits for a loader; `amp` runs the forward pass in bfloat16 autocast (no loss
+scaling needed), and `max_seconds` ends training at a time bound with the best epoch kept.
+
 Validation split: the LAST ceil(val_fraction * N) frames, contiguous, so frames of one scene or
 shard stay on one side when the generator writes them in order (a random split would put near
 duplicates on both sides and flatter the numbers).
@@ -64,10 +69,10 @@ def depth_loss(pred: torch.Tensor, gt: torch.Tensor, valid: torch.Tensor,
 def _augment(x: torch.Tensor, d: torch.Tensor, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
     """x: RGB [B, 3, H, W] in [0, 1], d: [B, H, W]. Joint h-flip, colour jitter on x only."""
     b = x.shape[0]
-    flip = torch.rand(b, generator=gen) < 0.5
+    flip = torch.rand(b, generator=gen, device=gen.device) < 0.5
     x = torch.where(flip.view(b, 1, 1, 1), x.flip(-1), x)
     d = torch.where(flip.view(b, 1, 1), d.flip(-1), d)
-    f = 1.0 + JITTER * (2.0 * torch.rand(3, b, generator=gen) - 1.0)
+    f = 1.0 + JITTER * (2.0 * torch.rand(3, b, generator=gen, device=gen.device) - 1.0)
     x = x * f[0].view(b, 1, 1, 1)  # brightness
     m = x.mean(dim=(1, 2, 3), keepdim=True)
     x = (x - m) * f[1].view(b, 1, 1, 1) + m  # contrast
@@ -76,13 +81,18 @@ def _augment(x: torch.Tensor, d: torch.Tensor, gen: torch.Generator) -> tuple[to
     return x.clamp_(0.0, 1.0), d
 
 
-def _batch(rgb: np.ndarray, depth: np.ndarray, idx: np.ndarray, cfg: DepthNetConfig, gen: torch.Generator | None):
-    x = torch.from_numpy(rgb[idx]).permute(0, 3, 1, 2).float().div_(255.0)
-    d = torch.from_numpy(np.asarray(depth[idx], dtype=np.float32))
+def _batch(rgb, depth, idx: np.ndarray, cfg: DepthNetConfig, gen: torch.Generator | None):
+    """A normalised, augmented batch; from numpy arrays (CPU) or from tensors already on the device."""
+    if isinstance(rgb, torch.Tensor):
+        i = torch.from_numpy(idx).to(rgb.device)
+        x, d = rgb[i].permute(0, 3, 1, 2).float().div_(255.0), depth[i]
+    else:
+        x = torch.from_numpy(rgb[idx]).permute(0, 3, 1, 2).float().div_(255.0)
+        d = torch.from_numpy(np.asarray(depth[idx], dtype=np.float32))
     if gen is not None:
         x, d = _augment(x, d, gen)
-    mean = torch.tensor(cfg.mean).view(1, 3, 1, 1)
-    std = torch.tensor(cfg.std).view(1, 3, 1, 1)
+    mean = torch.tensor(cfg.mean, device=x.device).view(1, 3, 1, 1)
+    std = torch.tensor(cfg.std, device=x.device).view(1, 3, 1, 1)
     return (x - mean) / std, d
 
 
@@ -134,7 +144,8 @@ def train_depth(rgb: np.ndarray, depth_m: np.ndarray, *, epochs: int, batch: int
                 curve_png: str | Path | None = None, progress: bool = True,
                 log: Callable[[str], None] | None = None, command: str = "", dataset: dict | None = None,
                 cfg: DepthNetConfig | None = None, threads: int | None = None, weight_decay: float = 1e-4,
-                min_depth: float = MIN_DEPTH, augment: bool = True, init: str | Path | None = None) -> dict:
+                min_depth: float = MIN_DEPTH, augment: bool = True, init: str | Path | None = None,
+                device: str = "cpu", amp: bool = False, max_seconds: float | None = None) -> dict:
     """Train a DepthNet on rgb uint8 [N,H,W,3] and depth_m float metres [N,H,W]: a fresh one, or
     the checkpoint `init` further (its config wins over `cfg`).
 
@@ -165,6 +176,9 @@ def train_depth(rgb: np.ndarray, depth_m: np.ndarray, *, epochs: int, batch: int
     steps_per_epoch = n_train // batch if n_train >= batch else 1  # drop the ragged last batch (BN)
     eff_batch = min(batch, n_train)
     emit = log or (lambda s: None)
+    dev = torch.device(device)
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"device {device}: this torch ({torch.__version__}) sees no CUDA device; train with --device cpu")
 
     prev_threads = torch.get_num_threads()
     threads = int(threads or prev_threads)
@@ -172,15 +186,16 @@ def train_depth(rgb: np.ndarray, depth_m: np.ndarray, *, epochs: int, batch: int
     prev_det_warn = torch.is_deterministic_algorithms_warn_only_enabled()
     t0 = time.time()
     torch.set_num_threads(threads)
-    torch.use_deterministic_algorithms(True)
+    torch.use_deterministic_algorithms(dev.type == "cpu")  # cuDNN's fastest kernels are not all deterministic
     try:
         with torch.random.fork_rng(devices=[]):  # leave the caller's global RNG as it was
             torch.manual_seed(seed)
             net = DepthNet(cfg)
             if start:
                 net.load_state_dict(start[0].state_dict())
+            net.to(dev)
             gen = torch.Generator().manual_seed(seed + 1)  # shuffles
-            aug_gen = torch.Generator().manual_seed(seed + 2) if augment else None
+            aug_gen = torch.Generator(dev).manual_seed(seed + 2) if augment else None
             opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=weight_decay)
             sched = torch.optim.lr_scheduler.OneCycleLR(
                 opt, max_lr=lr, total_steps=epochs * steps_per_epoch, pct_start=0.1,
@@ -192,7 +207,9 @@ def train_depth(rgb: np.ndarray, depth_m: np.ndarray, *, epochs: int, batch: int
                           "augment": "hflip(rgb+depth), colour jitter 0.2 (rgb)" if augment else "none",
                           "init": str(init) if init is not None else None, "n_train": n_train, "n_val": n_val,
                           "frame_hw": list(rgb.shape[1:3]),
-                          "val_split": "last n_val frames", "torch": torch.__version__}
+                          "val_split": "last n_val frames", "torch": torch.__version__, "device": str(dev),
+                          "amp": "bfloat16 autocast" if amp else None, "max_seconds": max_seconds,
+                          "gpu": torch.cuda.get_device_name(dev) if dev.type == "cuda" else None}
             emit(f"depth: {params} params, {n_train} train / {n_val} val frames {rgb.shape[1]}x{rgb.shape[2]}, "
                  f"{epochs} epochs x {steps_per_epoch} steps of {eff_batch}, {threads} threads")
 
@@ -203,14 +220,21 @@ def train_depth(rgb: np.ndarray, depth_m: np.ndarray, *, epochs: int, batch: int
             ckpt = None
             rgb_tr, d_tr = rgb[:n_train], depth_m[:n_train]
             rgb_val, d_val = rgb[n_train:], depth_m[n_train:]
+            if dev.type != "cpu":  # the whole training split on the device, once
+                rgb_tr = torch.from_numpy(np.ascontiguousarray(rgb_tr)).to(dev)
+                d_tr = torch.from_numpy(np.ascontiguousarray(d_tr, dtype=np.float32)).to(dev)
+                torch.backends.cudnn.benchmark = True
+            timed_out = False
 
             def meta(final: bool) -> dict:
                 return {"command": command, "dataset": dataset or {}, "train": meta_train, "params": params,
                         "best_epoch": best["epoch"] if best else None,
                         "metrics": best["val"] if best else None, "history": history,
-                        "complete": final, "seconds": round(time.time() - t0, 1)}
+                        "complete": final, "timed_out": timed_out, "seconds": round(time.time() - t0, 1)}
 
             for epoch in range(1, epochs + 1):
+                if timed_out:
+                    break
                 net.train()
                 perm = torch.randperm(n_train, generator=gen).numpy()
                 losses = []
@@ -220,8 +244,9 @@ def train_depth(rgb: np.ndarray, depth_m: np.ndarray, *, epochs: int, batch: int
                     idx = np.sort(perm[s * eff_batch:(s + 1) * eff_batch])
                     x, d = _batch(rgb_tr, d_tr, idx, cfg, aug_gen)
                     valid = torch.isfinite(d) & (d > min_depth) & (d < cfg.max_depth)
-                    pred = net(x)[:, 0]
-                    loss = depth_loss(pred, d, valid)
+                    with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=amp):
+                        pred = net(x)[:, 0]
+                    loss = depth_loss(pred.float(), d, valid)
                     if not torch.isfinite(loss):
                         raise FloatingPointError(f"depth loss is {loss.item()} at epoch {epoch} step {s}")
                     opt.zero_grad(set_to_none=True)
@@ -230,6 +255,10 @@ def train_depth(rgb: np.ndarray, depth_m: np.ndarray, *, epochs: int, batch: int
                     sched.step()
                     losses.append(float(loss.item()))
                     bar.set_postfix(loss=f"{losses[-1]:.3f}")
+                    if max_seconds is not None and time.time() - t0 > max_seconds:
+                        timed_out = True  # this epoch is scored as it stands, then training ends
+                        emit(f"depth: time bound of {max_seconds:.0f} s reached at epoch {epoch} step {s + 1}")
+                        break
                 bar.close()
                 step_losses += losses
                 rec = {"epoch": epoch, "train_loss": float(np.mean(losses)), "lr_end": sched.get_last_lr()[0]}
@@ -262,4 +291,4 @@ def train_depth(rgb: np.ndarray, depth_m: np.ndarray, *, epochs: int, batch: int
             "best_epoch": best["epoch"] if best else None, "epoch_losses": [h["train_loss"] for h in history],
             "step_losses": step_losses, "history": history, "params": params,
             "checkpoint": str(ckpt) if ckpt else None, "curve_png": str(curve_png) if curve_png else None,
-            "n_train": n_train, "n_val": n_val, "seconds": round(time.time() - t0, 1)}
+            "n_train": n_train, "n_val": n_val, "timed_out": timed_out, "seconds": round(time.time() - t0, 1)}

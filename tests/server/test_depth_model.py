@@ -249,3 +249,24 @@ def test_training_input_checks():
         train_depth(rgb[..., 0], depth, epochs=1, progress=False)
     with pytest.raises(ValueError):
         train_depth(rgb, depth[:, :-1], epochs=1, progress=False)
+
+
+def test_mixed_precision_and_the_time_bound(tmp_path):
+    rgb, depth = ramp_data(n=24)
+    kw = {"batch": 8, "lr": 3e-3, "seed": 7, "val_fraction": 0.25, "progress": False}
+    a = train_depth(rgb, depth, epochs=2, amp=True, **kw)  # bfloat16 autocast runs on CPU too
+    assert all(np.isfinite(a["step_losses"])) and not a["timed_out"] and len(a["epoch_losses"]) == 2
+    b = train_depth(rgb, depth, epochs=50, max_seconds=0.0, out=tmp_path / "t", **kw)
+    assert b["timed_out"] and len(b["step_losses"]) == 1 and len(b["history"]) == 1  # the bound ends it at once
+    meta = load_checkpoint(tmp_path / "t")[2]
+    assert meta["timed_out"] and meta["complete"] and meta["train"]["max_seconds"] == 0.0
+
+
+def test_a_gpu_is_used_where_there_is_one_and_refused_clearly_where_not():
+    rgb, depth = ramp_data(n=16)
+    if not torch.cuda.is_available():
+        with pytest.raises(ValueError, match="sees no CUDA device; train with --device cpu"):
+            train_depth(rgb, depth, epochs=1, device="cuda", progress=False)
+        return
+    r = train_depth(rgb, depth, epochs=1, batch=8, device="cuda", amp=True, progress=False)
+    assert all(np.isfinite(r["step_losses"]))
