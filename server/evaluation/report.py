@@ -34,10 +34,14 @@ from server.defaults import BUDGETS
 
 QUICK_BUDGET = (24, 40)
 RL = {"navren": ("navren", "learned"), "navren-oracle": ("navren", "oracle"),
-      "paper": ("paper", "learned"), "paper-oracle": ("paper", "oracle")}  # key: (method, depth)
+      "paper": ("paper", "learned"), "paper-oracle": ("paper", "oracle"),
+      "navren-motion": ("navren", "motion")}  # key: (method, depth)
 METHODS = ["sl", "lrs", "ss", "sb3-dqn", "sb3-dqn-oracle", *RL, "reward-greedy"]
+# Runs only when asked for (--method): the motion-cue depth, measured against `navren` (learned depth).
+OPTIONAL = {"navren-motion"}
 LABELS = {"sl": "SL", "lrs": "LRS", "ss": "SS", "sb3-dqn": "SB3 DQN", "sb3-dqn-oracle": "SB3 DQN (oracle depth)",
           "navren": "NAVREN-RL", "navren-oracle": "NAVREN-RL (oracle depth)",
+          "navren-motion": "NAVREN-RL (motion-cue depth)",
           "paper": "NAVREN-RL as written (`paper`)", "paper-oracle": "NAVREN-RL as written (`paper`, oracle depth)",
           "expert": "scripted expert", "reward-greedy": "reward-greedy (tries each action)"}
 # The ablation: `navren` with one departure turned back to the paper's value (server/rl/method.py).
@@ -55,7 +59,7 @@ def add_report_parser(sub) -> None:
     p.add_argument("--out", default="reports", help="output folder")
     p.add_argument("--seeds", type=int, help="training seeds per method (default 5, quick 1)")
     p.add_argument("--arena", action="append", choices=sorted(BUDGETS), help="default: both")
-    p.add_argument("--method", action="append", choices=METHODS, help="default: all")
+    p.add_argument("--method", action="append", choices=METHODS, help="default: all but navren-motion")
     p.add_argument("--max-steps", type=int, help="evaluation step cap (default 1000, quick 30)")
     p.add_argument("--no-ablation", action="store_true", help="skip the Fig. 4 and departure ablation runs")
     p.add_argument("--ablation-seeds", type=int, help="training seeds of the departure ablation (default 3, quick 1)")
@@ -262,7 +266,7 @@ def run_report(out: Path, quick: bool = False, seeds: int | None = None, arenas=
     seeds = seeds or (1 if quick else 5)
     ablation_seeds = ablation_seeds or (1 if quick else 3)
     arenas = arenas or list(BUDGETS)
-    requested = methods or METHODS
+    requested = methods or [m for m in METHODS if m not in OPTIONAL]
     skipped = ["sb3-dqn"] if "sb3-dqn" in requested and not _sb3_available() else []
     methods = [m for m in requested if m not in skipped]
     max_steps = max_steps or (30 if quick else 1000)
