@@ -3,7 +3,7 @@
 Per arena: the virtual-crash call's recall and precision against the oracle's call (the navren
 method's clearance() < d_thresh), the AbsRel of the three window distances (the reward's inputs,
 in metres up to the cap), AbsRel and δ1 of the full map (server/depth/metrics.py), and ms per
-frame of the estimator. An estimator with a motion cue (`moved`) is shown the view before the
+frame of the estimator (median and p90). An estimator with a motion cue (`moved`) is shown the view before the
 move first and told the move, as the stepper does in flight.
 """
 
@@ -41,13 +41,14 @@ class _Scores:
         tp = int((called & truth).sum())
         m = self.acc.result()
         plain = [(c, e) for p, c, e in self.plain if p]
-        return {"crash_recall": round(tp / max(1, int(truth.sum())), 4),
-                "crash_precision": round(tp / max(1, int(called.sum())), 4),
+        # None where undefined: no crash state to recall, or no call to be precise about.
+        return {"crash_recall": round(tp / int(truth.sum()), 4) if truth.any() else None,
+                "crash_precision": round(tp / int(called.sum()), 4) if called.any() else None,
                 "centre_abs_rel": round(float(np.mean(self.win_err["centre"])), 4),
                 "left_abs_rel": round(float(np.mean(self.win_err["left"])), 4),
                 "right_abs_rel": round(float(np.mean(self.win_err["right"])), 4),
                 "abs_rel": round(m["abs_rel"], 4), "delta1": round(m["delta1"], 4),
-                "ms_per_frame": round(float(np.mean(self.ms)), 2),
+                "ms_per_frame": round(float(np.median(self.ms)), 2), "ms_p90": round(float(np.percentile(self.ms, 90)), 2),
                 "plain_wall_frames": len(plain),
                 "plain_wall_centre_abs_rel": round(float(np.mean([e for _, e in plain])), 4) if plain else None,
                 "crash_states": int(truth.sum()), "frames": len(self.calls)}
@@ -82,4 +83,4 @@ def print_table(r: dict, title: str) -> None:
     print(f"{'arena':<18}" + "".join(f"{h:>10}" for h in heads))
     rows = [*r["arenas"].items(), *((f"[{k}]", r[k]) for k in ("shipped", "unseen") if k in r)]
     for name, m in rows:
-        print(f"{name:<18}" + "".join(f"{m[c]:>10.3f}" if isinstance(m[c], float) else f"{m[c]:>10}" for c in cols))
+        print(f"{name:<18}" + "".join(f"{m[c]:>10.3f}" if isinstance(m[c], float) else f"{str(m[c]):>10}" for c in cols))

@@ -27,6 +27,7 @@ from server.runtime.stepper import Stepper
 SET_DIR = Path(__file__).parent / "flight_set"  # the shipped set
 VERSION = 1
 SHIPPED_ARENAS = ("hallway", "sc_room")  # the depth checkpoints were chosen on these: scored apart from the unseen ones
+FIELDS = ("source", "x0", "y0", "yaw0_deg", "action", "x", "y", "yaw_deg", "near")  # a pair in poses.json
 UNSEEN_SEED = 9001  # sim_client/random_arenas.py's seed for the procedural arenas (the depth data used 1-3)
 
 
@@ -123,9 +124,16 @@ def record_set(out: Path, navren: dict[str, str], per_arena: int = 300, flights:
                        "pairs": [[p.source, *p.prev, p.action.value, *p.pose, p.near] for p in (pairs[i] for i in pick)]})
     doc = {"version": VERSION, "commit": _commit(), "command": "navren " + " ".join(sys.argv[1:]),
            "navren_checkpoints": navren, "per_arena": per_arena, "flights": flights, "steps": steps, "seed": seed,
-           "pair": ["source", "x0", "y0", "yaw0_deg", "action", "x", "y", "yaw_deg", "near"], "arenas": arenas}
+           "pair": list(FIELDS), "arenas": arenas}
     (out / "poses.json").write_text(json.dumps(doc, indent=1) + "\n")
     return doc
+
+
+def _pair(p, i: int) -> PosePair:
+    if not isinstance(p, list) or len(p) != len(FIELDS):
+        raise ValueError(f"pair {i} is {p!r}, expected [{', '.join(FIELDS)}]")
+    s, x0, y0, w0, act, x, y, w, near = p
+    return PosePair(str(s), (float(x0), float(y0), float(w0)), Action(act), (float(x), float(y), float(w)), bool(near))
 
 
 def load_set(folder: str | Path = SET_DIR) -> list[ArenaPoses]:
@@ -140,14 +148,13 @@ def load_set(folder: str | Path = SET_DIR) -> list[ArenaPoses]:
         raise ValueError(f"flight-pose set {path}: expected version {VERSION}, got {got!r}")
     out = []
     for a in doc.get("arenas", []):
+        name = a.get("name", "?") if isinstance(a, dict) else a
         try:
-            pairs = [PosePair(str(s), (float(x0), float(y0), float(w0)), Action(act), (float(x), float(y), float(w)),
-                              bool(near)) for s, x0, y0, w0, act, x, y, w, near in a["pairs"]]
+            pairs = [_pair(p, i) for i, p in enumerate(a["pairs"])]
             arena = a["arena"] if a["arena"] in SHIPPED_ARENAS else str(Path(folder) / a["arena"])
             out.append(ArenaPoses(str(a["name"]), arena, bool(a["unseen"]), pairs))
         except (KeyError, TypeError, ValueError) as e:
-            raise ValueError(f"flight-pose set {path}: arena entry {a.get('name', '?') if isinstance(a, dict) else a!r} "
-                             f"is malformed ({type(e).__name__}: {e})") from None
+            raise ValueError(f"flight-pose set {path}: arena entry {name!r} is malformed: {e}") from None
     if not out:
         raise ValueError(f"flight-pose set {path} lists no arenas")
     return out
