@@ -48,7 +48,8 @@ def small_set(tmp_path, n: int = 4):
 @pytest.mark.parametrize("mangle, message", [
     (lambda d: {**d, "version": 99}, "expected version 1, got 99"),
     (lambda d: [1, 2], "expected version 1, got 'list'"),
-    (lambda d: {**d, "arenas": [{**d["arenas"][0], "pairs": [["expert", 1, 2]]}]}, "arena entry 'hallway' is malformed: pair 0 is"),
+    (lambda d: {**d, "arenas": [{**d["arenas"][0], "pairs": [["expert", 1, 2]]}]},
+     "arena entry 'hallway' is malformed: pair 0 is"),
     (lambda d: {**d, "arenas": [{**d["arenas"][0], "pairs": [["expert", 0, 0, 0, "sideways", 0, 0, 0, False]]}]},
      "'sideways' is not a valid Action"),
     (lambda d: {**d, "arenas": []}, "lists no arenas"),
