@@ -77,7 +77,8 @@ def add_depth_parser(sub, bsub) -> None:
     b.add_argument("--poses", choices=("flight", "random"), default="flight",
                    help="flight: the flight-pose set (server/depth/flight_set); random: random views of --arena")
     b.add_argument("--set", default=str(SET_DIR), help="the flight-pose set's folder")
-    b.add_argument("--estimator", choices=("learned", "motion"), default="learned")
+    b.add_argument("--depth", dest="estimator", choices=("learned", "motion"), default="learned",
+                   help="the estimator scored (as train and up take it)")
     b.add_argument("--model")
     b.add_argument("--n", type=int, default=300)
     b.add_argument("--seed", type=int, default=7)

@@ -41,6 +41,7 @@ class _Scores:
         tp = int((called & truth).sum())
         m = self.acc.result()
         plain = [(c, e) for p, c, e in self.plain if p]
+        cued = [e for _, c, e in self.plain if c]
         # None where undefined: no crash state to recall, or no call to be precise about.
         return {"crash_recall": round(tp / int(truth.sum()), 4) if truth.any() else None,
                 "crash_precision": round(tp / int(called.sum()), 4) if called.any() else None,
@@ -51,6 +52,8 @@ class _Scores:
                 "ms_per_frame": round(float(np.median(self.ms)), 2), "ms_p90": round(float(np.percentile(self.ms, 90)), 2),
                 "plain_wall_frames": len(plain),
                 "plain_wall_centre_abs_rel": round(float(np.mean([e for _, e in plain])), 4) if plain else None,
+                "cue_applied": round(len(cued) / max(1, len(self.plain)), 4),
+                "plain_wall_cue_applied": round(sum(c for c, _ in plain) / len(plain), 4) if plain else None,
                 "crash_states": int(truth.sum()), "frames": len(self.calls)}
 
 
@@ -69,7 +72,7 @@ def score_flight_set(estimator, arenas: list[ArenaPoses], method: str = "navren"
             t0 = time.perf_counter()
             pred = estimator.estimate(after.frame, after.depth)
             ms = (time.perf_counter() - t0) * 1e3
-            cue = moved is not None and axis_step_m(pair.action) is not None
+            cue = "scale" in getattr(estimator, "last", {})  # the motion cue changed this map
             for s in (sc, pooled["unseen" if arena.unseen else "shipped"]):
                 s.add(np.asarray(pred, np.float32), np.asarray(after.depth, np.float32), rs, ms, cue)
         per[arena.name] = sc.result()
