@@ -66,7 +66,7 @@ def add_depth_parser(sub, bsub) -> None:
     e.add_argument("--json", required=True)
     e.set_defaults(func=cmd_eval)
     f = dsub.add_parser("poses", help="record the flight-pose set: views along expert and NAVREN-RL flights")
-    f.add_argument("--out", default=str(SET_DIR))
+    f.add_argument("--out", required=True, help="the set's folder (the shipped one: server/depth/flight_set)")
     f.add_argument("--navren", action="append", default=[], metavar="ARENA=CKPT",
                    help="a trained NAVREN-RL checkpoint flown in ARENA (a shipped name, or * for every arena)")
     f.add_argument("--per-arena", type=int, default=300, help="pose pairs kept per arena")

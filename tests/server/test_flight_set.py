@@ -124,3 +124,15 @@ def test_an_arena_missing_from_the_set_folder_is_named(tmp_path):
     broken = ArenaPoses("gone", str(tmp_path / "gone.json"), True, [])
     with pytest.raises(Exception, match="gone"):
         next(render_pairs(broken))
+
+
+def test_a_set_is_recorded_from_flights_and_loads_back(tmp_path):
+    from server.depth.flight_set import record_set
+
+    doc = record_set(tmp_path, {}, per_arena=4, flights=1, steps=5, unseen=1, seed=3)
+    arenas = load_set(tmp_path)
+    assert [a.name for a in arenas] == [*SHIPPED_ARENAS, "unseen-9001-0"] and [a["name"] for a in doc["arenas"]] == [
+        a.name for a in arenas]
+    assert all(0 < len(a.pairs) <= 4 and {p.source for p in a.pairs} == {"expert"} for a in arenas)
+    assert (tmp_path / "arenas" / "unseen-9001-0.json").read_bytes() == (SET_DIR / "arenas" / "unseen-9001-0.json").read_bytes()
+    assert doc["pair"] == ["source", "x0", "y0", "yaw0_deg", "action", "x", "y", "yaw_deg", "near"]
