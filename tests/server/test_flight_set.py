@@ -134,5 +134,6 @@ def test_a_set_is_recorded_from_flights_and_loads_back(tmp_path):
     assert [a.name for a in arenas] == [*SHIPPED_ARENAS, "unseen-9001-0"] and [a["name"] for a in doc["arenas"]] == [
         a.name for a in arenas]
     assert all(0 < len(a.pairs) <= 4 and {p.source for p in a.pairs} == {"expert"} for a in arenas)
-    assert (tmp_path / "arenas" / "unseen-9001-0.json").read_bytes() == (SET_DIR / "arenas" / "unseen-9001-0.json").read_bytes()
+    made, shipped = (f / "arenas" / "unseen-9001-0.json" for f in (tmp_path, SET_DIR))
+    assert made.read_bytes() == shipped.read_bytes()
     assert doc["pair"] == ["source", "x0", "y0", "yaw0_deg", "action", "x", "y", "yaw_deg", "near"]
