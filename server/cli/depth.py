@@ -80,9 +80,9 @@ def add_depth_parser(sub, bsub) -> None:
     b.add_argument("--depth", dest="estimator", choices=("learned", "motion"), default="learned",
                    help="the estimator scored (as train and up take it)")
     b.add_argument("--model")
-    b.add_argument("--n", type=int, default=300)
+    b.add_argument("--n", type=int, help="with --poses random: renders per arena (default 300)")
     b.add_argument("--seed", type=int, default=7)
-    b.add_argument("--arena", action="append")
+    b.add_argument("--arena", action="append", help="with --poses random: arena name or path (default both)")
     b.set_defaults(func=cmd_bench)
 
 
@@ -213,7 +213,14 @@ def cmd_bench(args) -> int:
 
     torch.set_num_threads(2)
     if args.poses == "flight":
+        if args.arena or args.n:
+            print("navren bench depth: --arena and --n choose random views; add --poses random "
+                  "(flight poses are the set's own, see --set)", file=sys.stderr)
+            return 2
         return _bench_flight(args)
+    if args.estimator != "learned":
+        print("navren bench depth: --poses random scores the learned network only", file=sys.stderr)
+        return 2
     est = make_estimator("learned", args.model)
     frame = np.random.default_rng(0).integers(0, 256, (90, 160, 3), dtype=np.uint8)
     for _ in range(5):
@@ -222,7 +229,7 @@ def cmd_bench(args) -> int:
     for _ in range(k):
         est.estimate(frame)
     ms = (time.perf_counter() - t0) / k * 1e3
-    r = evaluate_depth(args.arena or ["hallway", "sc_room"], args.model, args.n, args.seed)
+    r = evaluate_depth(args.arena or ["hallway", "sc_room"], args.model, args.n or 300, args.seed)
     result = {"ms_per_frame": round(ms, 2), "frame": "160x90", "threads": 2, "cpu_count": os.cpu_count(),
               **{k: r[k] for k in ("abs_rel", "rmse", "delta1", "crash_recall", "crash_precision",
                                    "dc_correlation", "crash_states", "frames")}}

@@ -48,7 +48,7 @@ class _Scores:
                 "centre_abs_rel": round(float(np.mean(self.win_err["centre"])), 4),
                 "left_abs_rel": round(float(np.mean(self.win_err["left"])), 4),
                 "right_abs_rel": round(float(np.mean(self.win_err["right"])), 4),
-                "abs_rel": round(m["abs_rel"], 4), "delta1": round(m["delta1"], 4),
+                "abs_rel": round(m["abs_rel"], 4), "rmse": round(m["rmse"], 4), "delta1": round(m["delta1"], 4),
                 "ms_per_frame": round(float(np.median(self.ms)), 2), "ms_p90": round(float(np.percentile(self.ms, 90)), 2),
                 "plain_wall_frames": len(plain),
                 "plain_wall_centre_abs_rel": round(float(np.mean([e for _, e in plain])), 4) if plain else None,

@@ -42,6 +42,8 @@ def test_eval_and_bench_write_the_metrics(tmp_path):
     binned = sum(b["n"] for b in e["by_range"].values())
     assert 0.97 * e["n"] < binned <= e["n"] and len(e["by_range"]) == 5
     r = navren("bench", "depth", "--arena", "sc_room", "--n", "8", "--json", str(tmp_path / "b.json"))
+    assert r.returncode == 2 and "add --poses random" in r.stderr  # the default is the flight-pose set
+    r = navren("bench", "depth", "--poses", "random", "--arena", "sc_room", "--n", "8", "--json", str(tmp_path / "b.json"))
     assert r.returncode == 0, r.stderr[-2000:]
     b = json.loads((tmp_path / "b.json").read_text())
     for key in ("ms_per_frame", "abs_rel", "rmse", "delta1", "crash_recall", "crash_precision"):
