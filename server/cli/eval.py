@@ -26,6 +26,10 @@ def add_eval_parser(sub) -> None:
     p.add_argument("--max-steps", type=int, default=1000, help="step cap per flight")
     p.add_argument("--stuck-after", type=int, default=10, help="actions without a forward move that end a flight")
     p.add_argument("--bus", action="store_true", help="fly a sim client over Zenoh instead of the in-process env")
+    p.add_argument("--guard", action="store_true",
+                   help="fly behind the flight guard: actions whose depth window reads a virtual crash are masked")
+    p.add_argument("--depth", choices=("learned", "motion", "oracle"), default="learned",
+                   help="with --guard: the depth the guard reads (oracle: the sim's)")
     p.add_argument("--json", metavar="PATH", help="also write the results as JSON here")
     p.set_defaults(func=cmd_eval)
 
@@ -44,7 +48,7 @@ def add_eval_parser(sub) -> None:
 def cmd_eval(args) -> int:
     try:
         r = run_eval(args.arena, args.method, args.checkpoint, args.seeds, args.seed, args.max_steps,
-                     args.stuck_after, args.bus)
+                     args.stuck_after, args.bus, guard=args.guard, depth=args.depth)
     except (ValueError, FileNotFoundError, RuntimeError) as e:
         print(f"navren eval: {e}", file=sys.stderr)
         return 2

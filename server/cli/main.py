@@ -50,7 +50,8 @@ def cmd_server(args) -> int:
     from server.runtime.settings import FlightSettings
 
     over = {k: v for k, v in (("vehicle", args.vehicle), ("policy", args.policy), ("checkpoint", args.checkpoint),
-                              ("depth_estimator", args.depth), ("depth_model", args.depth_model)) if v}
+                              ("depth_estimator", args.depth), ("depth_model", args.depth_model),
+                              ("flight_guard", args.guard)) if v}
     settings, bus = FlightSettings(**over), BusSettings.from_cli(args)
     stop = _stop_event()
     log = logging.getLogger("navren.server")
@@ -64,7 +65,8 @@ def cmd_server(args) -> int:
             return 1
         try:
             log.info("flying %s (%s, arena %s) with policy %s, depth estimator %s%s", vid, info.kind, info.arena,
-                     settings.policy, flight.depth.name, " (camera-only)" if flight.depth.camera_only else "")
+                     settings.policy + (" behind the flight guard" if settings.flight_guard else ""), flight.depth.name,
+                     " (camera-only)" if flight.depth.camera_only else "")
             stats = flight.run(args.steps, stop)
         except FlightError as e:
             log.error("%s", e)
@@ -168,6 +170,8 @@ def add_bus_verbs(sub) -> None:
     p.add_argument("--vehicle", help="vehicle id (default: the first one alive)")
     p.add_argument("--policy", choices=["expert", "sl", "navren"], help="flight policy (default expert)")
     p.add_argument("--checkpoint", help="learner checkpoint (without suffix) for --policy navren")
+    p.add_argument("--guard", action="store_true", default=None,
+                   help="behind the flight guard: actions whose depth window reads a virtual crash are masked")
     _depth_opts(p)
     p.add_argument("--steps", type=int, help="stop after N steps")
     p.add_argument("--summary-json", help="write the final summary here")

@@ -34,13 +34,14 @@ def bus_link(arena: str, seed: int = 0):
 
 
 def run_eval(arena: str, method: str, checkpoint: str | None = None, seeds: int = 1, seed: int = 1000,
-             max_steps: int = 1000, stuck_after: int = 10, bus: bool = False, progress: bool = True) -> dict:
+             max_steps: int = 1000, stuck_after: int = 10, bus: bool = False, progress: bool = True,
+             guard: bool = False, depth: str = "learned", depth_model: str | None = None) -> dict:
     from tqdm import tqdm
 
     from server.evaluation.evaluate import eval_link, evaluate_link
     from server.evaluation.methods import policy_factory
 
-    make = policy_factory(method, checkpoint)
+    make = policy_factory(method, checkpoint, guard, depth, depth_model)
     with (bus_link(arena) if bus else closing(eval_link(arena))) as link:
         bar = tqdm(total=seeds * link.info.starts, desc=f"eval {method} {Path(arena).stem}", unit="flight",
                    disable=not progress, leave=False)
@@ -49,4 +50,5 @@ def run_eval(arena: str, method: str, checkpoint: str | None = None, seeds: int 
         finally:
             bar.close()
     return {"arena": Path(arena).stem, "method": method, "checkpoint": checkpoint, "link": "bus" if bus else "env",
-            "max_steps": max_steps, "stuck_after": stuck_after, "seed": seed, **r}
+            "max_steps": max_steps, "stuck_after": stuck_after, "seed": seed,
+            **({"guard": depth} if guard else {}), **r}

@@ -4,10 +4,32 @@ from collections.abc import Callable
 
 METHODS = ("sl", "lrs", "ss", "navren", "expert", "sb3-dqn", "reward-greedy")
 NEEDS_CHECKPOINT = {"lrs", "ss", "navren", "sb3-dqn"}
+UNMASKABLE = {"sb3-dqn", "reward-greedy"}  # policies that ignore an action mask (so a guard)
 
 
-def policy_factory(method: str, checkpoint: str | None = None) -> Callable:
-    """`make(link)` -> a policy with `act(frame, depth, mask)`; `link` gives the camera's FOV."""
+def policy_factory(method: str, checkpoint: str | None = None, guard: bool = False, depth: str = "learned",
+                   depth_model: str | None = None) -> Callable:
+    """`make(link)` -> a policy with `act(frame, depth, mask)`; `link` gives the camera's FOV.
+
+    `guard`: behind the flight guard (server/runtime/policies.py Guarded), which reads `depth`
+    ("oracle": the sim's map that evaluation hands every policy; else an estimator of its own).
+    """
+    make = _factory(method, checkpoint)
+    if not guard:
+        return make
+    if method in UNMASKABLE:
+        raise ValueError(f"method {method} cannot fly behind the flight guard: its policy takes no action mask")
+    from server.depth.estimator import make_estimator
+    from server.rl.method import reward_settings
+    from server.runtime.policies import Guarded
+
+    rs = reward_settings()  # d_thresh: the same in both methods
+    # None: the map the flight hands over. A motion estimator keeps the last frame, so one per flight.
+    shared = None if depth in ("oracle", "motion") else make_estimator(depth, depth_model)
+    return lambda link: Guarded(make(link), rs, make_estimator(depth, depth_model) if depth == "motion" else shared)
+
+
+def _factory(method: str, checkpoint: str | None) -> Callable:
     from server.runtime.policies import GreedyQ, RewardGreedy, ScriptedExpert, StraightLine
 
     if method not in METHODS:

@@ -57,7 +57,7 @@ class Flight:
         if self.depth.name == "oracle" and info.kind != "sim":
             raise FlightError(f"vehicle {vehicle} is a {info.kind}: the oracle depth estimator needs a sim")
         self.policy = make_policy(settings.policy, info.hfov_deg, info.vfov_deg, settings.reward.depth_cap_m,
-                                  settings.checkpoint)
+                                  settings.checkpoint, settings.reward if settings.flight_guard else None)
         self.sid = f"fly-{vehicle}"
         self.stats = FlightStats()
         self.on_step = on_step

@@ -2,7 +2,8 @@
 `reward-greedy` (the paper's reward maximised by trying every action in the sim).
 
 A policy maps (RGB frame, metric depth, masked actions) to an action. The scripted ones
-use the depth map only; the learned one uses the camera frame only.
+use the depth map only; the learned one chooses from the camera frame, its flight guard
+(the `flight_guard` departure, server/rl/method.py) masks from the depth it estimates.
 """
 
 import math
@@ -10,8 +11,8 @@ import math
 import numpy as np
 
 from protocol import Action
-from protocol.messages import LEARNED_ACTIONS
-from server.rl.reward import RewardSettings, depth_values, reward_from_windows
+from protocol.messages import FORWARD_STEP_M, LEARNED_ACTIONS, axis_step_m
+from server.rl.reward import DepthWindows, RewardSettings, depth_values, reward_from_windows
 
 
 class StraightLine:
@@ -84,9 +85,63 @@ class GreedyQ:
         self.last: int | None = None  # the previous action (the learner may mask its reversal)
 
     def act(self, frame: np.ndarray, depth: np.ndarray | None, mask: frozenset = frozenset()) -> Action:
-        masked = {LEARNED_ACTIONS.index(a) for a in mask if a in LEARNED_ACTIONS}
-        self.last = self.learner.greedy(frame, masked | self.learner.reversal(self.last))
+        masked = {LEARNED_ACTIONS.index(a) for a in mask if a in LEARNED_ACTIONS} | self.learner.reversal(self.last)
+        if len(masked) == len(LEARNED_ACTIONS):  # boxed in (a guard, say): turning is the way out, forward is not
+            masked -= {1, 2}
+        self.last = self.learner.greedy(frame, masked)
         return LEARNED_ACTIONS[self.last]
+
+
+def guard_mask(w: DepthWindows, rs: RewardSettings) -> frozenset:
+    """The actions the flight guard masks in a state whose windows are `w`.
+
+    d_thresh in metres is where training's virtual crash fires. Forward is masked where any window
+    would read one after the step (< d_thresh + FORWARD_STEP_M: the hull is wider than the centre
+    window); a turn where the side it turns to already reads one. If that masks all three, the turn
+    toward the more open side stays allowed.
+    """
+    thr = rs.d_thresh * rs.depth_cap_m * (1 + rs.alpha)
+    masked = set()
+    if min(w.d_l, w.d_c, w.d_r) < thr + FORWARD_STEP_M:
+        masked.add(Action.forward)
+    if w.d_l < thr:
+        masked.add(Action.left)
+    if w.d_r < thr:
+        masked.add(Action.right)
+    if len(masked) == 3:
+        masked.discard(Action.left if w.d_l >= w.d_r else Action.right)
+    return frozenset(masked)
+
+
+class Guarded:
+    """Any policy behind the flight guard (docs/architecture.md, "Flight guard"): opt-in, off in both methods.
+
+    A greedy flight has no virtual crash to recover from, so the guard masks what training would have
+    called one (guard_mask). `estimator` gives the guard's depth from the frame (server/depth/estimator.py);
+    None reads the depth `act` is given (a flight's own estimate, or the sim's in evaluation).
+    """
+
+    def __init__(self, policy, rs: RewardSettings, estimator=None):
+        self.policy, self.rs, self.estimator = policy, rs, estimator
+        self.name = f"{policy.name}+guard"
+        self.last: Action | None = None
+
+    def _depth(self, frame: np.ndarray, depth: np.ndarray | None) -> np.ndarray:
+        if self.estimator is None:
+            if depth is None:
+                raise ValueError("the flight guard needs a depth map: give it an estimator")
+            return depth
+        moved = getattr(self.estimator, "moved", None)
+        if moved is not None:  # a motion-cue estimator: the camera's step since the last frame
+            moved(axis_step_m(self.last))
+        return self.estimator.estimate(frame)
+
+    def act(self, frame: np.ndarray, depth: np.ndarray | None, mask: frozenset = frozenset()) -> Action:
+        masked = frozenset(mask) | guard_mask(depth_values(self._depth(frame, depth), self.rs), self.rs)
+        if masked >= set(LEARNED_ACTIONS):  # boxed in with the flight's own mask: turning is the way out
+            masked = frozenset({Action.forward})
+        self.last = self.policy.act(frame, depth, masked)
+        return self.last
 
 
 class RewardGreedy:
@@ -125,16 +180,20 @@ class RewardGreedy:
         return max(v, key=v.get) if v else Action.forward  # max keeps the first of equals: forward
 
 
-def make_policy(name: str, hfov_deg: float, vfov_deg: float, cap_m: float = 10.0, checkpoint: str | None = None):
+def make_policy(name: str, hfov_deg: float, vfov_deg: float, cap_m: float = 10.0, checkpoint: str | None = None,
+                guard: RewardSettings | None = None):
+    """`guard`: the reward settings of a flight guard (None: none); it reads the flight's own depth."""
     if name == "sl":
-        return StraightLine()
-    if name == "expert":
-        return ScriptedExpert(hfov_deg, vfov_deg, cap_m=cap_m)
-    if name == "navren":
+        policy = StraightLine()
+    elif name == "expert":
+        policy = ScriptedExpert(hfov_deg, vfov_deg, cap_m=cap_m)
+    elif name == "navren":
         if not checkpoint:
             raise ValueError("the navren policy needs --checkpoint (a trained learner checkpoint)")
         from server.rl.learner import Learner
         from server.rl.checkpoint_files import resolve_learner
 
-        return GreedyQ(Learner.load(resolve_learner(checkpoint)))
-    raise ValueError(f"unknown policy {name!r}; choose sl, expert or navren")
+        policy = GreedyQ(Learner.load(resolve_learner(checkpoint)))
+    else:
+        raise ValueError(f"unknown policy {name!r}; choose sl, expert or navren")
+    return policy if guard is None else Guarded(policy, guard)

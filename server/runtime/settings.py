@@ -14,6 +14,8 @@ class FlightSettings(BaseSettings):
     vehicle: str | None = Field(default=None, description="vehicle id to fly; None takes the first one alive")
     policy: Literal["expert", "sl", "navren"] = "expert"
     checkpoint: str | None = Field(default=None, description="learner checkpoint for the navren policy")
+    flight_guard: bool = Field(default=False, description="fly behind the flight guard: mask the actions whose "
+                               "window reads a virtual crash (server/runtime/policies.py Guarded)")
     reward: RewardSettings = Field(default_factory=RewardSettings)
     depth_estimator: Estimator = "learned"
     depth_model: str | None = Field(default=None, description="checkpoint (learned) or TorchScript file (file)")
