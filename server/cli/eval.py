@@ -55,7 +55,8 @@ def cmd_eval(args) -> int:
     print(f"{'start':>5} {'seed':>6} {'distance m':>11} {'steps':>6}  end")
     for f in r["per_start"]:
         print(f"{f['start']:>5} {f['seed']:>6} {f['distance_m']:>11.2f} {f['steps']:>6}  {f['end']}")
-    print(f"{r['method']} in {r['arena']}: safe flight {r['safe_flight_mean']:.2f} ± {r['safe_flight_std']:.2f} m, "
+    who = r["method"] + (f" behind the flight guard ({r['guard']} depth)" if "guard" in r else "")
+    print(f"{who} in {r['arena']}: safe flight {r['safe_flight_mean']:.2f} ± {r['safe_flight_std']:.2f} m, "
           f"total {r['total_mean']:.2f} m ({r['flights']} flights, {r['link']})")
     if args.json:
         write_json(args.json, r)

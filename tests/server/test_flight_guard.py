@@ -112,11 +112,16 @@ def test_policies_that_ignore_masks_are_refused_behind_the_guard():
 
 
 def test_flight_settings_guard_is_off_unless_asked(monkeypatch):
+    from server.cli.main import build_parser
     from server.runtime.settings import FlightSettings
 
     assert FlightSettings().flight_guard is False
     monkeypatch.setenv("NAVREN_FLIGHT_GUARD", "1")
     assert FlightSettings().flight_guard is True
+    p = build_parser()
+    assert p.parse_args(["server", "--guard"]).guard is True and p.parse_args(["server"]).guard is None
+    ev = p.parse_args(["eval", "--method", "sl", "--guard", "--depth", "oracle"])
+    assert (ev.guard, ev.depth) == (True, "oracle") and p.parse_args(["eval", "--method", "sl"]).guard is False
 
 
 def test_in_the_sim_straight_line_behind_the_guard_never_collides_where_alone_it_always_does():
