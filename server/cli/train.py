@@ -235,7 +235,7 @@ def train_session(arena: str, data_dir: str | Path, session: str, seed: int = 0,
     """One headless session on its own router and sim (a free loopback port); the checkpoint
     lands in data_dir/checkpoints/<session>/learner. `over`: pretrain, preset, method, gamma, turn_cost,
     crash_windows, recover_forward, expert_margin, no_reversal, lr, double, clip, utd, trunk, freeze_trunk, lockstep,
-    inprocess (no router or sim process: the same session for a seed)."""
+    learn_collisions, inprocess (no router or sim process: the same session for a seed)."""
     from server.runtime.procs import free_port
 
     inprocess = over.pop("inprocess", False)
@@ -253,7 +253,8 @@ def train_session(arena: str, data_dir: str | Path, session: str, seed: int = 0,
                               crash_windows=over.pop("crash_windows", None),
                               recover_forward=over.pop("recover_forward", None),
                               expert_margin=over.pop("expert_margin", None),
-                              no_reversal=over.pop("no_reversal", None), inprocess=inprocess)
+                              no_reversal=over.pop("no_reversal", None),
+                              learn_collisions=over.pop("learn_collisions", False), inprocess=inprocess)
     if over:
         raise ValueError(f"unknown training options {sorted(over)}")
     return run_train(args)
