@@ -45,7 +45,6 @@ def bench_train(args) -> int:
                        pretrain=args.pretrain, preset=args.preset, method=args.method, gamma=args.gamma,
                        turn_cost=args.turn_cost, crash_windows=args.crash_windows,
                        recover_forward=args.recover_forward, expert_margin=args.expert_margin,
-                       learn_collisions=args.learn_collisions,
                        no_reversal=args.no_reversal, lr=args.lr, utd=args.utd,
                        trunk=args.trunk, freeze_trunk=args.freeze_trunk,
                        frozen_convs=args.frozen_convs, lockstep=args.lockstep)

@@ -40,6 +40,8 @@ def add_train_parser(sub) -> argparse.ArgumentParser:
     add_method_options(p)
     p.add_argument("--lr", type=float, help="learning rate (default: the preset's)")
     add_trunk_options(p)
+    p.add_argument("--learn-collisions", action="store_true",
+                   help="store a physical collision as a crash transition (the paper does not)")
     p.add_argument("--lockstep", action="store_true",
                    help="wait for each data point's updates before acting: the same seed gives the same session")
     p.add_argument("--router", help="router endpoint (default tcp/127.0.0.1:7447)")
@@ -70,8 +72,6 @@ def add_method_options(p) -> None:
     p.add_argument("--expert-margin", type=float, help="DQfD margin on the expert's actions (default: the method's)")
     p.add_argument("--no-reversal", action=argparse.BooleanOptionalAction, default=None,
                    help="mask the turn straight back after a turn (default: the method's)")
-    p.add_argument("--learn-collisions", action=argparse.BooleanOptionalAction, default=None,
-                   help="store a physical collision as a crash transition (default: the method's; the paper does not)")
 
 
 def add_trunk_options(p) -> None:
@@ -102,7 +102,7 @@ def run_train(args) -> int:
                         double=getattr(args, "double", None), clip=getattr(args, "clip", None),
                         trunk=getattr(args, "trunk", None), freeze_trunk=getattr(args, "freeze_trunk", None),
                         frozen_convs=getattr(args, "frozen_convs", None),
-                        learn_collisions=getattr(args, "learn_collisions", None),
+                        learn_collisions=getattr(args, "learn_collisions", False),
                         lockstep=getattr(args, "lockstep", False),
                         **({"utd": args.utd} if getattr(args, "utd", None) else {}))
     if getattr(args, "resume", False):
@@ -254,7 +254,7 @@ def train_session(arena: str, data_dir: str | Path, session: str, seed: int = 0,
                               recover_forward=over.pop("recover_forward", None),
                               expert_margin=over.pop("expert_margin", None),
                               no_reversal=over.pop("no_reversal", None),
-                              learn_collisions=over.pop("learn_collisions", None), inprocess=inprocess)
+                              learn_collisions=over.pop("learn_collisions", False), inprocess=inprocess)
     if over:
         raise ValueError(f"unknown training options {sorted(over)}")
     return run_train(args)

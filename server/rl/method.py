@@ -53,9 +53,6 @@ DEPARTURES: tuple[Departure, ...] = (
     Departure("gamma", 0.9, 0.7,
               "with eq. 4's clip at 1 and gamma 0.9 any safe action's target clips to 1 once d_c >= 1.33 m, so the "
               "safe actions tie; at 0.7 the clip binds only from d_c >= 4 m (r / (1 - gamma) = 1)"),
-    Departure("learn_collisions", False, True,
-              "a physical collision is a wall the virtual crash missed (51-71 per sc_room session on learned depth); "
-              "stored as a crash of s, as SS learns from its crashes, it teaches the network what its depth cannot see"),
 )
 BY_NAME = {d.name: d for d in DEPARTURES}
 REWARD_DEPARTURES = ("turn_cost", "crash_windows")

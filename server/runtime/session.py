@@ -221,7 +221,7 @@ class TrainingSession:
             # camera cannot see). The vehicle restarted, so there is no s'; the action that
             # hit is stored as a crash of s (terminal: s' is never read), as SS learns from it.
             st.collisions += 1
-            if cfg.resolved("learn_collisions") and action in LEARNED_ACTIONS and not (expert and not self.recording):
+            if cfg.learn_collisions and action in LEARNED_ACTIONS and not (expert and not self.recording):
                 self.store.add_transitions(self.sid, [(s_id, LEARNED_ACTIONS.index(action), cfg.reward.r_crash,
                                                        s_id, True, expert, False, st.episode, st.steps)])
                 self._count_data_point(expert)

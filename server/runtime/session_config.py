@@ -48,8 +48,7 @@ class SessionConfig(BaseModel):
     # Off by default, as the paper (its virtual crashes are meant to prevent collisions). Measured in
     # the hallway (frozen trunk, γ 0.9, oracle depth, seed 0): greedy safe flight 7.1 m without, 0.35 m
     # with: the glass hits it learns from look like far, open views.
-    learn_collisions: bool | None = Field(default=None, description="store a physical collision as a crash "
-                                          "transition (default: the method's)")
+    learn_collisions: bool = Field(default=False, description="store a physical collision as a crash transition")
     depth_estimator: Estimator = "learned"
     depth_model: str | None = None
     online_capacity: int = Field(default=50_000, ge=100)

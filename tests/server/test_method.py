@@ -163,15 +163,3 @@ def test_the_frozen_conv_departure_takes_its_layers_from_the_shipped_trunk(metho
         ref = type(lrn.online)(lrn.cfg.input_size, 3, lrn.cfg.widths, lrn.cfg.fc)
         load_trunk(ref, SHIPPED)
         assert torch.equal(convs[0].weight, ref.features[0].weight)
-
-
-def test_learn_collisions_is_navrens_and_an_explicit_setting_wins():
-    assert SessionConfig(method="navren").resolved("learn_collisions") is True
-    assert SessionConfig(method="paper").resolved("learn_collisions") is False  # the paper learns from virtual crashes only
-    assert SessionConfig(method="navren", learn_collisions=False).resolved("learn_collisions") is False
-    assert SessionConfig(method="paper", learn_collisions=True).resolved("learn_collisions") is True
-    from server.cli.main import build_parser
-
-    p = build_parser()
-    assert p.parse_args(["train"]).learn_collisions is None  # the method's
-    assert p.parse_args(["train", "--no-learn-collisions"]).learn_collisions is False
