@@ -7,6 +7,7 @@ kernel when their parent is killed) cannot keep the process running.
 """
 
 import signal
+import threading
 from collections.abc import Callable
 
 STOP_GRACE_S = 5  # a bus process holds nothing to save: its stop is closing its session
@@ -29,3 +30,11 @@ def end_after(grace_s: float) -> None:
     signal.signal(signal.SIGALRM, signal.SIG_DFL)
     if signal.getitimer(signal.ITIMER_REAL)[0] == 0:
         signal.setitimer(signal.ITIMER_REAL, grace_s)
+
+
+def wait_for_stop(stop: threading.Event, poll_s: float = 0.25) -> None:
+    """Block the main thread until `stop` is set. Never a bare stop.wait(): the kernel may hand
+    SIGTERM to any thread (zenoh's own, say), and Python then runs its handler only once the main
+    thread next executes bytecode, which a lock wait without timeout never does."""
+    while not stop.wait(poll_s):
+        pass

@@ -7,7 +7,7 @@ import threading
 
 from drone_client.emulator.flight import EmulatedDrone
 from drone_client.emulator.server import Emulator, EmulatorPorts
-from protocol.lifecycle import stop_on_signals
+from protocol.lifecycle import stop_on_signals, wait_for_stop
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -38,7 +38,7 @@ def main(argv=None) -> int:
     except OSError as e:
         print(f"navren drone-emulator: cannot bind {args.host}: {e}", file=sys.stderr)
         return 2
-    stop.wait()
+    wait_for_stop(stop)
     emu.close()
     return 0
 

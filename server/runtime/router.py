@@ -6,6 +6,7 @@ import threading
 from pathlib import Path
 
 from protocol.bus import zenoh_config
+from protocol.lifecycle import wait_for_stop
 from server.access import router_config
 
 import zenoh
@@ -33,4 +34,4 @@ def run_router(listen: list[str], stop: threading.Event, access: Path | None = N
     with zenoh.open(conf) as session:
         log.info("zenoh router %s listening on %s%s", session.zid(), ", ".join(listen),
                  f", access control from {access or config}" if rc else "")
-        stop.wait()
+        wait_for_stop(stop)

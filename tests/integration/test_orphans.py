@@ -1,6 +1,8 @@
 """Every exit path of `navren up`, `train` and `report` stops all its children (issue 20, item 3):
 SIGTERM from a supervisor, kill -9, and a router port someone else holds."""
 
+import ctypes
+import itertools
 import os
 import signal
 import socket
@@ -12,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from navren_testing import wait_until
-from server.runtime.procs import free_port
+from server.runtime.procs import free_port, wait_port
 
 
 def children_of(pid: int) -> dict[int, str]:
@@ -77,6 +79,35 @@ def assert_all_gone(kids: dict[int, str], timeout_s: float) -> None:
     for p in left:
         os.kill(p, signal.SIGKILL)
     assert not left, f"left running: {left}"
+
+
+def threads(pid: int) -> list[int]:
+    return sorted(int(t) for t in os.listdir(f"/proc/{pid}/task"))
+
+
+@pytest.mark.parametrize("verb", ["router", "drone-emulator"])
+def test_a_sigterm_on_any_thread_stops_a_bus_process(tmp_path, verb):
+    """The kernel may give a process's SIGTERM (the parent-death signal, `kill PID`) to any of its
+    threads, zenoh's included; each must still stop it (protocol/lifecycle.py, wait_for_stop)."""
+    libc = ctypes.CDLL(None, use_errno=True)
+    n = None
+    for i in itertools.count():
+        port = free_port()
+        args = ["--listen", f"tcp/127.0.0.1:{port}"] if verb == "router" else ["--navdata-port", str(free_port()),
+                                                                                "--video-port", str(port),
+                                                                                "--at-port", str(free_port())]
+        proc = navren(tmp_path, verb, *args)
+        try:
+            wait_port("127.0.0.1", port, 60, proc)
+            time.sleep(0.5)  # in its wait, past the log line
+            tids = threads(proc.pid)
+            n = n or len(tids)
+            assert libc.tgkill(proc.pid, tids[i % len(tids)], signal.SIGTERM) == 0
+            assert proc.wait(10) == 0, f"thread {i % len(tids)} of {len(tids)}"
+        finally:
+            proc.kill()
+        if i + 1 >= min(n, 4):  # the main thread and three others
+            break
 
 
 def up(tmp_path, panel: bool):

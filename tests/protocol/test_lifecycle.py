@@ -1,5 +1,6 @@
 """A process asked to stop ends within its grace even when its graceful stop hangs (protocol/lifecycle.py)."""
 
+import ctypes
 import signal
 import subprocess
 import sys
@@ -7,11 +8,15 @@ import time
 
 CHILD = """
 import sys, threading, time
-from protocol.lifecycle import stop_on_signals
+from protocol.lifecycle import stop_on_signals, wait_for_stop
 stop = threading.Event()
 stop_on_signals(stop.set, grace_s=1)
-print("ready", flush=True)
-stop.wait()
+other = []
+threading.Thread(target=lambda: (other.append(threading.get_native_id()), time.sleep(60)), daemon=True).start()
+while not other:
+    time.sleep(0.01)
+print("ready", other[0], flush=True)
+wait_for_stop(stop)
 if sys.argv[1] == "hang":  # a bus close that waits on a peer which died with us
     threading.Event().wait()
 sys.exit(0)
@@ -20,8 +25,23 @@ sys.exit(0)
 
 def start(mode: str) -> subprocess.Popen:
     p = subprocess.Popen([sys.executable, "-c", CHILD, mode], stdout=subprocess.PIPE, text=True)
-    assert p.stdout.readline().strip() == "ready"
+    ready, p.other_thread = p.stdout.readline().split()
+    assert ready == "ready"
     return p
+
+
+def tgkill(pid: int, tid: int, sig: int) -> None:
+    """A signal to one thread of a process: what the kernel may do with a process's SIGTERM."""
+    assert ctypes.CDLL(None, use_errno=True).tgkill(pid, tid, sig) == 0
+
+
+def test_a_sigterm_the_kernel_hands_to_another_thread_still_stops_it():
+    p = start("clean")
+    try:
+        tgkill(p.pid, int(p.other_thread), signal.SIGTERM)
+        assert p.wait(10) == 0  # with a bare stop.wait() the main thread never runs the handler
+    finally:
+        p.kill()
 
 
 def test_a_graceful_stop_exits_normally():
