@@ -47,8 +47,10 @@ class LearnedDepth:
     def __init__(self, checkpoint: str | Path = WEIGHTS):
         import torch  # noqa: F401 (the server's own dependency; imported only when used)
 
+        from server.denormals import flush_denormals
         from server.depth.model import load_checkpoint
 
+        flush_denormals()  # this thread runs the network on every frame
         self.net, self.cfg, self.meta = load_checkpoint(checkpoint)
         self.checkpoint = str(checkpoint)
 

@@ -199,7 +199,10 @@ def _worker_init() -> None:
     os.environ["OMP_NUM_THREADS"] = "1"
     import torch
 
+    from server.denormals import flush_denormals
+
     torch.set_num_threads(1)
+    flush_denormals()  # the SB3 and classifier baselines train here too
 
 
 def _stop_workers(pool: ProcessPoolExecutor, timeout_s: float = 30.0) -> None:

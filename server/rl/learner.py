@@ -40,6 +40,7 @@ from torch import nn
 
 from server.rl.network import ALEXNET_FC, ALEXNET_WIDTHS, QNetwork, preprocess
 from server.rl.trunk import apply_trunk
+from server.denormals import flush_denormals
 from server.rl.checkpoint_files import pair_paths
 
 __all__ = ["N_ACTIONS", "PRESETS", "Batch", "Learner", "LearnerConfig"]
@@ -136,6 +137,7 @@ class Learner:
 
     def __init__(self, cfg: LearnerConfig, device: str | torch.device = "cpu",
                  net_fn: Callable[[], nn.Module] | None = None):
+        flush_denormals()  # this thread acts with the net, and starts the learner thread
         self.cfg = cfg
         self.device = torch.device(device)
         # Seeded init without disturbing the caller's global torch RNG.

@@ -12,6 +12,7 @@ from collections import OrderedDict
 import cv2
 import numpy as np
 
+from server.denormals import flush_denormals
 from server.rl.learner import Batch, Learner
 from server.rl.replay import ReplayStore
 
@@ -97,6 +98,7 @@ class LearnerWorker(threading.Thread):
             self._cv.notify_all()
 
     def run(self) -> None:
+        flush_denormals()
         try:
             while True:
                 with self._cv:

@@ -396,3 +396,46 @@ def test_batch_demo_must_match_its_rows():
     with pytest.raises(ValueError, match="demo has 1 rows"):
         Batch(s=f, a=np.zeros(2, np.int64), r=np.zeros(2, np.float32), s2=f, terminal=np.zeros(2, bool),
               demo=np.zeros(1, bool))
+
+
+# ---- denormals (server/denormals.py) -------------------------------------------------------------
+
+def _flushed() -> bool:
+    return (torch.tensor([1e-39]) * 1.0).item() == 0.0  # a subnormal float32 survives unless flushed
+
+
+def test_the_acting_thread_and_the_learner_thread_flush_denormals(tmp_path):
+    """A trained net's subnormal weights made every forward pass ~7x slower; both threads that run
+    the net must flush them, whoever started them."""
+    import threading
+
+    import cv2
+
+    from server.rl.replay import ReplayStore
+    from server.rl.worker import LearnerWorker
+
+    seen = {}
+
+    def acting():
+        torch.set_flush_denormal(False)
+        seen["before"] = _flushed()
+        lr = Learner(tiny_cfg())
+        seen["acting"] = _flushed()
+        store = ReplayStore(tmp_path / "replay.sqlite")
+        rng = np.random.default_rng(0)
+        obs = [store.add_observation("s", cv2.imencode(".jpg", rng.integers(0, 256, (16, 16, 3), np.uint8))[1]
+                                     .tobytes(), (1.0, 1.0, 1.0), 0, i) for i in range(3)]
+        store.add_transitions("s", [(obs[i], 0, 0.1, obs[i + 1], False, True, False, 0, i) for i in range(2)])
+        update = lr.update
+        lr.update = lambda b: (seen.setdefault("learner", _flushed()), update(b))[1]
+        torch.set_flush_denormal(False)  # the worker must not depend on what it inherits
+        w = LearnerWorker(lr, store)
+        w.start()
+        w.allow(1)
+        w.wait_until(1)
+        w.stop()
+
+    t = threading.Thread(target=acting)
+    t.start()
+    t.join(60)
+    assert seen == {"before": False, "acting": True, "learner": True}
