@@ -5,8 +5,9 @@ import threading
 
 from tqdm import tqdm
 
-# Seconds per unit on an idle 2-core CPU with the cpu preset (`make run`, 700 + 700 + 2300, ≈ 5 min).
-EXPERT_S, UPDATE_S, ONLINE_S = 0.04, 0.06, 0.1
+# Seconds per unit on an idle 2-core CPU with the cpu preset (`make run`, 700 + 700 + 2300: 158 s
+# in `navren bench train`, 21 s of them pretraining and 113 s online).
+EXPERT_S, UPDATE_S, ONLINE_S = 0.035, 0.03, 0.05
 
 
 def estimate_s(n_expert: int, m_pretrain: int, n_online: int) -> float:

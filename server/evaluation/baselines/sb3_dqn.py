@@ -19,6 +19,7 @@ import numpy as np
 
 from protocol import Action
 from protocol.messages import LEARNED_ACTIONS
+from server.denormals import flush_denormals
 from server.evaluation.evaluate import ENV_ID
 from server.rl.reward import RewardSettings, compute_reward
 
@@ -77,6 +78,7 @@ def train_sb3(arena: str, steps: int, out: str, seed: int = 0, depth: str = "lea
         from stable_baselines3 import DQN
     except ImportError as e:
         raise ImportError("sb3-dqn needs stable-baselines3: pip install -e '.[peers]'") from e
+    flush_denormals()  # as for our learner: a trained net's subnormal weights slow every update
     env = make_env(arena, depth)
     model = DQN("CnnPolicy", env, buffer_size=max(steps, 100), learning_starts=min(100, steps // 4),
                 target_update_interval=200, train_freq=1, gradient_steps=1, exploration_fraction=0.5,
