@@ -29,6 +29,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from server.evaluation.benchio import machine, write_json
+from server.evaluation.run_store import RunStore
 from server.rl.method import DEPARTURES
 from server.defaults import BUDGETS
 
@@ -227,41 +228,6 @@ def _log_line(r) -> str:
     return r["log"] if isinstance(r, dict) else r[1]
 
 
-class RunStore:
-    """Each finished run of a report, one JSON file, so that a report cut short resumes where it stopped.
-
-    A run is kept only for the same commit (a clean tree: a dirty one may not be the code that made it)
-    and the same settings (quick, step cap, evaluation seed, budget); `--fresh` keeps none.
-    """
-
-    def __init__(self, folder: Path, commit: str, settings: dict, fresh: bool = False):
-        self.folder, self.fresh = folder, fresh
-        self.stamp = {"commit": commit, **settings}
-        self.usable = not fresh and commit != "unknown" and not commit.endswith("+dirty")
-
-    def _path(self, key: tuple) -> Path:
-        return self.folder / ("-".join(str(k) for k in key).replace(" ", "_").replace(",", "") + ".json")
-
-    def get(self, key: tuple, budget) -> object | None:
-        p = self._path(key)
-        if not self.usable or not p.is_file():
-            return None
-        try:
-            saved = json.loads(p.read_text())
-        except (OSError, ValueError):
-            return None  # half-written by a killed report: run it again
-        if saved.get("stamp") != {**self.stamp, "budget": list(budget)} or saved.get("key") != list(key):
-            return None
-        return saved["result"]
-
-    def put(self, key: tuple, budget, result) -> None:
-        self.folder.mkdir(parents=True, exist_ok=True)
-        tmp = self._path(key).with_suffix(".tmp")
-        tmp.write_text(json.dumps({"key": list(key), "stamp": {**self.stamp, "budget": list(budget)},
-                                   "result": result}))
-        tmp.replace(self._path(key))
-
-
 # Long on purpose: the report's whole plan in one place (runs, resume, figures), in the order it executes.
 def run_report(out: Path, quick: bool = False, seeds: int | None = None, arenas=None, methods=None,
                max_steps: int | None = None, ablation: bool = True, progress: bool = True,
@@ -304,6 +270,7 @@ def run_report(out: Path, quick: bool = False, seeds: int | None = None, arenas=
         log(f"{_log_line(done[k])} (kept from an earlier run at this commit)")
     bar = tqdm(total=len(tasks), initial=len(done), desc="report", unit="run", disable=not progress)
     pool = ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=get_context("spawn"), initializer=_worker_init)
+    made = 0  # runs this sitting finished
     try:
         futures = {pool.submit(_call, runner, *spec): key for key, spec in tasks.items() if key not in done}
         for f in as_completed(futures):
@@ -312,8 +279,10 @@ def run_report(out: Path, quick: bool = False, seeds: int | None = None, arenas=
             store.put(key, budget(key[1]), r)  # a report cut short resumes from here
             log(_log_line(r))
             bar.update(1)
+            made += 1
     except BaseException:  # Ctrl-C, SIGTERM or a failed run: no worker, router or sim is left behind
         _stop_workers(pool)
+        store.add_sitting(time.perf_counter() - t_start, made)
         raise
     pool.shutdown()
     bar.close()
@@ -334,13 +303,17 @@ def run_report(out: Path, quick: bool = False, seeds: int | None = None, arenas=
             curves[name] = str(metrics.resolve().relative_to(out.resolve()))  # relative: the folder can move
 
     wall = time.perf_counter() - t_start
+    sittings = store.add_sitting(wall, made)
+    machines: dict[str, int] = {}
+    for key in tasks:
+        machines[store.machines[key]] = machines.get(store.machines[key], 0) + 1
     run_s = sum(r["train_s"] + r["eval_s"] if isinstance(r, dict) else r[2] for r in done.values())
     record = {"quick": quick, "seeds": seeds, "ablation_seeds": ablation_seeds if ablation else 0, "jobs": jobs,
               "arenas": arenas, "methods": methods, "skipped": skipped, "kept": len(tasks) - len(futures),
               "runs": len(tasks), "run_s": round(run_s, 1),
               "budgets": {a: (QUICK_BUDGET if quick else BUDGETS[a]) for a in arenas}, "eval_seed": EVAL_SEED,
               "max_steps": max_steps, "stuck_after": 10, "lockstep": True, "commit": commit,
-              "wall_s": round(wall, 1),
+              "wall_s": round(wall, 1), "sittings": sittings, "run_machines": machines,
               "command": "navren " + " ".join(sys.argv[1:]), "machine": machine(), "log": lines,
               "curves": curves}
     write_json(out / "runs.json", {"settings": record, "runs": runs, "ablation": abl})

@@ -192,6 +192,7 @@ def write_markdown(path: Path, results: dict, runs: dict, rec: dict, figures: di
           + (f"; {rec['kept']} of {rec['runs']} runs kept from earlier invocations at this commit, the {rec['runs']} "
              f"runs took {rec['run_s'] / 60:.1f} min in all ({rec['run_s'] / 60 / max(1, rec['jobs']):.1f} min "
              f"at {rec['jobs']} at once)" if rec.get("kept") else ""),
+          *_sittings(rec),
           f"- ablation of the departures: {rec['ablation_seeds']} seed(s) per arena" if rec.get("ablation_seeds")
           else "- no ablation of the departures",
           f"- seeds: training 0..{rec['seeds'] - 1}; evaluation base seed {rec['eval_seed']} "
@@ -205,6 +206,20 @@ def write_markdown(path: Path, results: dict, runs: dict, rec: dict, figures: di
           "## Run log", "", "```", *rec["log"], "```", ""]
     path.write_text("\n".join(L))
     return path
+
+
+def _sittings(rec: dict) -> list[str]:
+    """The report's wall time over every sitting it took, and the boxes its runs were made on."""
+    sittings, machines = rec.get("sittings", []), rec.get("run_machines", {})
+    lines = []
+    if len(sittings) > 1:
+        lines.append(f"- {len(sittings)} sittings at this commit took {sum(s['wall_s'] for s in sittings) / 60:.1f} "
+                     "min of wall time in all (" + "; ".join(f"{s['wall_s'] / 60:.1f} min, {s['runs_made']} runs, "
+                                                             f"{s['machine']}" for s in sittings) + ")")
+    if len(machines) > 1:
+        lines.append("- runs made on more than one box (lock-step repeats on one CPU kind only): "
+                     + "; ".join(f"{n} on {m}" for m, n in machines.items()))
+    return lines
 
 
 def _ends(rs: list[dict]) -> str:

@@ -137,6 +137,7 @@ def test_report_quick(tmp_path):
 
 def test_a_report_cut_short_resumes_at_the_same_commit_only(tmp_path, monkeypatch):
     import server.evaluation.report as report
+    import server.evaluation.run_store as run_store
 
     def sl_report(commit, **kw):
         monkeypatch.setattr(report, "_commit", lambda out=None: commit)
@@ -146,11 +147,21 @@ def test_a_report_cut_short_resumes_at_the_same_commit_only(tmp_path, monkeypatc
     first = sl_report("abc")
     assert (first["kept"], first["runs"]) == (0, 2) and len(list((tmp_path / "work-quick" / "done").glob("*.json"))) == 2
     (tmp_path / "work-quick" / "done" / "run-sc_room-sl-1.json").unlink()  # as if killed before seed 1 finished
+    assert [s["runs_made"] for s in first["sittings"]] == [2]
+    monkeypatch.setattr(run_store, "machine", lambda: "box B")  # the second sitting on another box
+    with open(tmp_path / "work-quick" / "done" / "sittings.jsonl", "a") as f:
+        f.write('{"stamp": {"commit": "ab')  # a sitting killed while it wrote its line
     again = sl_report("abc")
     assert again["kept"] == 1 and sum("kept from an earlier run" in x for x in again["log"]) == 1
+    # The wall time is both sittings', and the run made on box B is told apart.
+    assert [s["runs_made"] for s in again["sittings"]] == [2, 1] and again["sittings"][1]["machine"] == "box B"
+    assert sorted(again["run_machines"].values()) == [1, 1] and again["run_machines"]["box B"] == 1
+    md = (tmp_path / "REPORT.md").read_text()
+    assert "2 sittings at this commit took" in md and "runs made on more than one box" in md and "1 on box B" in md
     assert json.loads((tmp_path / "runs.json").read_text())["runs"]["sc_room"]["sl"][0]["per_start"] == \
         json.loads((tmp_path / "work-quick" / "done" / "run-sc_room-sl-0.json").read_text())["result"]["per_start"]
-    assert sl_report("def")["kept"] == 0  # other code: everything runs again
+    other = sl_report("def")
+    assert other["kept"] == 0 and len(other["sittings"]) == 1  # other code: everything runs again, its own sittings
     assert sl_report("def+dirty")["kept"] == 0  # a dirty tree is not the code of any commit
     assert sl_report("def", fresh=True)["kept"] == 0
     assert sl_report("def", max_steps=20)["kept"] == 0  # other settings
