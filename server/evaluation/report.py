@@ -19,7 +19,6 @@ so a run's numbers do not depend on how many run beside it.
 import json
 import os
 import shutil
-import subprocess
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -29,7 +28,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from server.evaluation.benchio import machine, write_json
-from server.evaluation.run_store import RunStore
+from server.evaluation.run_store import RunStore, code_id, head_commit
 from server.rl.method import DEPARTURES
 from server.defaults import BUDGETS
 
@@ -67,7 +66,7 @@ def add_report_parser(sub) -> None:
     p.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1),
                    help="runs at once, each a process with one torch thread (default: 2 on 2+ cores)")
     p.add_argument("--fresh", action="store_true",
-                   help="run everything again (by default a report at the same commit keeps the runs it finished)")
+                   help="run everything again (by default a report of the same code keeps the runs it finished)")
     p.add_argument("--render", metavar="RUNS_JSON", help="only draw the report again from a report's runs.json")
     p.set_defaults(func=cmd_report)
 
@@ -78,18 +77,6 @@ def _sb3_available() -> bool:
     except ImportError:
         return False
     return True
-
-
-def _commit(out: Path | None = None) -> str:
-    """HEAD, "+dirty" if tracked files differ from it (the report's own outputs in `out` aside)."""
-    try:
-        rev = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
-        spec = ["--", ".", f":(exclude){out.resolve()}"] if out is not None else []
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", *spec], capture_output=True,
-                               text=True).stdout.strip()
-        return rev + ("+dirty" if dirty else "")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
 
 
 class Runner:
@@ -249,7 +236,7 @@ def run_report(out: Path, quick: bool = False, seeds: int | None = None, arenas=
             tqdm.write(msg)
 
     runner = Runner(work, quick, max_steps, print)
-    t_start, commit = time.perf_counter(), _commit(out)  # the code the runs are made with
+    t_start, commit, code = time.perf_counter(), head_commit(out), code_id(out)  # the code the runs are made with
 
     def budget(arena):
         return QUICK_BUDGET if quick else BUDGETS[arena]
@@ -263,19 +250,25 @@ def run_report(out: Path, quick: bool = False, seeds: int | None = None, arenas=
         for name, (double, clip) in FIG4.items():
             if (double, clip) != (True, True):  # the main curve is the navren run of seed 0
                 tasks[("fig4", arenas[0], name, 0)] = ("curve", arenas[0], 0, budget(arenas[0]), double, clip)
-    store = RunStore(work / "done", commit, {"quick": quick, "max_steps": max_steps, "eval_seed": EVAL_SEED},
-                     fresh=fresh)
+    store = RunStore(work / "done", code, {"quick": quick, "max_steps": max_steps, "eval_seed": EVAL_SEED},
+                     fresh=fresh, commit=commit)
     done: dict[tuple, object] = {k: r for k in tasks if (r := store.get(k, budget(k[1]))) is not None}
     for k in done:
-        log(f"{_log_line(done[k])} (kept from an earlier run at this commit)")
+        log(f"{_log_line(done[k])} (kept from an earlier run of this code)")
     bar = tqdm(total=len(tasks), initial=len(done), desc="report", unit="run", disable=not progress)
     pool = ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=get_context("spawn"), initializer=_worker_init)
     made = 0  # runs this sitting finished
+    main_curve = ("run", arenas[0], "navren", 0)  # Fig. 4's DDQN-and-clipping curve
     try:
         futures = {pool.submit(_call, runner, *spec): key for key, spec in tasks.items() if key not in done}
         for f in as_completed(futures):
             key = futures[f]
             done[key] = r = f.result()
+            if key[0] == "fig4":  # the curve is kept with the run, where a clone that resumes finds it
+                done[key] = r = [store.curve(key, Path(r[0])).name, *r[1:]]
+            elif key == main_curve:
+                store.curve(key, work / arenas[0] / "seed0" / "navren-learned" / "sessions" / "navren-learned"
+                            / "metrics.jsonl")
             store.put(key, budget(key[1]), r)  # a report cut short resumes from here
             log(_log_line(r))
             bar.update(1)
@@ -297,9 +290,9 @@ def run_report(out: Path, quick: bool = False, seeds: int | None = None, arenas=
             abl[a][m].append(done[key])
     curves = {}
     if ablation and "navren" in methods:
-        main = work / arenas[0] / "seed0" / "navren-learned" / "sessions" / "navren-learned" / "metrics.jsonl"
         for name in FIG4:
-            metrics = main if FIG4[name] == (True, True) else Path(done[("fig4", arenas[0], name, 0)][0])
+            metrics = store.curve(main_curve) if FIG4[name] == (True, True) else \
+                store.folder / done[("fig4", arenas[0], name, 0)][0]
             curves[name] = str(metrics.resolve().relative_to(out.resolve()))  # relative: the folder can move
 
     wall = time.perf_counter() - t_start
@@ -312,7 +305,7 @@ def run_report(out: Path, quick: bool = False, seeds: int | None = None, arenas=
               "arenas": arenas, "methods": methods, "skipped": skipped, "kept": len(tasks) - len(futures),
               "runs": len(tasks), "run_s": round(run_s, 1),
               "budgets": {a: (QUICK_BUDGET if quick else BUDGETS[a]) for a in arenas}, "eval_seed": EVAL_SEED,
-              "max_steps": max_steps, "stuck_after": 10, "lockstep": True, "commit": commit,
+              "max_steps": max_steps, "stuck_after": 10, "lockstep": True, "commit": commit, "code": code,
               "wall_s": round(wall, 1), "sittings": sittings, "run_machines": machines,
               "command": "navren " + " ".join(sys.argv[1:]), "machine": machine(), "log": lines,
               "curves": curves}
@@ -360,7 +353,7 @@ def render_report(runs_json: Path) -> dict:
         d = out / ("work-quick" if record.get("quick") else "work") / arenas[0] / "seed0"
         record["curves"] = {n: str(d / Runner.sid("learned", *dc) / "sessions" / Runner.sid("learned", *dc)
                                    / "metrics.jsonl") for n, dc in FIG4.items()}
-    record["rendered"] = {"commit": _commit(out), "command": "navren " + " ".join(sys.argv[1:])}
+    record["rendered"] = {"commit": head_commit(out), "command": "navren " + " ".join(sys.argv[1:])}
     return _render(out, runs, record, saved.get("ablation"))
 
 

@@ -184,12 +184,13 @@ def write_markdown(path: Path, results: dict, runs: dict, rec: dict, figures: di
               f"![Fig. 4]({Path(figures['fig4']).name})", "",
               "Variants: " + ", ".join(curves) + ". All learn from the learned depth estimator, seed 0.", "",
               *convergence_summary(curves), ""]
-    L += ["## Settings", "", f"- commit `{rec['commit']}`; command `{rec['command']}`"
+    L += ["## Settings", "", f"- commit `{rec['commit']}`" + (f" (code `{rec['code']}`: the tracked files outside this folder)"
+                                          if rec.get("code") else "") + f"; command `{rec['command']}`"
           + (f"; rendered again by `{rec['rendered']['command']}` at commit `{rec['rendered']['commit']}`"
              if rec.get("rendered") else ""),
           f"- wall time {rec['wall_s'] / 60:.1f} min on {rec['machine']}"
           + (f", {rec['jobs']} runs at once (`--jobs`), one torch thread each" if rec.get("jobs") else "")
-          + (f"; {rec['kept']} of {rec['runs']} runs kept from earlier invocations at this commit, the {rec['runs']} "
+          + (f"; {rec['kept']} of {rec['runs']} runs kept from earlier invocations of this code, the {rec['runs']} "
              f"runs took {rec['run_s'] / 60:.1f} min in all ({rec['run_s'] / 60 / max(1, rec['jobs']):.1f} min "
              f"at {rec['jobs']} at once)" if rec.get("kept") else ""),
           *_sittings(rec),
@@ -213,7 +214,7 @@ def _sittings(rec: dict) -> list[str]:
     sittings, machines = rec.get("sittings", []), rec.get("run_machines", {})
     lines = []
     if len(sittings) > 1:
-        lines.append(f"- {len(sittings)} sittings at this commit took {sum(s['wall_s'] for s in sittings) / 60:.1f} "
+        lines.append(f"- {len(sittings)} sittings of this code took {sum(s['wall_s'] for s in sittings) / 60:.1f} "
                      "min of wall time in all (" + "; ".join(f"{s['wall_s'] / 60:.1f} min, {s['runs_made']} runs, "
                                                              f"{s['machine']}" for s in sittings) + ")")
     if len(machines) > 1:

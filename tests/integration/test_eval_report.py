@@ -123,6 +123,7 @@ def test_report_quick(tmp_path):
     moved = tmp_path / "moved"
     shutil.copytree(out, moved)
     shutil.rmtree(out / "work-quick" / "hallway" / "seed0" / "navren-learned-d0c0")  # the original's are gone
+    shutil.rmtree(moved / "work-quick" / "hallway")  # and the sessions: the curves are kept with the finished runs
     (moved / "fig4-convergence.png").unlink()
     r = navren("report", "--render", str(moved / "runs.json"), timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
@@ -135,12 +136,13 @@ def test_report_quick(tmp_path):
     assert r.returncode == 2 and "not a report's runs.json" in r.stderr
 
 
-def test_a_report_cut_short_resumes_at_the_same_commit_only(tmp_path, monkeypatch):
+def test_a_report_cut_short_resumes_with_the_same_code_only(tmp_path, monkeypatch):
     import server.evaluation.report as report
     import server.evaluation.run_store as run_store
 
-    def sl_report(commit, **kw):
-        monkeypatch.setattr(report, "_commit", lambda out=None: commit)
+    def sl_report(code, commit="c1", **kw):
+        monkeypatch.setattr(report, "code_id", lambda out: code)
+        monkeypatch.setattr(report, "head_commit", lambda out=None: commit)
         return report.run_report(tmp_path, quick=True, arenas=["sc_room"], methods=["sl"], seeds=2, ablation=False,
                                  progress=False, **kw)["settings"]
 
@@ -151,15 +153,16 @@ def test_a_report_cut_short_resumes_at_the_same_commit_only(tmp_path, monkeypatc
     monkeypatch.setattr(run_store, "machine", lambda: "box B")  # the second sitting on another box
     with open(tmp_path / "work-quick" / "done" / "sittings.jsonl", "a") as f:
         f.write('{"stamp": {"commit": "ab')  # a sitting killed while it wrote its line
-    again = sl_report("abc")
+    again = sl_report("abc", commit="c2")  # a commit that added the finished runs: the same code
     assert again["kept"] == 1 and sum("kept from an earlier run" in x for x in again["log"]) == 1
     # The wall time is both sittings', and the run made on box B is told apart.
     assert [s["runs_made"] for s in again["sittings"]] == [2, 1] and again["sittings"][1]["machine"] == "box B"
     assert sorted(again["run_machines"].values()) == [1, 1] and again["run_machines"]["box B"] == 1
     md = (tmp_path / "REPORT.md").read_text()
-    assert "2 sittings at this commit took" in md and "runs made on more than one box" in md and "1 on box B" in md
+    assert "2 sittings of this code took" in md and "runs made on more than one box" in md and "1 on box B" in md
     assert json.loads((tmp_path / "runs.json").read_text())["runs"]["sc_room"]["sl"][0]["per_start"] == \
         json.loads((tmp_path / "work-quick" / "done" / "run-sc_room-sl-0.json").read_text())["result"]["per_start"]
+    assert [s["commit"] for s in again["sittings"]] == ["c1", "c2"]
     other = sl_report("def")
     assert other["kept"] == 0 and len(other["sittings"]) == 1  # other code: everything runs again, its own sittings
     assert sl_report("def+dirty")["kept"] == 0  # a dirty tree is not the code of any commit
