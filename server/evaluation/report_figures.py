@@ -184,7 +184,7 @@ def write_markdown(path: Path, results: dict, runs: dict, rec: dict, figures: di
               f"![Fig. 4]({Path(figures['fig4']).name})", "",
               "Variants: " + ", ".join(curves) + ". All learn from the learned depth estimator, seed 0.", "",
               *convergence_summary(curves), ""]
-    L += ["## Settings", "", f"- commit `{rec['commit']}`" + (f" (code `{rec['code']}`: the tracked files outside this folder)"
+    L += ["## Settings", "", f"- commit `{rec['commit']}`" + (f" (code `{rec['code']}`: the files that can change a run)"
                                           if rec.get("code") else "") + f"; command `{rec['command']}`"
           + (f"; rendered again by `{rec['rendered']['command']}` at commit `{rec['rendered']['commit']}`"
              if rec.get("rendered") else ""),
