@@ -76,6 +76,8 @@ def test_hostile_messages_end_no_process_and_leave_memory_bounded(router, tmp_pa
 
             # The sim: a nested header, a stranger's command, an off-arena reset.
             cmd = zs.declare_publisher(k.cmd("sim0"))
+            # A fresh publisher drops what it puts until it learns of a subscriber: wait for the sim's.
+            wait_until(lambda: cmd.matching_status.matching, 10, "the sim's command subscriber")
             cmd.put(b"", attachment=DEEP)
             p, a = encode(Command(vehicle="sim1", seq=1, action="forward"))
             cmd.put(p, attachment=a)
