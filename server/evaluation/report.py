@@ -21,7 +21,7 @@ import os
 import shutil
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from multiprocessing import get_context
 from pathlib import Path
 
@@ -207,6 +207,16 @@ def _stop_workers(pool: ProcessPoolExecutor, timeout_s: float = 30.0) -> None:
             w.kill()
 
 
+def as_finished(futures, poll_s: float = 0.25):
+    """concurrent.futures.as_completed that wakes every poll_s: the kernel may hand SIGTERM to a pool or
+    tqdm thread, and Python runs the handler only when the main thread next runs bytecode, which a wait
+    without timeout does not do until a run ends (docs/architecture.md, "Processes")."""
+    pending = set(futures)
+    while pending:
+        finished, pending = wait(pending, timeout=poll_s, return_when=FIRST_COMPLETED)
+        yield from finished
+
+
 def _call(runner: "Runner", what: str, *args):
     return getattr(runner, what)(*args)
 
@@ -261,7 +271,7 @@ def run_report(out: Path, quick: bool = False, seeds: int | None = None, arenas=
     main_curve = ("run", arenas[0], "navren", 0)  # Fig. 4's DDQN-and-clipping curve
     try:
         futures = {pool.submit(_call, runner, *spec): key for key, spec in tasks.items() if key not in done}
-        for f in as_completed(futures):
+        for f in as_finished(futures):
             key = futures[f]
             done[key] = r = f.result()
             if key[0] == "fig4":  # the curve is kept with the run, where a clone that resumes finds it
