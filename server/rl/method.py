@@ -86,3 +86,9 @@ def reward_settings(method: str = DEFAULT_METHOD, **explicit) -> RewardSettings:
     values.update(_RewardEnv().model_dump(exclude_none=True))
     values.update({k: v for k, v in explicit.items() if v is not None})
     return RewardSettings(**values)
+
+
+def discount(method: str = DEFAULT_METHOD, gamma: float | None = None) -> float:
+    """The method's γ unless one is given. Every entry point (sessions, `navren server`, imports, the SB3
+    baseline) takes the discount from here, as it takes the reward from `reward_settings`."""
+    return float(departure(method, "gamma") if gamma is None else gamma)
