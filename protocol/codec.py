@@ -17,6 +17,8 @@ from protocol.errors import ProtocolError
 from protocol.messages import MESSAGE_TYPES, PROTOCOL_VERSION, Observation
 
 DEFAULT_MAX_BYTES = 8 * 1024 * 1024
+# The JPEG quality vehicles send frames at: what acting, the replay store and evaluation all see.
+WIRE_JPEG_QUALITY = 90
 MAX_HEADER_BYTES = 64 * 1024  # a real header is under 1 KB; a big one is an attack on the JSON parser
 FRAME_ENCODINGS = ("jpeg", "rgb8")
 DEPTH_ENCODING = "png-u16-mm"  # uint16 millimetres in a 16-bit PNG; 0 means no return
@@ -25,7 +27,8 @@ DEPTH_MAX_M = 65.535
 M = TypeVar("M", bound=BaseModel)
 
 
-def encode(msg: BaseModel, *, frame_encoding: str = "jpeg", jpeg_quality: int = 90) -> tuple[bytes, bytes]:
+def encode(msg: BaseModel, *, frame_encoding: str = "jpeg", jpeg_quality: int = WIRE_JPEG_QUALITY
+           ) -> tuple[bytes, bytes]:
     """Returns (payload, attachment)."""
     parts: list[tuple[dict, bytes]] = []
     if isinstance(msg, Observation):
@@ -132,6 +135,16 @@ def _describe(name: str, e: ValidationError) -> str:
     return f"{name}.{loc}: {first['msg']}{more}"
 
 
+def on_the_wire(frame: np.ndarray, encoding: str = "jpeg", quality: int = WIRE_JPEG_QUALITY) -> np.ndarray:
+    """The frame a server decodes after a vehicle sent `frame`: for frames that never cross a bus (the
+    baselines' data, rendered in process), so that they are the frames flights see."""
+    h, w = frame.shape[:2]
+    obs = Observation(vehicle="local", seq=0, cmd_seq=0, t_capture_ns=0, width=w, height=h, frame=frame)
+    meta, data = _encode_frame(obs, encoding, quality)
+    _attach_images(obs, {"frame": (meta["encoding"], memoryview(data))})
+    return obs.frame
+
+
 def _encode_frame(obs: Observation, encoding: str, quality: int) -> tuple[dict, bytes]:
     frame = obs.frame
     if frame.dtype != np.uint8 or frame.shape != (obs.height, obs.width, 3):
@@ -183,6 +196,7 @@ def _attach_images(obs: Observation, parts: dict[str, tuple[str, memoryview]]) -
     if frame.shape != (h, w, 3):
         raise ProtocolError("image", f"frame is {frame.shape[1]}x{frame.shape[0]}, header says {w}x{h}")
     obs.frame = frame
+    obs.wire_frame, obs.wire_encoding = bytes(data), enc
     if "depth" in parts:
         enc, data = parts["depth"]
         if enc != DEPTH_ENCODING:

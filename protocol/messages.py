@@ -8,7 +8,7 @@ from enum import Enum
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 PROTOCOL_VERSION = 1
 
@@ -94,6 +94,10 @@ class Observation(Message):
     pose: Pose | None = None
     frame: np.ndarray | None = Field(default=None, exclude=True, repr=False)
     depth: np.ndarray | None = Field(default=None, exclude=True, repr=False)
+    # The frame part exactly as it arrived, and its encoding: what the replay store keeps, so that
+    # learning reads the very bytes acting decoded (docs/architecture.md, "One world").
+    wire_frame: bytes | None = Field(default=None, exclude=True, repr=False)
+    wire_encoding: Literal["jpeg", "rgb8"] | None = Field(default=None, exclude=True)
 
 
 class Command(Message):
@@ -128,11 +132,20 @@ class VehicleInfo(Message):
 
 
 class ResetRequest(Message):
-    """Payload of `sim/reset`: a start index of the arena, or an explicit pose."""
+    """Payload of `sim/reset`: a start index of the arena, an explicit pose, or a random free pose
+    that the sim draws from `free_pose_seed` (it knows the geometry; the same seed, the same pose).
+    `seed` reseeds the primitives' noise."""
 
     start: int | None = Field(default=None, ge=0, le=10_000)
     pose: Pose | None = None
+    free_pose_seed: int | None = Field(default=None, ge=0, le=2**32 - 1)
     seed: int | None = Field(default=None, ge=0, le=2**32 - 1)
+
+    @model_validator(mode="after")
+    def _one_place(self):
+        if sum(x is not None for x in (self.start, self.pose, self.free_pose_seed)) > 1:
+            raise ValueError("give one of start, pose and free_pose_seed")
+        return self
 
 
 class SessionStatus(Message):

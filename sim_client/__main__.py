@@ -9,6 +9,7 @@ import sys
 import threading
 
 from protocol.bus import BusSettings, add_bus_args
+from protocol.codec import WIRE_JPEG_QUALITY
 from protocol.lifecycle import stop_on_signals
 from sim_client.arena import ArenaError, arena_names, load_arena
 
@@ -24,7 +25,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--width", type=int, help="camera width (default 160)")
     ap.add_argument("--height", type=int, help="camera height (default 90)")
     ap.add_argument("--encoding", choices=["jpeg", "rgb8"], default="jpeg", help="frame encoding on the wire")
-    ap.add_argument("--jpeg-quality", type=int, default=90)
+    ap.add_argument("--jpeg-quality", type=int, default=WIRE_JPEG_QUALITY)
     ap.add_argument("--seed", type=int, default=0, help="seed of the primitives' noise and the start choice")
     ap.add_argument("--start", type=int, default=0, help="arena start index to begin at")
     ap.add_argument("--no-noise", action="store_true", help="exact kinematics")

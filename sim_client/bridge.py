@@ -14,8 +14,10 @@ import numpy as np
 from protocol import (Action, Command, FlightState, Observation, Pose, ProtocolError, ResetRequest,
                       Telemetry, VehicleInfo, decode, encode)
 from protocol.bus import BusSettings, open_session, put
+from protocol.codec import WIRE_JPEG_QUALITY
 from protocol.messages import MOVES
 from protocol.vehicle import VehicleBridge, attachment, decode_command, serve, vehicle_endpoints
+from sim_client.free_pose import free_pose
 from sim_client.world import World
 
 log = logging.getLogger("navren.sim")
@@ -23,7 +25,7 @@ log = logging.getLogger("navren.sim")
 
 class SimBridge(VehicleBridge):
     def __init__(self, world: World, bus: BusSettings, vehicle: str = "sim0",
-                 frame_encoding: str = "jpeg", jpeg_quality: int = 90, telemetry_hz: float = 5.0,
+                 frame_encoding: str = "jpeg", jpeg_quality: int = WIRE_JPEG_QUALITY, telemetry_hz: float = 5.0,
                  send_depth: bool = True, reset_on_collision: bool = True):
         super().__init__(bus, vehicle, log)
         self.world = world
@@ -84,6 +86,8 @@ class SimBridge(VehicleBridge):
                 if req.seed is not None:
                     self.world.rng = np.random.default_rng(req.seed)
                 pose = (req.pose.x, req.pose.y, req.pose.yaw_deg) if req.pose else None
+                if req.free_pose_seed is not None:
+                    pose = free_pose(self.world, req.free_pose_seed)
                 self.world.reset(start=req.start, pose=pose)
                 with self._lock:
                     self.state = FlightState.hovering

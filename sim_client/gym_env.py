@@ -54,7 +54,14 @@ class NavrenArenaEnv(gym.Env):
             self.world.rng = np.random.default_rng(seed)
         options = options or {}
         self._steps = 0
-        self.world.reset(start=options.get("start"), pose=options.get("pose"))
+        pose = options.get("pose")
+        if options.get("free_pose_seed") is not None:  # a random free pose, drawn from its own seed
+            if pose is not None or options.get("start") is not None:
+                raise ValueError("reset options: give one of start, pose and free_pose_seed")
+            from sim_client.free_pose import free_pose
+
+            pose = free_pose(self.world, options["free_pose_seed"])
+        self.world.reset(start=options.get("start"), pose=pose)
         return self._observe(False)
 
     def step(self, action):

@@ -1,9 +1,12 @@
 """Persistent replay memory D_replay = D_E ∪ online (§IV-D, Algorithm 2), kept in `<data_dir>/replay.sqlite`.
 
-Frames are stored once (`observations`: wire JPEG bytes + scaled d_l, d_c, d_r), `transitions` point at them.
-Expert rows are never evicted; online rows are capped at `online_capacity`, oldest first. WAL +
-synchronous=NORMAL, one transaction per call: what a call returned survives `kill -9` (an OS crash may lose
-the last commits, never corrupts). One lock guards the connection (actor writes, learner samples, threads)."""
+Frames are stored once (`observations`: the frame part's bytes exactly as they arrived on the wire, its
+encoding, and scaled d_l, d_c, d_r), `transitions` point at them. A replay is a session's own: it samples
+and evicts only its own transitions, plus the D_E of sessions it names (`expert_from`); two sessions in one
+file never mix (docs/architecture.md, "One world"). Expert rows are never evicted; a session's online rows
+are capped at `online_capacity`, oldest first. WAL + synchronous=NORMAL, one transaction per call: what a
+call returned survives `kill -9` (an OS crash may lose the last commits, never corrupts). One lock guards
+the connection (actor writes, learner samples, threads)."""
 
 import json
 import math
@@ -15,25 +18,31 @@ from collections import OrderedDict, deque
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Self
+from typing import NamedTuple, Self
 
+import cv2
 import numpy as np
 
 FORMAT, VERSION = "navren-expert-dataset", 1
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS observations (
     id INTEGER PRIMARY KEY AUTOINCREMENT, session TEXT NOT NULL, episode INTEGER NOT NULL,
-    step INTEGER NOT NULL, jpeg BLOB NOT NULL, d_l REAL NOT NULL, d_c REAL NOT NULL, d_r REAL NOT NULL);
+    step INTEGER NOT NULL, jpeg BLOB NOT NULL, d_l REAL NOT NULL, d_c REAL NOT NULL, d_r REAL NOT NULL,
+    encoding TEXT NOT NULL DEFAULT 'jpeg');
 CREATE TABLE IF NOT EXISTS transitions (
     id INTEGER PRIMARY KEY AUTOINCREMENT, session TEXT NOT NULL, origin TEXT NOT NULL,
     s_id INTEGER NOT NULL REFERENCES observations(id), action INTEGER NOT NULL, reward REAL NOT NULL,
     s2_id INTEGER NOT NULL REFERENCES observations(id), terminal INTEGER NOT NULL, expert INTEGER NOT NULL,
     aggregated INTEGER NOT NULL, episode INTEGER NOT NULL, step INTEGER NOT NULL);
 CREATE INDEX IF NOT EXISTS transitions_expert ON transitions(expert, id);
+CREATE INDEX IF NOT EXISTS transitions_session ON transitions(session, expert, id);
+CREATE INDEX IF NOT EXISTS observations_session ON observations(session, id);
 CREATE INDEX IF NOT EXISTS transitions_s ON transitions(s_id);
 CREATE INDEX IF NOT EXISTS transitions_s2 ON transitions(s2_id);
 CREATE TABLE IF NOT EXISTS sessions (session TEXT PRIMARY KEY, state TEXT NOT NULL, updated REAL NOT NULL);
 """
+# `jpeg` holds the frame's wire bytes whatever their `encoding` (the name is older than rgb8 frames; kept so
+# that stores and exports written before still open). A file without `encoding` holds JPEG.
 OBS_COLS = ("id", "session", "episode", "step", "jpeg", "d_l", "d_c", "d_r")
 TR_COLS = ("id", "session", "origin", "s_id", "action", "reward", "s2_id", "terminal", "expert",
            "aggregated", "episode", "step")
@@ -41,8 +50,22 @@ FRAME_CACHE = 1024
 CHUNK = 500  # ids per `IN (...)`, well under SQLite's variable limit
 
 
+class TransitionRow(NamedTuple):
+    """A transition to store: (s, a, r, s', ...) by name (SB3 names its ReplayBufferSamples so)."""
+    s_id: int  # observation ids
+    action: int  # 0 forward, 1 left, 2 right
+    reward: float
+    s2_id: int
+    terminal: bool
+    expert: bool
+    aggregated: bool  # a §IV-D.b knowledge-based data point, not flown
+    episode: int
+    step: int
+
+
 @dataclass(frozen=True)
 class Transition:
+    """A sampled transition."""
     s: int  # observation id
     action: int  # 0 forward, 1 left, 2 right
     reward: float
@@ -50,6 +73,30 @@ class Transition:
     terminal: bool
     expert: bool
     aggregated: bool
+
+
+def frame_encoding(wire_encoding: str, width: int, height: int) -> str:
+    """The stored encoding of a wire frame: rgb8 bytes need their size to become a picture again."""
+    if wire_encoding == "jpeg":
+        return "jpeg"
+    if wire_encoding == "rgb8":
+        return f"rgb8:{int(width)}x{int(height)}"
+    raise ValueError(f"unknown frame encoding {wire_encoding!r} (jpeg or rgb8)")
+
+
+def decode_frame(data: bytes, encoding: str = "jpeg") -> np.ndarray:
+    """A stored frame as H×W×3 RGB, as the codec decoded it from the wire (protocol/codec.py)."""
+    if encoding == "jpeg":
+        bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR) if len(data) else None
+        if bgr is None:
+            raise ValueError(f"stored frame is not a decodable JPEG ({len(data)} bytes)")
+        return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    if encoding.startswith("rgb8:"):
+        w, h = (int(x) for x in encoding[5:].split("x"))
+        if len(data) != w * h * 3:
+            raise ValueError(f"stored rgb8 frame has {len(data)} bytes, {w}x{h}x3 needs {w * h * 3}")
+        return np.frombuffer(data, np.uint8).reshape(h, w, 3).copy()
+    raise ValueError(f"unknown stored frame encoding {encoding!r}")
 
 
 def _in(db, sql: str, ids: list[int]):
@@ -77,11 +124,19 @@ class ReplayStore:
         self.path, self.online_capacity = Path(path), int(online_capacity)
         self._lock = threading.RLock()
         self._db = sqlite3.connect(self.path, timeout=10.0, isolation_level=None, check_same_thread=False)
-        self._db.executescript("PRAGMA journal_mode=WAL; PRAGMA synchronous=NORMAL; PRAGMA foreign_keys=ON;"
-                               + SCHEMA)
-        self._frames: OrderedDict[int, bytes] = OrderedDict()
-        self._expert: list[int] | None = None  # sample index: expert ids, online ids (a deque, oldest first)
-        self._online, self._version = deque(), None
+        self._db.executescript("PRAGMA journal_mode=WAL; PRAGMA synchronous=NORMAL; PRAGMA foreign_keys=ON;")
+        self._upgrade()
+        self._db.executescript(SCHEMA)
+        self._frames: OrderedDict[int, tuple[bytes, str]] = OrderedDict()
+        # Sample indexes by scope (session, expert_from): [expert ids, online ids (a deque, oldest first)].
+        self._index: dict[tuple, list] = {}
+        self._version = None
+
+    def _upgrade(self) -> None:
+        """A store written before frames kept their encoding: every frame in it is JPEG."""
+        cols = [r[1] for r in self._db.execute("PRAGMA table_info(observations)")]
+        if cols and "encoding" not in cols:
+            self._db.execute("ALTER TABLE observations ADD COLUMN encoding TEXT NOT NULL DEFAULT 'jpeg'")
 
     @contextmanager
     def _tx(self):
@@ -93,19 +148,22 @@ class ReplayStore:
             raise
         self._db.execute("COMMIT")
 
-    def add_observation(self, session: str, jpeg: bytes, windows: tuple[float, float, float], episode: int, step: int
-                        ) -> int:
-        if not isinstance(jpeg, (bytes, bytearray, memoryview)) or len(jpeg) == 0:
-            raise ValueError("jpeg must be non-empty bytes")
+    def add_observation(self, session: str, frame: bytes, windows: tuple[float, float, float], episode: int,
+                        step: int, encoding: str = "jpeg") -> int:
+        """`frame`: the wire bytes as they arrived; `encoding`: "jpeg" or "rgb8:WxH" (frame_encoding)."""
+        if not isinstance(frame, (bytes, bytearray, memoryview)) or len(frame) == 0:
+            raise ValueError("frame must be non-empty bytes")
+        if encoding != "jpeg" and not encoding.startswith("rgb8:"):
+            raise ValueError(f"unknown frame encoding {encoding!r} (jpeg or rgb8:WxH)")
         w = tuple(float(x) for x in windows)
         if len(w) != 3 or not all(math.isfinite(x) for x in w):
             raise ValueError(f"windows must be 3 finite floats (d_l, d_c, d_r), got {windows!r}")
         with self._lock, self._tx() as db:
-            return db.execute("INSERT INTO observations (session, episode, step, jpeg, d_l, d_c, d_r) VALUES "
-                              "(?,?,?,?,?,?,?)", (session, int(episode), int(step), bytes(jpeg), *w)).lastrowid
+            return db.execute("INSERT INTO observations (session, episode, step, jpeg, d_l, d_c, d_r, encoding) "
+                              "VALUES (?,?,?,?,?,?,?,?)",
+                              (session, int(episode), int(step), bytes(frame), *w, encoding)).lastrowid
 
-    def add_transitions(self, session: str, rows: list[tuple[int, int, float, int, bool, bool, bool, int, int]]
-                        ) -> list[int]:
+    def add_transitions(self, session: str, rows: list[TransitionRow | tuple]) -> list[int]:
         clean = [_check_row(i, r) for i, r in enumerate(rows)]
         with self._lock:
             with self._tx() as db:
@@ -116,39 +174,64 @@ class ReplayStore:
                 ids = [db.execute("INSERT INTO transitions (session, origin, s_id, action, reward, s2_id, "
                                   "terminal, expert, aggregated, episode, step) VALUES (?,?,?,?,?,?,?,?,?,?,?)",
                                   (session, session, *r)).lastrowid for r in clean]
-            if self._expert is not None:
+            for (own, expert_from), (expert, online) in self._index.items():
                 for r, i in zip(clean, ids):
-                    (self._expert if r[5] else self._online).append(i)
-            self.evict()
+                    if r[5] and (session == own or session in expert_from):
+                        expert.append(i)
+                    elif not r[5] and session == own:
+                        online.append(i)
+            self.evict(session)
             return ids
 
-    def sample(self, n: int, rng: np.random.Generator, expert_only: bool = False) -> list[Transition]:
-        """Uniform over D_E ∪ online (or over D_E alone, for pre-training)."""
+    def sample(self, n: int, rng: np.random.Generator, *, session: str, expert_only: bool = False,
+               expert_from: tuple[str, ...] = ()) -> list[Transition]:
+        """Uniform over the session's D_E (with the D_E of `expert_from`) ∪ its online part, or over
+        that D_E alone (pre-training). No other session's row is ever drawn."""
+        scope = (session, tuple(sorted(set(expert_from) - {session})))
         with self._lock:
             version = self._db.execute("PRAGMA data_version").fetchone()[0]  # changes on others' commits
-            if self._expert is None or version != self._version:
-                rows = self._db.execute("SELECT id, expert FROM transitions ORDER BY id").fetchall()
-                self._expert, self._version = [i for i, e in rows if e], version
-                self._online = deque(i for i, e in rows if not e)
-            expert, online = self._expert, ([] if expert_only else self._online)
+            if version != self._version:
+                self._index, self._version = {}, version
+            if scope not in self._index:
+                self._index[scope] = self._scan(*scope)
+            expert, online = self._index[scope]
+            online = [] if expert_only else online
             if (total := len(expert) + len(online)) == 0:
-                raise ValueError("cannot sample: the replay store is empty"
-                                 + (" of expert transitions" if expert_only else ""))
+                raise ValueError(f"cannot sample: session {session!r} has no "
+                                 + ("expert transitions" if expert_only else "transitions") + " in the store")
             picks = rng.choice(total, size=int(n), replace=int(n) > total)
             ids = [expert[k] if k < len(expert) else online[k - len(expert)] for k in picks.tolist()]
             uniq = sorted(set(ids))
             got = {r[0]: Transition(*r[1:5], *map(bool, r[5:])) for r in _in(self._db, "SELECT id, s_id, action, "
                    "reward, s2_id, terminal, expert, aggregated FROM transitions WHERE id IN ({})", uniq)}
             if len(got) != len(uniq):  # index out of step with the file: rebuild and retry once
-                self._expert = None
-                return self.sample(n, rng)
+                self._index.pop(scope, None)
+                return self.sample(n, rng, session=session, expert_only=expert_only, expert_from=expert_from)
             return [got[i] for i in ids]
 
+    def _scan(self, session: str, expert_from: tuple[str, ...]) -> list:
+        names = (session, *expert_from)
+        expert = [i for (i,) in self._db.execute(
+            f"SELECT id FROM transitions WHERE expert=1 AND session IN ({','.join('?' * len(names))}) ORDER BY id",
+            names)]
+        online = deque(i for (i,) in self._db.execute(
+            "SELECT id FROM transitions WHERE expert=0 AND session=? ORDER BY id", (session,)))
+        return [expert, online]
+
     def frames(self, ids: list[int]) -> list[bytes]:
+        """The stored wire bytes of each observation."""
+        return [data for data, _ in self._stored(ids)]
+
+    def frame_arrays(self, ids: list[int]) -> list[np.ndarray]:
+        """Each observation's frame decoded as the codec decoded it on arrival."""
+        return [decode_frame(data, enc) for data, enc in self._stored(ids)]
+
+    def _stored(self, ids: list[int]) -> list[tuple[bytes, str]]:
         with self._lock:
             ids = [int(i) for i in ids]
-            self._frames.update(_in(self._db, "SELECT id, jpeg FROM observations WHERE id IN ({})",
-                                    sorted({i for i in ids if i not in self._frames})))
+            self._frames.update((r[0], (r[1], r[2])) for r in _in(
+                self._db, "SELECT id, jpeg, encoding FROM observations WHERE id IN ({})",
+                sorted({i for i in ids if i not in self._frames})))
             if missing := [i for i in ids if i not in self._frames]:
                 raise KeyError(f"unknown observation id(s) {missing[:10]}")
             out = [self._frames[i] for i in ids]
@@ -175,11 +258,14 @@ class ReplayStore:
             obs = self._db.execute(f"SELECT COUNT(*) FROM observations {where}", args).fetchone()[0]
         return {"transitions": t, "expert": e, "online": t - e, "aggregated": a, "episodes": eps, "observations": obs}
 
-    def data_points(self, session: str, expert: bool) -> int:
-        """Flown (not aggregated) transitions in a session's expert or online part, imported ones included."""
+    def data_points(self, session: str, expert: bool, expert_from: tuple[str, ...] = ()) -> int:
+        """Flown (not aggregated) transitions in a session's expert or online part, imported ones included;
+        with `expert_from`, the expert data points of those sessions count too (they are this session's D_E)."""
+        names = (session, *(x for x in expert_from if x != session)) if expert else (session,)
         with self._lock:
-            return self._db.execute("SELECT COUNT(*) FROM transitions WHERE session=? AND expert=? AND aggregated=0",
-                                    (session, int(expert))).fetchone()[0]
+            return self._db.execute(f"SELECT COUNT(*) FROM transitions WHERE session IN "
+                                    f"({','.join('?' * len(names))}) AND expert=? AND aggregated=0",
+                                    (*names, int(expert))).fetchone()[0]
 
     def last_step(self, session: str) -> tuple[int, int]:
         """(step, episode) of the newest observation a session stored: where a resume goes on."""
@@ -188,29 +274,33 @@ class ReplayStore:
                                    "WHERE session=?", (session,)).fetchone()
         return int(row[0]), int(row[1])
 
-    def evict(self) -> int:
-        """Drop the oldest online transitions beyond capacity, then the observations they alone held."""
+    def evict(self, session: str) -> int:
+        """Drop a session's oldest online transitions beyond capacity, then the observations they alone held."""
         with self._lock, self._tx() as db:
-            excess = db.execute("SELECT COUNT(*) FROM transitions WHERE expert=0").fetchone()[0] - self.online_capacity
+            excess = db.execute("SELECT COUNT(*) FROM transitions WHERE session=? AND expert=0",
+                                (session,)).fetchone()[0] - self.online_capacity
             if excess <= 0:
                 return 0
-            doomed = db.execute("SELECT id, s_id, s2_id FROM transitions WHERE expert=0 ORDER BY id LIMIT ?",
-                                (excess,)).fetchall()
+            doomed = db.execute("SELECT id, s_id, s2_id FROM transitions WHERE session=? AND expert=0 ORDER BY id "
+                                "LIMIT ?", (session, excess)).fetchall()
             list(_in(db, "DELETE FROM transitions WHERE id IN ({})", tids := [d[0] for d in doomed]))
-            # Candidates: frames of the dropped rows, and never-referenced frames older than the oldest online
-            # row's (the actor's pending s_t is newer than that: kept).
-            floor = (db.execute("SELECT MIN(s_id, s2_id) FROM transitions WHERE expert=0 ORDER BY id").fetchone()
-                     or (0,))[0]
+            # Candidates: frames of the dropped rows, and this session's never-referenced frames older than its
+            # oldest online row's (the actor's pending s_t is newer than that: kept).
+            floor = (db.execute("SELECT MIN(s_id, s2_id) FROM transitions WHERE session=? AND expert=0 ORDER BY id",
+                                (session,)).fetchone() or (0,))[0]
             orphan = ("NOT EXISTS (SELECT 1 FROM transitions t WHERE t.s_id=o.id) AND "
                       "NOT EXISTS (SELECT 1 FROM transitions t WHERE t.s2_id=o.id)")
-            gone = {i for (i,) in db.execute(f"SELECT id FROM observations o WHERE id<? AND {orphan}", (floor,))}
+            gone = {i for (i,) in db.execute(f"SELECT id FROM observations o WHERE session=? AND id<? AND {orphan}",
+                                             (session, floor))}
             gone |= {i for (i,) in _in(db, "SELECT id FROM observations o WHERE id IN ({}) AND " + orphan,
                                        sorted({x for d in doomed for x in d[1:]}))}
             list(_in(db, "DELETE FROM observations WHERE id IN ({})", sorted(gone)))
             for i in gone:
                 self._frames.pop(i, None)
-        if self._expert is not None and any(not self._online or self._online.popleft() != t for t in tids):
-            self._expert = None  # sample index out of step with the file: rebuild it on the next sample
+        for key in [k for k in self._index if k[0] == session]:
+            online = self._index[key][1]
+            if any(not online or online.popleft() != t for t in tids):
+                del self._index[key]  # out of step with the file: rebuilt on the next sample
         return len(tids) + len(gone)
 
     def export_expert(self, path: str | Path, session: str | None = None) -> int:
@@ -245,16 +335,18 @@ class ReplayStore:
         return self.import_rows(*_read_dataset(Path(path)), session)
 
     def import_rows(self, obs: list, trs: list, session: str) -> int:
-        """Adds observations (OBS_COLS) and expert transitions (TR_COLS, ids local to `obs`) to a session."""
+        """Adds observations (OBS_COLS, then optionally the encoding) and expert transitions (TR_COLS, ids
+        local to `obs`) to a session."""
         for i, t in enumerate(trs):
             _check_row(i, t[3:])
         with self._lock, self._tx() as db:
-            remap = {o[0]: db.execute("INSERT INTO observations (session, episode, step, jpeg, d_l, d_c, d_r) "
-                                      "VALUES (?,?,?,?,?,?,?)", (session, *o[2:])).lastrowid for o in obs}
+            remap = {o[0]: db.execute("INSERT INTO observations (session, episode, step, jpeg, d_l, d_c, d_r, "
+                                      "encoding) VALUES (?,?,?,?,?,?,?,?)",
+                                      (session, *o[2:8], o[8] if len(o) > 8 else "jpeg")).lastrowid for o in obs}
             db.executemany("INSERT INTO transitions (session, origin, s_id, action, reward, s2_id, terminal, expert, "
                            "aggregated, episode, step) VALUES (?,?,?,?,?,?,?,1,?,?,?)",
                            [(session, t[2], remap[t[3]], *t[4:6], remap[t[6]], t[7], *t[9:]) for t in trs])
-            self._expert = None
+            self._index = {}
         return len(trs)
 
     def save_state(self, session: str, state: dict) -> None:
@@ -305,7 +397,9 @@ def _read_dataset(path: Path) -> tuple[list, list]:
             have = [r[1] for r in src.execute(f"PRAGMA table_info({table})")] if table in tables else []
             if missing := [c for c in cols if c not in have]:
                 raise ValueError(f"{path}: schema mismatch, table {table} lacks column(s) {missing}")
-        obs = src.execute(f"SELECT {', '.join(OBS_COLS)} FROM observations").fetchall()
+        cols = [r[1] for r in src.execute("PRAGMA table_info(observations)")]
+        obs = src.execute(f"SELECT {', '.join(OBS_COLS)}{', encoding' if 'encoding' in cols else ''} "
+                          "FROM observations").fetchall()
         trs = src.execute(f"SELECT {', '.join(TR_COLS)} FROM transitions ORDER BY id").fetchall()
     except sqlite3.Error as e:
         raise ValueError(f"{path}: unreadable dataset ({e})") from None

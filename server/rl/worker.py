@@ -9,7 +9,6 @@ import logging
 import threading
 from collections import OrderedDict
 
-import cv2
 import numpy as np
 
 from server.denormals import flush_denormals
@@ -20,7 +19,7 @@ log = logging.getLogger("navren.learner")
 
 
 class FrameCache:
-    """Decoded frames by observation id (JPEG decode is the costly part of sampling)."""
+    """Decoded frames by observation id (decoding the stored wire bytes is the costly part of sampling)."""
 
     def __init__(self, store: ReplayStore, size: int = 20_000):
         self.store, self.size = store, size
@@ -29,9 +28,7 @@ class FrameCache:
     def get(self, ids: list[int]) -> np.ndarray:
         missing = [i for i in dict.fromkeys(ids) if i not in self._cache]
         if missing:
-            for i, jpeg in zip(missing, self.store.frames(missing)):
-                bgr = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
-                self._cache[i] = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+            self._cache.update(zip(missing, self.store.frame_arrays(missing)))
             while len(self._cache) > self.size:
                 self._cache.popitem(last=False)
         return np.stack([self._cache[i] for i in ids])
@@ -58,9 +55,13 @@ class FeatureCache:
 
 
 class LearnerWorker(threading.Thread):
-    def __init__(self, learner: Learner, store: ReplayStore, seed: int = 0):
+    """Learns from one session's replay: its own transitions and the D_E of `expert_from`."""
+
+    def __init__(self, learner: Learner, store: ReplayStore, session: str, seed: int = 0,
+                 expert_from: tuple[str, ...] = ()):
         super().__init__(daemon=True, name="navren-learner")
         self.learner, self.store = learner, store
+        self.session, self.expert_from = session, tuple(expert_from)
         self.frames = FrameCache(store)
         self.features = FeatureCache(self.frames, learner) if learner.n_frozen else None
         self.rng = np.random.default_rng(seed)
@@ -118,7 +119,8 @@ class LearnerWorker(threading.Thread):
                 self._cv.notify_all()
 
     def _batch(self) -> Batch:
-        ts = self.store.sample(self.learner.cfg.batch, self.rng, self.expert_only)
+        ts = self.store.sample(self.learner.cfg.batch, self.rng, session=self.session, expert_only=self.expert_only,
+                               expert_from=self.expert_from)
         src = self.features or self.frames
         s = src.get([t.s for t in ts])
         s2 = src.get([t.s2 for t in ts])

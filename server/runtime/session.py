@@ -28,7 +28,6 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import cv2
 import numpy as np
 import zenoh
 
@@ -37,7 +36,7 @@ from protocol.bus import BusSettings
 from protocol.messages import LEARNED_ACTIONS
 from server.rl.aggregation import aggregated_transitions
 from server.rl.learner import Learner
-from server.rl.replay import ReplayStore, open_store
+from server.rl.replay import ReplayStore, TransitionRow, frame_encoding, open_store
 from server.rl.schedule import greedy_probability
 from server.rl.worker import LearnerWorker
 from server.rl.checkpoint_files import keep_previous
@@ -108,9 +107,12 @@ class TrainingSession:
             raise ValueError(f"session {self.sid!r} already exists in {self.dir}: use --resume or another name")
         self.learner = learner or learner_for(cfg, self.ckpt, self.dir, resume)
         # An expert set imported into this session (`navren data import`) counts as D_E.
-        self.state = (resumed_state(self.store, cfg, self.learner, self.dir) if resume
-                      else SessionState(n_expert_done=self.store.data_points(self.sid, expert=True)))
-        self.worker = LearnerWorker(self.learner, self.store, seed=cfg.seed)
+        self.state = (resumed_state(self.store, cfg, self.learner, self.dir) if resume else SessionState(
+            n_expert_done=self.store.data_points(self.sid, expert=True, expert_from=tuple(cfg.expert_from))))
+        if missing := [s for s in cfg.expert_from if not self.store.data_points(s, expert=True)]:
+            raise ValueError(f"--expert-from names session(s) with no expert data in {self.dir}: {missing}")
+        self.worker = LearnerWorker(self.learner, self.store, self.sid, seed=cfg.seed,
+                                    expert_from=tuple(cfg.expert_from))
         self.rng = np.random.default_rng(cfg.seed)
         if self.state.rng:
             self.rng.bit_generator.state = self.state.rng
@@ -222,8 +224,9 @@ class TrainingSession:
             # hit is stored as a crash of s (terminal: s' is never read), as SS learns from it.
             st.collisions += 1
             if cfg.learn_collisions and action in LEARNED_ACTIONS and not (expert and not self.recording):
-                self.store.add_transitions(self.sid, [(s_id, LEARNED_ACTIONS.index(action), cfg.reward.r_crash,
-                                                       s_id, True, expert, False, st.episode, st.steps)])
+                self.store.add_transitions(self.sid, [TransitionRow(
+                    s_id, LEARNED_ACTIONS.index(action), cfg.reward.r_crash, s_id, terminal=True, expert=expert,
+                    aggregated=False, episode=st.episode, step=st.steps)])
                 self._count_data_point(expert)
             self._end_episode(nxt)
             self._s_id = self._store_obs(nxt)
@@ -236,8 +239,9 @@ class TrainingSession:
             self._s_id = self._store_obs(nxt)
             return True
         self._s_id = self._store_obs(nxt)
-        self.store.add_transitions(self.sid, [(s_id, LEARNED_ACTIONS.index(action), r.value, self._s_id, r.crashed,
-                                               expert, False, st.episode, st.steps)])
+        self.store.add_transitions(self.sid, [TransitionRow(
+            s_id, LEARNED_ACTIONS.index(action), r.value, self._s_id, terminal=r.crashed, expert=expert,
+            aggregated=False, episode=st.episode, step=st.steps)])
         self._count_data_point(expert)
         self._log_step(action, r, q, greedy, nxt)
         self._episode_return += r.value
@@ -336,7 +340,8 @@ class TrainingSession:
         rows = aggregated_transitions(LEARNED_ACTIONS.index(crash_action), crash_id, states,
                                       cfg.reward.r_crash, cfg.turn_label,
                                       crashing if cfg.resolved("recover_forward") == "crashing" else None)
-        self.store.add_transitions(self.sid, [(s, a, r, s2, True, expert, True, st.episode, st.steps)
+        self.store.add_transitions(self.sid, [TransitionRow(s, a, r, s2, terminal=True, expert=expert, aggregated=True,
+                                                            episode=st.episode, step=st.steps)
                                               for s, a, s2, r in rows])
         self._end_episode(self.stepper.obs)
         if rec.collision is not None:  # nothing of the restart pose is a recovery state
@@ -358,9 +363,13 @@ class TrainingSession:
 
     # -- persistence and reporting -----------------------------------------------------------
     def _store_obs(self, obs: Observation) -> int:
-        ok, jpeg = cv2.imencode(".jpg", cv2.cvtColor(obs.frame, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 90])
+        """The frame's wire bytes as they arrived: learning reads what acting decoded (docs/architecture.md,
+        "One world")."""
+        if obs.wire_frame is None:  # every link decodes its frames from the wire; a frame made here has none
+            raise ValueError(f"observation {obs.seq} of {obs.vehicle} has no wire frame to store")
         w = depth_values(obs.depth, self.cfg.reward).scaled
-        return self.store.add_observation(self.sid, jpeg.tobytes(), w, self.state.episode, self.state.steps)
+        enc = frame_encoding(obs.wire_encoding, obs.width, obs.height)
+        return self.store.add_observation(self.sid, obs.wire_frame, w, self.state.episode, self.state.steps, enc)
 
     def checkpoint(self, final: bool = False) -> None:
         st = self.state

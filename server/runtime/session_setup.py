@@ -51,7 +51,7 @@ def resumed_state(store: ReplayStore, cfg: SessionConfig, learner: Learner, data
     if raw is None:
         raise ValueError(f"no session {cfg.session!r} to resume in {data_dir}")
     st = SessionState.model_validate(raw["state"])
-    st.n_expert_done = store.data_points(cfg.session, expert=True)
+    st.n_expert_done = store.data_points(cfg.session, expert=True, expert_from=tuple(cfg.expert_from))
     st.n_online_done = store.data_points(cfg.session, expert=False)
     if st.phase == "stopped":
         st.phase = st.resume_phase or "online"

@@ -12,6 +12,7 @@ import time
 import gymnasium as gym
 
 from protocol import Action, Observation, Pose, SessionStatus, VehicleInfo, decode, encode
+from protocol.codec import WIRE_JPEG_QUALITY
 from protocol.messages import MOVES
 
 ENV_ID = "sim_client:navren/Arena-v0"
@@ -21,7 +22,7 @@ class SimLink:
     """`arena`: a shipped name or a JSON file; `seed` and `start`: as `navren sim --seed --start`."""
 
     def __init__(self, arena: str, seed: int | None = 0, start: int | None = 0, vehicle: str = "sim0",
-                 frame_encoding: str = "jpeg", jpeg_quality: int = 90, stay_on_collision: bool = False,
+                 frame_encoding: str = "jpeg", jpeg_quality: int = WIRE_JPEG_QUALITY, stay_on_collision: bool = False,
                  sim: dict | None = None):
         self.vid, self.frame_encoding, self.jpeg_quality = vehicle, frame_encoding, jpeg_quality
         self.stay_on_collision = stay_on_collision
@@ -55,8 +56,9 @@ class SimLink:
             self._flying = action == Action.takeoff
         return self._observation(bool(collided))
 
-    def reset(self, start: int | None = None, seed: int | None = None) -> Observation:
-        self._frame, self._info = self.env.reset(seed=seed, options={"start": start})
+    def reset(self, start: int | None = None, seed: int | None = None,
+              free_pose_seed: int | None = None) -> Observation:
+        self._frame, self._info = self.env.reset(seed=seed, options={"start": start, "free_pose_seed": free_pose_seed})
         self._flying = True
         self.cmd_seq += 1
         return self._observation(False)

@@ -429,7 +429,7 @@ def test_the_acting_thread_and_the_learner_thread_flush_denormals(tmp_path):
         update = lr.update
         lr.update = lambda b: (seen.setdefault("learner", _flushed()), update(b))[1]
         torch.set_flush_denormal(False)  # the worker must not depend on what it inherits
-        w = LearnerWorker(lr, store)
+        w = LearnerWorker(lr, store, "s")
         w.start()
         w.allow(1)
         w.wait_until(1)

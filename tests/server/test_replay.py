@@ -51,7 +51,7 @@ def test_round_trip_observations_and_transitions(store):
     assert len(ids) == 2 and ids[0] != ids[1]
     assert store.frames([b, a, b]) == [jpeg(2), jpeg(1), jpeg(2)]
     assert store.windows(a) == (0.1, 0.2, 0.3) and store.windows(b) == (0.25, 0.0, 1e-9)
-    got = set(store.sample(2, np.random.default_rng(0)))
+    got = set(store.sample(2, np.random.default_rng(0), session="s1"))
     assert got == {Transition(a, 2, -0.75, b, True, True, False), Transition(b, 1, 1.0, b, False, False, True)}
     for t in got:
         assert type(t.s) is int and type(t.action) is int and type(t.reward) is float and type(t.terminal) is bool
@@ -112,7 +112,7 @@ def test_expert_never_evicted_online_bounded(tmp_path):
         if k % 5 == 2:
             s.add_transitions("s", [e_rows[k // 5]])
         if k == 1:
-            s.sample(4, rng)  # the sampling index exists from here on and must follow the evictions
+            s.sample(4, rng, session="s")  # the sampling index exists from here on and must follow the evictions
     c = s.counts()
     assert (c["online"], c["expert"]) == (10, 5)
     db = sqlite3.connect(s.path)
@@ -122,8 +122,8 @@ def test_expert_never_evicted_online_bounded(tmp_path):
     db.close()
     assert obs == set(online[15:]) | set(expert) | {online[3], pending}  # orphans gone, referenced and pending kept
     assert stray not in obs
-    assert s.evict() == 0
-    seen = {t.s for t in s.sample(2000, rng)}
+    assert s.evict("s") == 0
+    seen = {t.s for t in s.sample(2000, rng, session="s")}
     assert seen == set(online[15:25]) | set(expert[:4]) | {online[3]}
     assert len(s.frames(sorted(obs))) == len(obs)
     s.close()
@@ -135,7 +135,7 @@ def test_sampling_is_uniform_over_expert_and_online(store):
     rng = np.random.default_rng(1234)
     draws = Counter()
     for _ in range(200):
-        batch = store.sample(100, rng)
+        batch = store.sample(100, rng, session="s")
         assert len(batch) == 100 and len(set(batch)) == 100  # n <= size: without replacement
         draws.update((t.s, t.expert) for t in batch)
     assert set(draws) == {(o, True) for o in e_obs[:30]} | {(o, False) for o in o_obs[:70]}
@@ -144,14 +144,14 @@ def test_sampling_is_uniform_over_expert_and_online(store):
     assert chi2 < 99 + 5 * math.sqrt(2 * 99), chi2  # 99 dof: mean 99, sd 14
     frac = sum(v for (_, e), v in draws.items() if e) / 20000
     assert abs(frac - 0.3) < 0.02
-    assert len(store.sample(250, rng)) == 250  # more than the store holds: with replacement
-    a = store.sample(16, np.random.default_rng(7))
-    assert a == store.sample(16, np.random.default_rng(7))  # seeded: reproducible
+    assert len(store.sample(250, rng, session="s")) == 250  # more than the store holds: with replacement
+    a = store.sample(16, np.random.default_rng(7), session="s")
+    assert a == store.sample(16, np.random.default_rng(7), session="s")  # seeded: reproducible
 
 
 def test_sample_empty_store_raises(store):
-    with pytest.raises(ValueError, match="empty"):
-        store.sample(4, np.random.default_rng(0))
+    with pytest.raises(ValueError, match="session 's' has no transitions"):
+        store.sample(4, np.random.default_rng(0), session="s")
 
 
 @pytest.mark.parametrize("bad, message", [
@@ -178,8 +178,10 @@ def test_invalid_rows_raise_and_write_nothing(store, bad, message):
     assert store.counts() == before
     with pytest.raises(ValueError, match="windows"):
         store.add_observation("s", jpeg(2), (0.1, float("nan"), 0.1), 0, 1)
-    with pytest.raises(ValueError, match="jpeg"):
+    with pytest.raises(ValueError, match="frame must be non-empty"):
         store.add_observation("s", b"", (0.1, 0.1, 0.1), 0, 1)
+    with pytest.raises(ValueError, match="unknown frame encoding 'png'"):
+        store.add_observation("s", jpeg(2), (0.1, 0.1, 0.1), 0, 1, encoding="png")
     assert store.counts() == before
 
 
@@ -302,7 +304,7 @@ def test_actor_writes_while_learner_samples(store):
         rng = np.random.default_rng(0)
         try:
             while not stop.is_set():
-                batch = store.sample(8, rng)
+                batch = store.sample(8, rng, session="s")
                 store.frames([t.s for t in batch] + [t.s2 for t in batch])
         except Exception as e:  # noqa: BLE001 - reported below
             errors.append(e)
@@ -360,7 +362,7 @@ def test_kill_9_loses_nothing_committed(tmp_path):
     db.close()
     assert n >= lines, (n, lines)
     s = ReplayStore(path)  # reopens and keeps going
-    assert s.counts()["transitions"] == n and len(s.sample(8, np.random.default_rng(0))) == 8
+    assert s.counts()["transitions"] == n and len(s.sample(8, np.random.default_rng(0), session="crash")) == 8
     s.close()
 
 
@@ -420,11 +422,11 @@ def test_data_cli_errors_return_2(tmp_path, capsys):
 def test_sample_expert_only_draws_from_d_e_alone(tmp_path):
     s = ReplayStore(tmp_path / "r.sqlite")
     o = [s.add_observation("x", b"\xff\xd8jpeg", (0.1, 0.2, 0.3), 1, i) for i in range(3)]
-    with pytest.raises(ValueError, match="empty of expert transitions"):
-        s.sample(2, np.random.default_rng(0), expert_only=True)
+    with pytest.raises(ValueError, match="has no expert transitions"):
+        s.sample(2, np.random.default_rng(0), session="x", expert_only=True)
     s.add_transitions("x", [(o[0], 0, 0.1, o[1], False, True, False, 1, 1),
                             (o[1], 1, 0.2, o[2], False, False, False, 2, 2)])
-    picks = s.sample(50, np.random.default_rng(0), expert_only=True)
+    picks = s.sample(50, np.random.default_rng(0), session="x", expert_only=True)
     assert {t.expert for t in picks} == {True}
     assert s.data_points("x", expert=True) == 1 and s.data_points("x", expert=False) == 1
     assert s.last_step("x") == (2, 1)

@@ -131,7 +131,7 @@ def test_the_worker_samples_features_once_per_frame_when_the_trunk_is_frozen(tmp
     ids = [store.add_observation("s", cv2.imencode(".jpg", rng.integers(0, 256, (16, 16, 3), np.uint8))[1].tobytes(),
                                  (1.0, 1.0, 1.0), 0, i) for i in range(5)]
     store.add_transitions("s", [(ids[i], i % 3, 0.1, ids[i + 1], False, True, False, 0, i) for i in range(4)])
-    w = LearnerWorker(lr, store)
+    w = LearnerWorker(lr, store, "s")
     b = w._batch()
     assert b.features and b.s.shape[0] == lr.cfg.batch and b.s[0].size == lr.online.n_flat and b.s2.shape == b.s.shape
     assert len(w.features._cache) <= 5  # one entry per distinct frame, whatever the batch repeats

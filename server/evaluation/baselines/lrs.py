@@ -14,6 +14,7 @@ from tqdm import tqdm
 from protocol import Action
 from protocol.messages import LEARNED_ACTIONS
 from server.evaluation.baselines.classifier import FrameClassifier
+from server.evaluation.baselines.wire import WireFrames
 from server.evaluation.evaluate import ENV_ID
 from server.runtime.policies import ScriptedExpert
 
@@ -25,7 +26,7 @@ def collect_lrs(arena: str, n_frames: int, offset_deg: float = 30.0, seed: int =
     """(frames [3k,H,W,3], labels [3k]) from the k forward steps among n_frames steps of expert flight.
 
     A collision ends the flight; the next one starts at the next arena start."""
-    env = gym.make(ENV_ID, arena=arena, max_steps=10**9, side_cameras_deg=offset_deg)
+    env = WireFrames(gym.make(ENV_ID, arena=arena, max_steps=10**9, side_cameras_deg=offset_deg))
     frames, labels = [], []
     try:
         w = env.unwrapped.world

@@ -20,6 +20,7 @@ from tqdm import tqdm
 from protocol import Action
 from protocol.messages import LEARNED_ACTIONS
 from server.evaluation.baselines.classifier import FrameClassifier
+from server.evaluation.baselines.wire import WireFrames
 from server.evaluation.evaluate import ENV_ID
 
 CLASSES = ["crash", "safe"]
@@ -37,7 +38,7 @@ def collect_ss(arena: str, n_frames: int, seed: int = 0, crash_k: int = 3, safe_
                max_straight: int = 120, progress: bool = True):
     """(frames, labels) from n_frames steps of self-supervised crash flights."""
     rng = np.random.default_rng(seed)
-    env = gym.make(ENV_ID, arena=arena, max_steps=10**9)
+    env = WireFrames(gym.make(ENV_ID, arena=arena, max_steps=10**9))
     frames, labels, run, used = [], [], [], 0
     bar = tqdm(total=n_frames, desc=f"SS data {arena}", unit="pt", disable=not progress, leave=False)
 
