@@ -14,3 +14,10 @@ PRESETS: tuple[str, ...] = get_args(Preset)
 BUDGETS = {"hallway": (700, 2300), "sc_room": (600, 1400)}
 DEFAULT_BUDGET = BUDGETS["hallway"]
 CHECKPOINT_EVERY = 200  # data points between a session's checkpoints
+MAX_RECOVER_STEPS = 8  # §IV-C: opposite moves at most before a recovery gives up
+
+
+def budget(arena: str | None) -> tuple[int, int]:
+    """(expert, online) data points for an arena: a shipped name or a file path (its stem)."""
+    name = (arena or "").replace("\\", "/").rsplit("/", 1)[-1].removesuffix(".json")
+    return BUDGETS.get(name, DEFAULT_BUDGET)

@@ -21,14 +21,12 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from protocol.lifecycle import SAVE_GRACE_S, stop_on_signals
 from server.panel.settings import read_token
-from server.defaults import CHECKPOINT_EVERY, PRESETS, Estimator, Preset
+from server.defaults import PRESETS, Estimator, Preset
 
 log = logging.getLogger("navren.autotrain")
-# What a vehicle kind can train with when nothing is set: both learn camera-only (learned
-# depth); the sim has a scripted expert, a real drone has none, so you fly its expert phase
-# from the panel.
-KIND_DEFAULTS = {"sim": {"expert_source": "scripted", "depth_estimator": "learned"},
-                 "ardrone": {"expert_source": "teleop", "depth_estimator": "learned"}}
+# Where a vehicle kind departs from the session config's defaults when nothing is set: a real drone
+# has no scripted expert, so you fly its expert phase from the panel.
+KIND_DEFAULTS = {"sim": {}, "ardrone": {"expert_source": "teleop"}}
 
 
 class AutoTrainSettings(BaseSettings):
@@ -43,11 +41,12 @@ class AutoTrainSettings(BaseSettings):
     expert: int | None = Field(default=None, ge=0, description="n_expert (default: the arena's budget)")
     online: int | None = Field(default=None, ge=0, description="online data points (default: the arena's budget)")
     pretrain: int | None = Field(default=None, ge=0, description="pre-training updates m (default: n_expert)")
-    preset: Preset = "cpu"
+    # Unset (None): the session config's default (server/runtime/session_config.py), as the panel fills it.
+    preset: Preset | None = None
     expert_source: Literal["scripted", "teleop"] | None = None
     depth: Estimator | None = None
     depth_model: str | None = None
-    checkpoint_every: int = Field(default=CHECKPOINT_EVERY, ge=1)
+    checkpoint_every: int | None = Field(default=None, ge=1)
     poll_s: float = Field(default=2.0, gt=0.0)
     heartbeat: Path | None = Field(default=None, description="touched after each poll that reached the panel")
 
@@ -144,8 +143,8 @@ class AutoTrainer:
     def _body(self, vid: str, kind: str) -> dict:
         s = self.s
         body = {"vehicle": vid, "preset": s.preset, "n_expert": s.expert, "n_online": s.online, "m_pretrain": s.pretrain,
-                "expert_source": s.expert_source or KIND_DEFAULTS[kind]["expert_source"],
-                "depth_estimator": s.depth or KIND_DEFAULTS[kind]["depth_estimator"], "depth_model": s.depth_model,
+                "expert_source": s.expert_source or KIND_DEFAULTS[kind].get("expert_source"),
+                "depth_estimator": s.depth, "depth_model": s.depth_model,
                 "checkpoint_every": s.checkpoint_every, "seed": next(self.seeds)}  # replicas explore differently
         return {k: v for k, v in body.items() if v is not None}
 

@@ -51,7 +51,7 @@ def cmd_server(args) -> int:
 
     over = {k: v for k, v in (("vehicle", args.vehicle), ("policy", args.policy), ("checkpoint", args.checkpoint),
                               ("depth_estimator", args.depth), ("depth_model", args.depth_model),
-                              ("flight_guard", args.guard)) if v}
+                              ("flight_guard", args.guard), ("method", args.method)) if v}
     settings, bus = FlightSettings(**over), BusSettings.from_cli(args)
     stop = _stop_event()
     log = logging.getLogger("navren.server")
@@ -170,6 +170,8 @@ def add_bus_verbs(sub) -> None:
     p.add_argument("--vehicle", help="vehicle id (default: the first one alive)")
     p.add_argument("--policy", choices=["expert", "sl", "navren"], help="flight policy (default expert)")
     p.add_argument("--checkpoint", help="learner checkpoint (without suffix) for --policy navren")
+    p.add_argument("--method", choices=["paper", "navren"],
+                   help="the method whose reward is logged and recovered by (default navren, as training)")
     p.add_argument("--guard", action="store_true", default=None,
                    help="behind the flight guard: actions whose depth window reads a virtual crash are masked")
     _depth_opts(p)

@@ -10,76 +10,100 @@ import json
 import sys
 import threading
 from pathlib import Path
+from types import UnionType
+from typing import Literal, Union, get_args, get_origin
 
 from protocol.bus import BusSettings, open_session
 from protocol.lifecycle import SAVE_GRACE_S, stop_on_signals
 from server.runtime.procs import endpoint_port, interrupt_on_sigterm, port_taken, spawn, stop_all, wait_port
 from server.runtime.session_config import SessionConfig
-from server.defaults import CHECKPOINT_EVERY, DEFAULT_BUDGET, ESTIMATORS, PRESETS
+
+
+# SessionConfig fields a `navren train` flag sets: (field, flag). Each flag's type, choices and help come from
+# the field, and its default is None: unset, the config's own default holds (one place for each).
+FLAGS = [("session", "session"), ("n_expert", "expert"), ("n_online", "online"), ("m_pretrain", "pretrain"),
+         ("expert_from", "expert_from"), ("preset", "preset"), ("device", "device"), ("seed", "seed"),
+         ("depth_estimator", "depth"), ("depth_model", "depth_model"), ("lr", "lr"), ("utd", "utd"),
+         ("b_eps", "b_eps"), ("checkpoint_every", "checkpoint_every"), ("max_recover_steps", "max_recover_steps"),
+         ("d_recover", "d_recover"), ("online_capacity", "online_capacity"), ("learn_collisions", "learn_collisions"),
+         ("lockstep", "lockstep")]
+METHOD_FLAGS = [("method", "method"), ("gamma", "gamma"), ("recover_forward", "recover_forward"),
+                ("expert_margin", "expert_margin"), ("no_reversal", "no_reversal")]
+TRUNK_FLAGS = [("trunk", "trunk"), ("freeze_trunk", "freeze_trunk"), ("frozen_convs", "frozen_convs")]
+ABLATION_FIELDS = ("double", "clip", "target_net")
+DEFAULT_ARENA = "hallway"  # the report's Fig. 4 variants: set by code, not flags
+
+
+def config_option(p, field: str, flag: str, model=SessionConfig, help: str | None = None) -> None:
+    """`--flag` for a config field: its type, choices and help from the field; default None (unset)."""
+    f = model.model_fields[field]
+    t = next(a for a in (get_args(f.annotation) if get_origin(f.annotation) in (Union, UnionType) else
+                         (f.annotation,)) if a is not type(None))
+    kw: dict = {}
+    if get_origin(t) is Literal:
+        kw = {"choices": get_args(t), "type": type(get_args(t)[0])}
+    elif t is bool:
+        kw = {"action": argparse.BooleanOptionalAction}
+    elif get_origin(t) is list:
+        kw = {"type": lambda v: [x for x in v.split(",") if x], "metavar": "A,B"}
+    else:
+        kw = {"type": t}
+    default = f.get_default(call_default_factory=True)
+    shown = "" if help or default in (None, [], False) else f" (default {default})"
+    p.add_argument(f"--{flag.replace('_', '-')}", dest=flag, default=None,
+                   help=(help or f.description or field) + shown, **kw)
 
 
 def add_train_parser(sub) -> argparse.ArgumentParser:
     from server.panel.settings import SHIPPED_ARENAS  # the sim's files, read as data
 
     shipped = ", ".join(sorted(f.stem for f in SHIPPED_ARENAS.glob("*.json")))
-    p = sub.add_parser("train", help="train NAVREN-RL on a sim vehicle (expert, pretrain, online)",
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--arena", default="hallway", help=f"a shipped arena ({shipped}) or an arena JSON file")
-    p.add_argument("--expert", type=int, default=DEFAULT_BUDGET[0], help="expert data points n_expert")
-    p.add_argument("--online", type=int, default=DEFAULT_BUDGET[1], help="online data points")
-    p.add_argument("--pretrain", type=int, help="pre-training updates m (default: n_expert)")
-    p.add_argument("--preset", choices=PRESETS, default="cpu",
-                   help="Q-network size: cpu (fits a CPU session) or paper (227x227, the paper's)")
-    p.add_argument("--data-dir", default="data", help="replay store, checkpoints and metrics")
-    p.add_argument("--session", default="train", help="session id")
-    p.add_argument("--resume", action="store_true", help="continue the session from its last checkpoint")
-    p.add_argument("--seed", type=int, default=0, help="seed of the learner, exploration and the sim's noise")
-    p.add_argument("--depth", choices=ESTIMATORS, default="learned",
-                   help="depth estimator for the reward")
-    p.add_argument("--depth-model", help="depth checkpoint (learned) or TorchScript file (file)")
+    p = sub.add_parser("train", help="train NAVREN-RL on a sim vehicle (expert, pretrain, online)")
+    p.add_argument("--arena", help=f"a shipped arena ({shipped}) or an arena JSON file (default {DEFAULT_ARENA}; "
+                                   "a resume: the session's); its budgets are the defaults")
+    for field, flag in FLAGS:
+        config_option(p, field, flag)
     add_method_options(p)
-    p.add_argument("--lr", type=float, help="learning rate (default: the preset's)")
     add_trunk_options(p)
-    p.add_argument("--learn-collisions", action="store_true",
-                   help="store a physical collision as a crash transition (the paper does not)")
-    p.add_argument("--lockstep", action="store_true",
-                   help="wait for each data point's updates before acting: the same seed gives the same session")
+    p.add_argument("--data-dir", default="data", help="replay store, checkpoints and metrics (default data)")
+    p.add_argument("--resume", action="store_true", help="continue the session from its last checkpoint")
     p.add_argument("--router", help="router endpoint (default tcp/127.0.0.1:7447)")
     p.add_argument("--prefix", help="key prefix")
     p.add_argument("--attach", action="store_true", help="use a running router and vehicle, start nothing")
     p.add_argument("--inprocess", action="store_true",
                    help="fly the sim in this process, no bus (the same session for a seed, without its cost)")
     p.add_argument("--vehicle", help="vehicle id (default: the first one alive)")
-    p.add_argument("--checkpoint-every", type=int, default=CHECKPOINT_EVERY, help="data points between checkpoints")
     p.add_argument("--no-progress", action="store_true", help="no progress bars (logs and the summary only)")
     p.add_argument("--eval-steps", type=int, default=300,
-                   help="cap of the quick greedy evaluation at the end, per start (0: none)")
+                   help="cap of the quick greedy evaluation at the end, per start (0: none; default 300)")
     p.set_defaults(func=run_train)
     return p
 
 
 def add_method_options(p) -> None:
-    from server.rl.method import DEFAULT_METHOD, METHODS
+    from server.rl.method import REWARD_DEPARTURES
+    from server.rl.reward import RewardSettings
 
-    p.add_argument("--method", choices=METHODS, default=DEFAULT_METHOD,
-                   help="paper: the method as written; navren: plus the measured departures (server/rl/method.py)")
-    p.add_argument("--gamma", type=float, help="discount (default: the method's)")
-    p.add_argument("--turn-cost", type=float, help="scaled reward charged per turn (default: the method's)")
-    p.add_argument("--crash-windows", choices=["centre", "all"],
-                   help="the windows a virtual crash reads (default: the method's)")
-    p.add_argument("--recover-forward", choices=["every", "crashing"],
-                   help="recovery states labelled forward = crash (default: the method's)")
-    p.add_argument("--expert-margin", type=float, help="DQfD margin on the expert's actions (default: the method's)")
-    p.add_argument("--no-reversal", action=argparse.BooleanOptionalAction, default=None,
-                   help="mask the turn straight back after a turn (default: the method's)")
+    for field, flag in METHOD_FLAGS:
+        config_option(p, field, flag)
+    for name in REWARD_DEPARTURES:  # reward departures: RewardSettings fields, the method's when unset
+        config_option(p, name, name, model=RewardSettings, help=f"{name.replace('_', ' ')} (default: the method's)")
 
 
 def add_trunk_options(p) -> None:
-    p.add_argument("--trunk", help="Q-network conv trunk: shipped, a path (navren trunk) or none (default: the preset's)")
-    p.add_argument("--freeze-trunk", action=argparse.BooleanOptionalAction, default=None,
-                   help="keep the conv trunk fixed during RL (default: the preset's)")
-    p.add_argument("--frozen-convs", type=int, choices=range(6), metavar="K",
-                   help="keep the first K conv layers fixed, train the rest (default: the preset's)")
+    for field, flag in TRUNK_FLAGS:
+        config_option(p, field, flag)
+
+
+def config_from_args(args) -> SessionConfig:
+    """The session a command line asks for: the flags given, every other field the config's default."""
+    from server.rl.method import DEFAULT_METHOD, REWARD_DEPARTURES, reward_settings
+
+    values = {field: getattr(args, flag, None) for field, flag in FLAGS + METHOD_FLAGS + TRUNK_FLAGS}
+    values.update({f: getattr(args, f, None) for f in ABLATION_FIELDS})
+    method = values["method"] or DEFAULT_METHOD
+    values["reward"] = reward_settings(method, **{n: getattr(args, n, None) for n in REWARD_DEPARTURES})
+    return SessionConfig(arena=None if getattr(args, "attach", False) else str(args.arena or DEFAULT_ARENA), **values)
 
 
 # Long on purpose: the command's checks in the order a user meets them, then the run.
@@ -87,30 +111,18 @@ def run_train(args) -> int:
     bus = BusSettings.from_cli(args)
     data_dir = Path(args.data_dir)
     (data_dir / "logs").mkdir(parents=True, exist_ok=True)
-    from server.rl.method import DEFAULT_METHOD, REWARD_DEPARTURES, reward_settings
-
-    method = getattr(args, "method", None) or DEFAULT_METHOD
-    reward = reward_settings(method, **{n: getattr(args, n, None) for n in REWARD_DEPARTURES})
-    cfg = SessionConfig(session=args.session, preset=args.preset, n_expert=args.expert, n_online=args.online,
-                        method=method, reward=reward,
-                        recover_forward=getattr(args, "recover_forward", None),
-                        expert_margin=getattr(args, "expert_margin", None),
-                        no_reversal=getattr(args, "no_reversal", None),
-                        m_pretrain=args.expert if args.pretrain is None else args.pretrain, seed=args.seed,
-                        checkpoint_every=args.checkpoint_every, gamma=args.gamma, lr=args.lr,
-                        depth_estimator=args.depth, depth_model=args.depth_model,
-                        double=getattr(args, "double", None), clip=getattr(args, "clip", None),
-                        trunk=getattr(args, "trunk", None), freeze_trunk=getattr(args, "freeze_trunk", None),
-                        frozen_convs=getattr(args, "frozen_convs", None),
-                        learn_collisions=getattr(args, "learn_collisions", False),
-                        lockstep=getattr(args, "lockstep", False),
-                        **({"utd": args.utd} if getattr(args, "utd", None) else {}))
+    try:
+        cfg = config_from_args(args)
+    except ValueError as e:
+        print(f"navren train: {e}", file=sys.stderr)
+        return 2
     if getattr(args, "resume", False):
         try:
             cfg = _stored_config(args, cfg, data_dir)
         except ValueError as e:
             print(f"navren train: {e}", file=sys.stderr)
             return 2
+    args.arena = args.arena or DEFAULT_ARENA
     if not args.attach and (bad := _arena_problem(args.arena)):
         print(f"navren train: {bad}", file=sys.stderr)
         return 2
@@ -140,7 +152,7 @@ def run_train(args) -> int:
                       file=sys.stderr)
                 return 2
             procs.append(spawn("sim_client", "--arena", str(args.arena), "--router", bus.router, "--prefix", bus.prefix,
-                               "--seed", str(args.seed), log_path=data_dir / "logs" / "sim.log"))
+                               "--seed", str(cfg.seed), log_path=data_dir / "logs" / "sim.log"))
         return _train(bus, cfg, args, data_dir, procs)
     finally:
         stop_all(procs)
@@ -181,15 +193,6 @@ def _child_failure(proc) -> str:
             + (f"; the end of {log}:\n  " + "\n  ".join(tail) if tail else ""))
 
 
-# SessionConfig fields a `navren train` flag sets: (field, flag). A resume keeps the stored values.
-FLAGS = [("n_expert", "expert"), ("n_online", "online"), ("m_pretrain", "pretrain"), ("preset", "preset"),
-         ("seed", "seed"), ("depth_estimator", "depth"), ("depth_model", "depth_model"), ("lr", "lr"),
-         ("checkpoint_every", "checkpoint_every"), ("learn_collisions", "learn_collisions"),
-         ("lockstep", "lockstep"), ("method", "method"), ("gamma", "gamma"), ("recover_forward", "recover_forward"),
-         ("expert_margin", "expert_margin"), ("no_reversal", "no_reversal"), ("double", "double"), ("clip", "clip"),
-         ("utd", "utd"), ("trunk", "trunk"), ("freeze_trunk", "freeze_trunk"), ("frozen_convs", "frozen_convs")]
-
-
 def _stored_config(args, cfg: SessionConfig, data_dir: Path) -> SessionConfig:
     """The config a resumed session was made with. A flag given now that disagrees with it is refused,
     naming both values: a resume that silently changed the budgets would not be the same session."""
@@ -203,15 +206,14 @@ def _stored_config(args, cfg: SessionConfig, data_dir: Path) -> SessionConfig:
     if raw is None:
         raise ValueError(f"no session {cfg.session!r} to resume in {data_dir}")
     stored = SessionConfig.model_validate(raw["config"])
-    given = _given_flags()
     def value(c: SessionConfig, field: str):
         return getattr(c.reward, field) if field in REWARD_FIELDS else getattr(c, field)
 
     conflicts = [f"--{flag.replace('_', '-')} {getattr(args, flag)} (stored: {value(stored, field)})"
-                 for field, flag in FLAGS + [(f, f) for f in REWARD_FIELDS]
-                 if flag in given and value(cfg, field) != value(stored, field)]
+                 for field, flag in FLAGS + METHOD_FLAGS + TRUNK_FLAGS + [(f, f) for f in REWARD_FIELDS]
+                 if getattr(args, flag, None) is not None and value(cfg, field) != value(stored, field)]
     arena = raw.get("arena")
-    if arena and not args.attach and "arena" not in given:  # the sim this command starts flies the session's arena
+    if arena and not args.attach and args.arena is None:  # the sim this command starts flies the session's arena
         from server.panel.settings import SHIPPED_ARENAS  # the sim's files, read as data (no client import)
 
         if not (SHIPPED_ARENAS / f"{arena}.json").is_file():
@@ -223,40 +225,23 @@ def _stored_config(args, cfg: SessionConfig, data_dir: Path) -> SessionConfig:
     return stored
 
 
-def _given_flags() -> set[str]:
-    """The train options on this command line (argparse alone cannot tell a default from a value given)."""
-    train = add_train_parser(argparse.ArgumentParser().add_subparsers())
-    words = {w.split("=", 1)[0] for w in sys.argv[1:] if w.startswith("--")}
-    return {a.dest for a in train._actions if words & set(a.option_strings)}
-
-
-def train_session(arena: str, data_dir: str | Path, session: str, seed: int = 0, expert: int = 700,
-                  online: int = 2300, depth: str = "learned", progress: bool = True, **over) -> int:
-    """One headless session on its own router and sim (a free loopback port); the checkpoint
-    lands in data_dir/checkpoints/<session>/learner. `over`: pretrain, preset, method, gamma, turn_cost,
-    crash_windows, recover_forward, expert_margin, no_reversal, lr, double, clip, utd, trunk, freeze_trunk, lockstep,
-    learn_collisions, inprocess (no router or sim process: the same session for a seed)."""
+def train_session(arena: str, data_dir: str | Path, session: str, seed: int = 0, expert: int | None = None,
+                  online: int | None = None, depth: str | None = None, progress: bool = True, **over) -> int:
+    """One headless session on its own router and sim (a free loopback port), parsed as `navren train`
+    parses its command line; the checkpoint lands in data_dir/checkpoints/<session>/learner. `over`: any
+    other train flag by its name (pretrain, method, gamma, lockstep, ...), the report's ablation fields
+    (double, clip, target_net), and inprocess (no router or sim process: the same session for a seed)."""
     from server.runtime.procs import free_port
 
-    inprocess = over.pop("inprocess", False)
-    args = argparse.Namespace(arena=arena, expert=expert, online=online, pretrain=over.pop("pretrain", None),
-                              preset=over.pop("preset", "cpu"), data_dir=str(data_dir), session=session,
-                              resume=False, seed=seed, router=None if inprocess else f"tcp/127.0.0.1:{free_port()}",
-                              prefix=None if inprocess else f"t{seed}",
-                              attach=False, vehicle=None, checkpoint_every=500, no_progress=not progress,
-                              depth=depth, depth_model=over.pop("depth_model", None), gamma=over.pop("gamma", None),
-                              lr=over.pop("lr", None), double=over.pop("double", None), clip=over.pop("clip", None),
-                              utd=over.pop("utd", None), trunk=over.pop("trunk", None),
-                              freeze_trunk=over.pop("freeze_trunk", None),
-                              frozen_convs=over.pop("frozen_convs", None), lockstep=over.pop("lockstep", False),
-                              method=over.pop("method", None), turn_cost=over.pop("turn_cost", None),
-                              crash_windows=over.pop("crash_windows", None),
-                              recover_forward=over.pop("recover_forward", None),
-                              expert_margin=over.pop("expert_margin", None),
-                              no_reversal=over.pop("no_reversal", None),
-                              learn_collisions=over.pop("learn_collisions", False), inprocess=inprocess)
-    if over:
-        raise ValueError(f"unknown training options {sorted(over)}")
+    args = add_train_parser(argparse.ArgumentParser().add_subparsers()).parse_args(
+        ["--arena", str(arena), "--data-dir", str(data_dir), "--session", session, "--seed", str(seed),
+         "--eval-steps", "0", *(["--no-progress"] if not progress else [])])
+    known = set(vars(args)) | set(ABLATION_FIELDS)
+    if unknown := sorted(set(over) - known):
+        raise ValueError(f"unknown training options {unknown}")
+    vars(args).update(expert=expert, online=online, depth=depth, **over)
+    if not args.inprocess:
+        args.router, args.prefix = f"tcp/127.0.0.1:{free_port()}", f"t{seed}"
     return run_train(args)
 
 
@@ -283,7 +268,7 @@ def _train_inprocess(cfg, args, data_dir: Path) -> int:
     from server.runtime.session import TrainingSession
     from server.runtime.sim_link import SimLink
 
-    link = SimLink(str(args.arena), seed=args.seed)
+    link = SimLink(str(args.arena), seed=cfg.seed)
     try:
         ts = TrainingSession(link, cfg, data_dir, resume=args.resume)
     except ValueError as e:

@@ -8,28 +8,29 @@ UNMASKABLE = {"sb3-dqn", "reward-greedy"}  # policies that ignore an action mask
 
 
 def policy_factory(method: str, checkpoint: str | None = None, guard: bool = False, depth: str = "learned",
-                   depth_model: str | None = None) -> Callable:
+                   depth_model: str | None = None, rl_method: str | None = None) -> Callable:
     """`make(link)` -> a policy with `act(frame, depth, mask)`; `link` gives the camera's FOV.
 
     `guard`: behind the flight guard (server/runtime/policies.py Guarded), which reads `depth`
     ("oracle": the sim's map that evaluation hands every policy; else an estimator of its own).
+    `rl_method` (paper or navren, default navren): whose reward reward-greedy and the guard read.
     """
-    make = _factory(method, checkpoint)
+    make = _factory(method, checkpoint, rl_method)
     if not guard:
         return make
     if method in UNMASKABLE:
         raise ValueError(f"method {method} cannot fly behind the flight guard: its policy takes no action mask")
     from server.depth.estimator import make_estimator
-    from server.rl.method import reward_settings
+    from server.rl.method import DEFAULT_METHOD, reward_settings
     from server.runtime.policies import Guarded
 
-    rs = reward_settings()  # d_thresh: the same in both methods
+    rs = reward_settings(rl_method or DEFAULT_METHOD)
     # None: the map the flight hands over. A motion estimator keeps the last frame, so one per flight.
     shared = None if depth in ("oracle", "motion") else make_estimator(depth, depth_model)
     return lambda link: Guarded(make(link), rs, make_estimator(depth, depth_model) if depth == "motion" else shared)
 
 
-def _factory(method: str, checkpoint: str | None) -> Callable:
+def _factory(method: str, checkpoint: str | None, rl_method: str | None = None) -> Callable:
     from server.runtime.policies import GreedyQ, RewardGreedy, ScriptedExpert, StraightLine
 
     if method not in METHODS:
@@ -41,7 +42,7 @@ def _factory(method: str, checkpoint: str | None) -> Callable:
     if method == "expert":
         return lambda link: ScriptedExpert(link.info.hfov_deg, link.info.vfov_deg)
     if method == "reward-greedy":
-        return lambda link: RewardGreedy(link)
+        return lambda link: RewardGreedy(link, method=rl_method)
     if method == "navren":
         from server.rl.learner import Learner
         from server.rl.checkpoint_files import resolve_learner

@@ -14,7 +14,7 @@ from protocol import PROTOCOL_VERSION
 from server.panel.manager import PanelError, PanelSession, SessionManager
 from server.panel.models import ID, CreateSession
 from server.panel.security import require_token
-from server.defaults import BUDGETS, DEFAULT_BUDGET
+from server.runtime.session_config import SessionConfig
 
 router = APIRouter()
 Id = Annotated[str, PathParam(pattern=ID, max_length=64)]
@@ -45,8 +45,8 @@ def health(request: Request, m: Manager) -> dict:
 
 def _with_budget(v: dict) -> dict:
     """A vehicle as the directory describes it, with the budgets a new session gets by default."""
-    n_expert, n_online = BUDGETS.get((v.get("info") or {}).get("arena") or "", DEFAULT_BUDGET)
-    return {**v, "budget": {"n_expert": n_expert, "n_online": n_online, "m_pretrain": n_expert}}
+    cfg = SessionConfig(arena=(v.get("info") or {}).get("arena"))
+    return {**v, "budget": {"n_expert": cfg.n_expert, "n_online": cfg.n_online, "m_pretrain": cfg.m_pretrain}}
 
 
 @router.get("/vehicles")

@@ -23,7 +23,6 @@ from server.panel.vehicles import VehicleDirectory
 from server.rl.reward import depth_values
 from server.runtime.session import TrainingSession, bus_link
 from server.runtime.session_config import SessionConfig
-from server.defaults import BUDGETS, DEFAULT_BUDGET
 
 log = logging.getLogger("navren.panel")
 ACTIVE = ("starting", "running", "stopping")
@@ -163,8 +162,6 @@ class SessionManager:
         if body.arena is not None and info.kind == "sim" and body.arena != info.arena:
             raise PanelError(409, f"vehicle {vid} flies arena {info.arena!r}, not {body.arena!r}: "
                                   f"start the sim with --arena {body.arena}")
-        n_expert, n_online = BUDGETS.get(info.arena or "", DEFAULT_BUDGET)
-        n_expert = n_expert if body.n_expert is None else body.n_expert
         with self._lock:
             sid = body.session or next(f"{vid}-{i}" for i in itertools.count(1)
                                        if f"{vid}-{i}" not in self.sessions and self.store.load_state(f"{vid}-{i}") is None)
@@ -176,11 +173,14 @@ class SessionManager:
                                       "pass \"resume\": true to continue it, or choose another id")
             if body.resume and not stored:
                 raise PanelError(404, f"no stored session {sid!r} in {self.data_dir} to resume")
-            cfg = SessionConfig(session=sid, preset=body.preset, method=body.method, n_expert=n_expert,
-                                n_online=n_online if body.n_online is None else body.n_online,
-                                m_pretrain=n_expert if body.m_pretrain is None else body.m_pretrain,
-                                expert_source=body.expert_source, depth_estimator=body.depth_estimator,
-                                depth_model=body.depth_model, checkpoint_every=body.checkpoint_every, seed=body.seed)
+            try:  # unset fields: the session config's defaults (the arena's budgets among them)
+                cfg = SessionConfig(session=sid, arena=info.arena,
+                                    **body.model_dump(include=set(SessionConfig.model_fields), exclude_none=True,
+                                                      exclude={"session", "arena"}))
+            except ValueError as e:
+                raise PanelError(422, str(e)) from None
+            if missing := [s for s in cfg.expert_from if not self.store.data_points(s, expert=True)]:
+                raise PanelError(404, f"expert_from: no expert data of session(s) {missing} in {self.data_dir}")
             ps = PanelSession(cfg, vid, info.arena, self.data_dir, self.hub, self.directory)
             self.sessions[sid] = ps
             self.ours.add(sid)

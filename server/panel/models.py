@@ -5,7 +5,7 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from protocol.messages import ID_PATTERN
-from server.defaults import CHECKPOINT_EVERY, Estimator, Preset
+from server.defaults import Estimator, Preset
 
 ID = ID_PATTERN
 
@@ -15,17 +15,21 @@ class CreateSession(BaseModel):
     vehicle: str = Field(pattern=ID, description="a live vehicle id (GET /vehicles)")
     session: str | None = Field(default=None, pattern=ID, description="session id; default <vehicle>-<n>")
     arena: str | None = Field(default=None, description="sim only: must be the arena the vehicle flies")
-    preset: Preset = "cpu"
-    method: Literal["paper", "navren"] = Field(
-        default="navren", description="paper: NAVREN-RL as written; navren: plus the measured departures")
+    # The session settings below: unset (null) takes the session config's default
+    # (server/runtime/session_config.py), the one place each is stated.
+    preset: Preset | None = None
+    method: Literal["paper", "navren"] | None = Field(
+        default=None, description="paper: NAVREN-RL as written; navren (the default): plus the measured departures")
     n_expert: int | None = Field(default=None, ge=0, le=1_000_000, description="default: the arena's budget")
     n_online: int | None = Field(default=None, ge=0, le=10_000_000, description="default: the arena's budget")
     m_pretrain: int | None = Field(default=None, ge=0, le=10_000_000, description="default: n_expert")
-    expert_source: Literal["scripted", "teleop"] = "scripted"
-    depth_estimator: Estimator = "learned"
+    expert_from: list[str] | None = Field(default=None, max_length=64,
+                                          description="stored sessions whose expert data D_E this one adds")
+    expert_source: Literal["scripted", "teleop"] | None = None
+    depth_estimator: Estimator | None = None
     depth_model: str | None = Field(default=None, max_length=4096)
-    checkpoint_every: int = Field(default=CHECKPOINT_EVERY, ge=1, le=1_000_000)
-    seed: int = Field(default=0, ge=0, le=2**32 - 1)
+    checkpoint_every: int | None = Field(default=None, ge=1, le=1_000_000)
+    seed: int | None = Field(default=None, ge=0, le=2**32 - 1)
     resume: bool = Field(default=False, description="adopt a session that already has data in the store")
 
     @model_validator(mode="after")

@@ -155,13 +155,13 @@ class RewardGreedy:
 
     name = "reward-greedy"
 
-    def __init__(self, link, settings: RewardSettings | None = None, method: str = "paper"):
-        from server.rl.method import reward_settings
+    def __init__(self, link, settings: RewardSettings | None = None, method: str | None = None):
+        from server.rl.method import DEFAULT_METHOD, reward_settings
 
         if not hasattr(link, "preview"):
             raise ValueError("reward-greedy tries each action in the sim first: it needs the in-process env, not --bus")
-        # The paper's reward by default (what maximising Algorithm 1 flies), NAVREN_REWARD__* applied.
-        self.link, self.settings = link, settings or reward_settings(method)
+        # The method's reward, as training's (NAVREN_REWARD__* applied): the MDP the learner is given.
+        self.link, self.settings = link, settings or reward_settings(method or DEFAULT_METHOD)
 
     def values(self, depth: np.ndarray, mask: frozenset = frozenset()) -> dict[Action, float]:
         rs = self.settings

@@ -2,11 +2,12 @@
 
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from server.defaults import MAX_RECOVER_STEPS, Estimator
+from server.rl.method import DEFAULT_METHOD, Method, reward_settings
 from server.rl.reward import D_RECOVER, RewardSettings
-from server.defaults import Estimator
 
 
 class FlightSettings(BaseSettings):
@@ -16,12 +17,20 @@ class FlightSettings(BaseSettings):
     checkpoint: str | None = Field(default=None, description="learner checkpoint for the navren policy")
     flight_guard: bool = Field(default=False, description="fly behind the flight guard: mask the actions whose "
                                "window reads a virtual crash (server/runtime/policies.py Guarded)")
-    reward: RewardSettings = Field(default_factory=RewardSettings)
+    # The reward is the method's (server/rl/method.py), as a session's; NAVREN_REWARD__* variables apply.
+    method: Method = Field(default=DEFAULT_METHOD, description="the method whose reward the flight logs and recovers by")
+    reward: RewardSettings | None = None
     depth_estimator: Estimator = "learned"
     depth_model: str | None = Field(default=None, description="checkpoint (learned) or TorchScript file (file)")
     # §IV-C: recover until the centre distance is at least d_recover (scaled units, like d_thresh).
     d_recover: float = Field(default=D_RECOVER, gt=0.0, le=0.75)
-    max_recover_steps: int = Field(default=8, ge=1)
+    max_recover_steps: int = Field(default=MAX_RECOVER_STEPS, ge=1)
     cmd_timeout_s: float = Field(default=2.0, gt=0.0)
     cmd_retries: int = Field(default=3, ge=0)
     vehicle_wait_s: float = Field(default=30.0, gt=0.0)
+
+    @model_validator(mode="after")
+    def _method_reward(self):
+        if self.reward is None:
+            self.reward = reward_settings(self.method)
+        return self

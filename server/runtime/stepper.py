@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 from protocol import Action, Observation
 from protocol.messages import axis_step_m
+from server.defaults import MAX_RECOVER_STEPS
 from server.runtime.link import Link, VehicleLost, VehicleNotExecuting
 from server.rl.reward import D_RECOVER, DepthWindows, Reward, RewardSettings, clearance, depth_values, reward_from_windows
 
@@ -52,7 +53,7 @@ class Stepper:
     """`depth`: an estimator (server/depth/estimator.py); `reward`: None flies without scoring."""
 
     def __init__(self, link: Link, depth, reward: RewardSettings | None, d_recover: float = D_RECOVER,
-                 max_recover_steps: int = 8):
+                 max_recover_steps: int = MAX_RECOVER_STEPS):
         self.link, self.depth, self.rs = link, depth, reward
         self.d_recover, self.max_recover_steps = d_recover, max_recover_steps
         self.obs: Observation | None = None  # s: the newest observation

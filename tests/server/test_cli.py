@@ -2,8 +2,6 @@ import pytest
 
 from server.cli.main import build_parser
 
-pytestmark = pytest.mark.e2e  # starts navren's processes
-
 
 def test_every_subcommand_parses():
     ap = build_parser()
@@ -24,6 +22,7 @@ def test_bad_arguments_exit_with_usage(argv, capsys):
     assert "usage: navren" in capsys.readouterr().err
 
 
+@pytest.mark.process
 def test_navren_sim_hands_its_options_to_the_sim_client():
     import subprocess
     import sys
@@ -36,6 +35,7 @@ def test_navren_sim_hands_its_options_to_the_sim_client():
     assert r.returncode == 0 and "--arena" in r.stdout and "--no-noise" in r.stdout
 
 
+@pytest.mark.process
 @pytest.mark.parametrize("verb,option", [(["drone"], "--host"), (["drone-emulator"], "--stamp"),
                                          (["bench", "drone", "--json", "x.json"], "--frames")])
 def test_navren_drone_verbs_run_the_drone_client_modules(verb, option):
@@ -49,6 +49,8 @@ def test_navren_drone_verbs_run_the_drone_client_modules(verb, option):
     assert r.returncode == 2 and "unrecognized arguments: --no-such-option" in r.stderr
 
 
+@pytest.mark.process
+@pytest.mark.bus  # the second train starts a router before its sim fails
 def test_train_names_a_bad_arena_at_once_and_a_sim_that_fails_with_its_log(tmp_path):
     import subprocess
     import sys
@@ -70,6 +72,7 @@ def test_train_names_a_bad_arena_at_once_and_a_sim_that_fails_with_its_log(tmp_p
     assert time.monotonic() - t0 < 30  # not the 60 s vehicle wait
 
 
+@pytest.mark.process
 def test_help_says_what_each_option_does_and_lists_the_arenas():
     import subprocess
     import sys
@@ -80,7 +83,7 @@ def test_help_says_what_each_option_does_and_lists_the_arenas():
         return r.stdout, r.stderr
 
     out, _ = helptext("train")
-    for needle in ("hallway, sc_room", "(default: 700)", "Q-network size", "seed of the learner",
+    for needle in ("hallway, sc_room", "default: the arena's", "Q-network size", "seed of the learner",
                    "data points between checkpoints", "no progress bars"):
         assert needle in out, needle
     out, err = helptext("sim")
@@ -92,6 +95,7 @@ def test_help_says_what_each_option_does_and_lists_the_arenas():
     assert "--json PATH" in out and "(default: 1000)" in out
 
 
+@pytest.mark.process
 def test_eval_prints_its_table_without_json():
     import subprocess
     import sys

@@ -96,8 +96,9 @@ def test_reward_greedy_honours_reward_variables(monkeypatch):
     monkeypatch.setenv("NAVREN_REWARD__D_THRESH", "0.4")  # 4 m scaled is 0.3 < 0.4: every action crashes
     assert set(RewardGreedy(Link()).values(np.full((12, 20), 4.0)).values()) == {-1.0}
     monkeypatch.delenv("NAVREN_REWARD__D_THRESH")
-    assert RewardGreedy(Link()).values(np.full((12, 20), 4.0))[Action.left] == pytest.approx(0.3)
-    assert RewardGreedy(Link(), method="navren").values(np.full((12, 20), 4.0))[Action.left] == pytest.approx(0.2)
+    # The default method's reward, as training's: navren charges its turn cost of 0.1; paper does not.
+    assert RewardGreedy(Link()).values(np.full((12, 20), 4.0))[Action.left] == pytest.approx(0.2)
+    assert RewardGreedy(Link(), method="paper").values(np.full((12, 20), 4.0))[Action.left] == pytest.approx(0.3)
 
 
 def test_crash_windows_all_crashes_on_a_near_side_window():
@@ -132,6 +133,7 @@ def test_openmp_waits_passively_unless_the_user_chose(monkeypatch):
     assert os.environ["OMP_WAIT_POLICY"] == "ACTIVE"
 
 
+@pytest.mark.process  # a fresh interpreter: torch not yet loaded
 def test_the_cli_sets_the_wait_policy_before_torch_loads():
     code = ("import os, sys\nfrom server.cli.main import main\ntry:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
             "print(os.environ.get('OMP_WAIT_POLICY'), 'torch' in sys.modules)")

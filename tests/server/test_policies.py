@@ -95,8 +95,8 @@ def test_reward_greedy_takes_the_best_one_step_reward():
     rs = RewardSettings()
     s = np.full((H, W), 3.0, np.float32)
     s[:, : W // 2] = 6.0  # the left half is farther away: turning left earns the α bonus
-    p = RewardGreedy(PreviewLink({Action.forward: 4.0, Action.left: 3.0, Action.right: 3.0}))
-    v = p.values(s)
+    p = RewardGreedy(PreviewLink({Action.forward: 4.0, Action.left: 3.0, Action.right: 3.0}), method="paper")
+    v = p.values(s)  # Algorithm 1 as written (no turn cost)
     # F: d_c(s') = 4 m scaled by 0.75/10; L: 3 m + α(d_l - d_r) with d_l 6 m, d_r 3 m
     assert v[Action.forward] == pytest.approx(0.3)
     assert v[Action.left] == pytest.approx(0.225 + (0.45 - 0.225) / 3)
