@@ -60,11 +60,14 @@ def cmd_export(args) -> int:
         if not args.session:
             raise DataError("--format lerobot exports one session: pass --session")
         with _store(args.data_dir) as store:
-            info = export_lerobot(store, args.session, Path(args.out))
-        print(f"exported {info['navren']['transitions']} expert transitions of {args.session} as a LeRobot "
+            info = export_lerobot(store, args.session, Path(args.out), args.part)
+        what = {"expert": "expert", "online": "online", "all": "expert and online"}[args.part]
+        print(f"exported {info['navren']['transitions']} {what} transitions of {args.session} as a LeRobot "
               f"{info['codebase_version']} dataset in {args.out} ({info['total_episodes']} episodes, "
               f"{info['total_frames']} frames)")
         return 0
+    if args.part != "expert":
+        raise DataError(f"--part {args.part}: the navren format holds the expert set only; use --format lerobot")
     with _store(args.data_dir) as store:
         n = store.export_expert(args.out, args.session)
     print(f"exported {n} expert transitions to {args.out}")
@@ -74,11 +77,15 @@ def cmd_export(args) -> int:
 @_run
 def cmd_import(args) -> int:
     if Path(args.file).is_dir():  # a LeRobot dataset folder
-        from server.runtime.lerobot_dataset import import_lerobot
+        from server.runtime.lerobot_dataset import import_lerobot, import_reward, read_info
 
         with _store(args.data_dir, create=True) as store:
-            n = import_lerobot(Path(args.file), store, args.session)
-        print(f"imported {n} expert transitions from the LeRobot dataset {args.file} into session {args.session}")
+            n = import_lerobot(Path(args.file), store, args.session, method=args.method)
+            _, reward = import_reward(store, args.session, args.method)
+        left_out = read_info(Path(args.file)).get("navren", {}).get("part") in ("online", "all")
+        print(f"imported {n} expert transitions from the LeRobot dataset {args.file} into session {args.session} "
+              f"(rewards it lacks: {reward}" + ("; its online episodes are not D_E and were left out)" if left_out
+                                                else ")"))
         return 0
     if not Path(args.file).is_file():
         raise DataError(f"{args.file}: no such file or folder")
@@ -135,6 +142,8 @@ def _check_checkpoint(path: Path) -> tuple[Path, str | None]:
 
 
 def add_data_parser(subparsers) -> None:
+    from server.rl.method import DEFAULT_METHOD, METHODS
+
     p = subparsers.add_parser("data", help="replay store: stats, export / import the expert set")
     sub = p.add_subparsers(dest="data", required=True, metavar="{stats,export,import,check}")
 
@@ -144,17 +153,27 @@ def add_data_parser(subparsers) -> None:
     s.add_argument("--json", metavar="PATH", help="also write the counts as JSON here")
     s.set_defaults(func=cmd_stats)
 
-    s = sub.add_parser("export", help="write the expert transitions to one file, or a LeRobot dataset folder")
+    s = sub.add_parser("export", help="write the expert transitions to one file, or a session's flights to a "
+                                      "LeRobot dataset folder")
     s.add_argument("--data-dir", required=True)
     s.add_argument("--session")
     s.add_argument("--format", choices=["navren", "lerobot"], default="navren",
-                   help="navren: one SQLite file; lerobot: a LeRobot v3.0 dataset folder (parquet + mp4)")
+                   help="navren: one SQLite file of the expert set D_E; lerobot: a LeRobot v3.0 dataset folder "
+                        "(parquet + mp4) of the --part chosen")
+    s.add_argument("--part", choices=["expert", "online", "all"], default="expert",
+                   help="(lerobot) expert: the expert set D_E (default); online: the online flights; all: both, "
+                        "each episode one part (column navren.expert). The derived aggregated points are never "
+                        "exported")
     s.add_argument("--out", required=True, metavar="FILE|DIR")
     s.set_defaults(func=cmd_export)
 
-    s = sub.add_parser("import", help="add an exported expert dataset (file) or a LeRobot v3.0 dataset (folder) to a session")
+    s = sub.add_parser("import", help="add an exported expert dataset (file) or a LeRobot v3.0 dataset (folder) "
+                                      "to a session as D_E")
     s.add_argument("--data-dir", required=True)
     s.add_argument("--session", required=True)
+    s.add_argument("--method", choices=list(METHODS), default=DEFAULT_METHOD,
+                   help="(LeRobot folder) whose reward scores rows without next.reward; a session the store "
+                        f"already holds uses its own (default {DEFAULT_METHOD})")
     s.add_argument("file", metavar="FILE|DIR")
     s.set_defaults(func=cmd_import)
 
