@@ -7,7 +7,6 @@ A real contact reported by the sim (evaluation-only) ends the episode; the sim r
 
 import json
 import logging
-import math
 import threading
 import time
 from dataclasses import dataclass, field
@@ -34,7 +33,7 @@ class FlightStats:
     virtual_crashes: int = 0
     collisions: int = 0
     recoveries_failed: int = 0
-    distance_m: float = 0.0
+    distance_m: float = 0.0  # flown forward (Step.forward_m), recovery moves not counted
     rejects: int = 0
     rejects_by_reason: dict[str, int] = field(default_factory=dict)
     rtt_ns: list[int] = field(default_factory=list)
@@ -113,8 +112,7 @@ class Flight:
     def _record(self, phase: str, step: Step) -> None:
         st, r = self.stats, step.reward
         st.steps += 1
-        if not step.collided:  # a collided observation comes from the restart pose
-            self._account_distance(step.s, step.obs)
+        st.distance_m += step.forward_m  # forward moves only (server/runtime/stepper.py Step.forward_m)
         self._log_step(phase, step.action, r, step.obs)
         self._publish_status(phase, step.action, r, r.crashed or step.collided)
         if self.on_step:
@@ -134,11 +132,6 @@ class Flight:
             self.link.publish_status(SessionStatus(session=self.sid, vehicle=self.vid, phase="waiting",
                                                    step=self.stats.steps, episode=self.stats.episodes))
         return self.stepper.wait_back(why, stop, tick, f"flight {self.sid}")
-
-    def _account_distance(self, a: Observation, b: Observation) -> None:
-        # Ground-truth pose is evaluation-only: used for the flown-distance statistic only.
-        if a.pose and b.pose:
-            self.stats.distance_m += math.hypot(b.pose.x - a.pose.x, b.pose.y - a.pose.y)
 
     def _log_step(self, phase: str, action: Action, r, obs: Observation) -> None:
         log.info(json.dumps({

@@ -130,7 +130,6 @@ class TrainingSession:
         self.tensorboard = TensorBoardLog(self.dir / "sessions" / self.sid)  # event files beside it
         self.stop_event = threading.Event()
         self._episode_return, self._episode_len, self._episode_dist = 0.0, 0, 0.0
-        self._prev_pose = None
         self._last: int | None = None  # the previous learned action (no_reversal masks its opposite turn)
 
     def submit_expert(self, action: Action | str) -> None:
@@ -243,7 +242,7 @@ class TrainingSession:
             s_id, LEARNED_ACTIONS.index(action), r.value, self._s_id, terminal=r.crashed, expert=expert,
             aggregated=False, episode=st.episode, step=st.steps)])
         self._count_data_point(expert)
-        self._log_step(action, r, q, greedy, nxt)
+        self._log_step(action, r, q, greedy, step)
         self._episode_return += r.value
         if r.crashed:
             st.crashes += 1
@@ -359,7 +358,6 @@ class TrainingSession:
         st.episode += 1
         self._last = None
         self._episode_return, self._episode_len, self._episode_dist = 0.0, 0, 0.0
-        self._prev_pose = start.pose  # a jump to a restart pose is not distance flown
 
     # -- persistence and reporting -----------------------------------------------------------
     def _store_obs(self, obs: Observation) -> int:
@@ -392,12 +390,10 @@ class TrainingSession:
         if self.on_record:
             self.on_record(self, record)
 
-    def _log_step(self, action: Action, r, q, greedy, obs: Observation) -> None:
+    def _log_step(self, action: Action, r, q, greedy, step: Step) -> None:
         st = self.state
         self._episode_len += 1
-        if obs.pose is not None and self._prev_pose is not None:
-            self._episode_dist += float(np.hypot(obs.pose.x - self._prev_pose.x, obs.pose.y - self._prev_pose.y))
-        self._prev_pose = obs.pose
+        self._episode_dist += step.forward_m
         last = self.worker.last
         rec = {"event": "step", "phase": st.phase, "step": st.steps, "episode": st.episode,
                "expert_points": st.n_expert_done, "online_points": st.n_online_done, "action": action.value,

@@ -13,6 +13,7 @@ episode ends, with no recovery. What a caller does with each step (store, log, c
 
 import json
 import logging
+import math
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -39,6 +40,16 @@ class Step:
     @property
     def collided(self) -> bool:
         return bool(self.obs.collided)
+
+    @property
+    def forward_m(self) -> float:
+        """Distance flown, the one definition every count uses (evaluation, a session's episodes, `navren
+        server`): the ground a forward move covered without contact, from the sim's evaluation-only pose.
+        Turns, recovery moves, a move that hit something and a vehicle without a pose add nothing."""
+        if self.action != Action.forward or self.collided or self.s is None or self.s.pose is None \
+                or self.obs.pose is None:
+            return 0.0
+        return math.hypot(self.obs.pose.x - self.s.pose.x, self.obs.pose.y - self.s.pose.y)
 
 
 @dataclass

@@ -98,3 +98,21 @@ def test_a_recovery_move_into_unseen_glass_ends_the_recovery_where_the_sim_resta
     assert rec.collision is not None and rec.collision.action == Action.backward
     assert sp.mask == frozenset() and not rec.gave_up
     assert (sp.obs.pose.x, sp.obs.pose.y) == pytest.approx(SMALL_ROOM["starts"][1]["xy"])  # the sim's next start
+
+
+def test_distance_flown_counts_forward_moves_without_contact_only():
+    """One definition of distance flown (Step.forward_m): evaluation, sessions and `navren server` use it."""
+    import numpy as np
+
+    from protocol import Observation, Pose
+    from server.runtime.stepper import Step
+
+    def obs(x, y, collided=False, pose=True):
+        return Observation(vehicle="v", seq=0, cmd_seq=0, t_capture_ns=0, width=2, height=2, collided=collided,
+                           pose=Pose(x=x, y=y, z=1.0, yaw_deg=0.0) if pose else None, frame=np.zeros((2, 2, 3), np.uint8))
+
+    assert Step(obs(0, 0), Action.forward, obs(0.15, 0.2), None, None).forward_m == pytest.approx(0.25)
+    assert Step(obs(0, 0), Action.left, obs(0.01, 0.0), None, None).forward_m == 0.0  # a turn's drift
+    assert Step(obs(0, 0), Action.backward, obs(-0.25, 0), None, None).forward_m == 0.0  # recovery
+    assert Step(obs(0, 0), Action.forward, obs(5, 5, collided=True), None, None).forward_m == 0.0  # a restart
+    assert Step(obs(0, 0, pose=False), Action.forward, obs(0.25, 0, pose=False), None, None).forward_m == 0.0
