@@ -187,7 +187,7 @@ def cmd_eval(args) -> int:
 
 
 def cmd_poses(args) -> int:
-    from server.depth.flight_set import record_set
+    from server.evaluation.flight_poses import record_set
 
     navren = {}
     for item in args.navren:
@@ -241,7 +241,7 @@ def cmd_bench(args) -> int:
 
 def _bench_flight(args) -> int:
     from server.depth.estimator import make_estimator
-    from server.depth.flight_bench import print_table, score_flight_set
+    from server.evaluation.depth_flight_bench import print_table, score_flight_set
     from server.depth.flight_set import load_set
 
     try:

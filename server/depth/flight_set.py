@@ -1,5 +1,6 @@
 """The depth flight-pose set (docs/architecture.md, "Depth"): views along real flights, fixed and
-versioned, so that depth checkpoints are scored on the frames a flight meets.
+versioned, so that depth checkpoints are scored on the frames a flight meets. This module is the set's
+format; flying and rendering it is server/evaluation/flight_poses.py's (it may reach the sim).
 
 Flights of the scripted expert and of trained NAVREN-RL policies, on oracle depth, with the
 virtual crashes and recoveries of Algorithm 2, are recorded as pose pairs (the pose before a
@@ -11,18 +12,10 @@ at scoring time, through the Gymnasium registry and the wire codec, as a flight 
 """
 
 import json
-import subprocess
-import sys
-from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
-from protocol import Action, Observation
-from server.rl.method import reward_settings
-from server.runtime.sim_link import SimLink
-from server.runtime.stepper import Stepper
+from protocol import Action
 
 SET_DIR = Path(__file__).parent / "flight_set"  # the shipped set
 VERSION = 1
@@ -46,87 +39,6 @@ class ArenaPoses:
     arena: str  # a shipped arena's name or a file relative to the set's folder
     unseen: bool
     pairs: list[PosePair]
-
-
-def _xyyaw(obs: Observation) -> tuple[float, float, float]:
-    return round(obs.pose.x, 4), round(obs.pose.y, 4), round(obs.pose.yaw_deg, 3)
-
-
-def fly_pairs(arena: str, make_policy, source: str, flights: int, steps: int, seed: int) -> list[PosePair]:
-    """Flights from every start as training flies them (virtual crash → recovery), on oracle depth.
-    A flight ends at a contact, after 10 moves without a forward one, or after `steps` moves."""
-    from server.depth.estimator import make_estimator
-
-    link = SimLink(arena, frame_encoding="rgb8", stay_on_collision=True)
-    pairs: list[PosePair] = []
-    rs = reward_settings("navren")
-
-    def keep(st) -> None:
-        if not st.collided:
-            near = st.reward.clearance < 2 * rs.d_thresh
-            pairs.append(PosePair(source, _xyyaw(st.s), st.action, _xyyaw(st.obs), near))
-
-    try:
-        for k in range(flights):
-            for start in range(link.info.starts):
-                policy = make_policy(link)
-                sp = Stepper(link, make_estimator("oracle"), rs)
-                sp.reset(start, seed + 1000 * k + start)
-                idle = 0
-                for _ in range(steps):
-                    st = sp.step(policy.act(sp.obs.frame, sp.obs.depth, sp.mask))
-                    keep(st)
-                    idle = 0 if st.action == Action.forward else idle + 1
-                    if st.collided or idle >= 10:
-                        break
-                    if st.reward.crashed and sp.recover(st.action, on_step=keep).collision is not None:
-                        break
-    finally:
-        link.close()
-    return pairs
-
-
-def _commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10,
-                              cwd=Path(__file__).parent).stdout.strip() or "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-
-
-def record_set(out: Path, navren: dict[str, str], per_arena: int = 300, flights: int = 2, steps: int = 150,
-               unseen: int = 3, seed: int = 0) -> dict:
-    """Writes `out/poses.json` and `out/arenas/*.json`: per arena, `per_arena` pairs drawn at random
-    from the expert's flights and, where `navren` names a checkpoint for the arena (or `*`), its flights;
-    half of them (where the flights had as many) from the near views, so that crash calls are many."""
-    from server.evaluation.methods import policy_factory
-
-    out.mkdir(parents=True, exist_ok=True)
-    made = subprocess.run([sys.executable, "-m", "sim_client.random_arenas", "--out", str(out / "arenas"),
-                           "--n", str(unseen), "--seed", str(UNSEEN_SEED)], capture_output=True, text=True)
-    if made.returncode:
-        raise ValueError(f"writing the procedural arenas failed: {made.stderr.strip()[-500:]}")
-    files = [Path(line).relative_to(out).as_posix() for line in made.stdout.split()]
-    rng, arenas = np.random.default_rng(seed), []
-    for arena in [*SHIPPED_ARENAS, *files]:
-        where = arena if arena in SHIPPED_ARENAS else str(out / arena)
-        name = Path(arena).stem
-        pairs = fly_pairs(where, policy_factory("expert"), "expert", flights, steps, seed)
-        ckpt = navren.get(name) or navren.get("*")
-        if ckpt:
-            pairs += fly_pairs(where, policy_factory("navren", ckpt), "navren", flights, steps, seed)
-        near = [i for i, p in enumerate(pairs) if p.near]
-        pick = rng.choice(near, min(per_arena // 2, len(near)), replace=False).tolist() if near else []
-        rest = [i for i in range(len(pairs)) if i not in set(pick)]
-        pick = sorted(pick + rng.choice(rest, min(per_arena - len(pick), len(rest)), replace=False).tolist())
-        arenas.append({"name": name, "arena": arena, "unseen": arena not in SHIPPED_ARENAS, "flown": len(pairs),
-                       "near_flown": len(near),
-                       "pairs": [[p.source, *p.prev, p.action.value, *p.pose, p.near] for p in (pairs[i] for i in pick)]})
-    doc = {"version": VERSION, "commit": _commit(), "command": "navren " + " ".join(sys.argv[1:]),
-           "navren_checkpoints": navren, "per_arena": per_arena, "flights": flights, "steps": steps, "seed": seed,
-           "pair": list(FIELDS), "arenas": arenas}
-    (out / "poses.json").write_text(json.dumps(doc, indent=1) + "\n")
-    return doc
 
 
 def _pair(p, i: int) -> PosePair:
@@ -158,13 +70,3 @@ def load_set(folder: str | Path = SET_DIR) -> list[ArenaPoses]:
     if not out:
         raise ValueError(f"flight-pose set {path} lists no arenas")
     return out
-
-
-def render_pairs(arena: ArenaPoses) -> Iterator[tuple[PosePair, Observation, Observation]]:
-    """(pair, view before the move, view after it), each as a bus server decodes it (JPEG q90)."""
-    link = SimLink(arena.arena, frame_encoding="jpeg", jpeg_quality=90)
-    try:
-        for p in arena.pairs:
-            yield p, link.at(*p.prev), link.at(*p.pose)
-    finally:
-        link.close()

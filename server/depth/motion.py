@@ -19,7 +19,7 @@ import math
 import cv2
 import numpy as np
 
-from server.depth.estimator import WEIGHTS, LearnedDepth, check_frame
+from server.depth.frame_depth import WEIGHTS, LearnedDepth, check_frame
 
 
 class MotionDepth:

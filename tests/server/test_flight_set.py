@@ -1,5 +1,6 @@
-"""The depth flight-pose set (server/depth/flight_set.py) and its bench (server/depth/flight_bench.py):
-the shipped set is what it says, bad sets are refused by name, and the scores are the hand-computed
+"""The depth flight-pose set (server/depth/flight_set.py, flown by server/evaluation/flight_poses.py) and its
+bench (server/evaluation/depth_flight_bench.py): the shipped set is what it says, bad sets are refused by
+name, and the scores are the hand-computed
 ones for estimators whose every call is known."""
 
 import json
@@ -11,8 +12,9 @@ import pytest
 
 from protocol import Action
 from server.cli.main import main
-from server.depth.flight_bench import score_flight_set
-from server.depth.flight_set import SET_DIR, SHIPPED_ARENAS, ArenaPoses, load_set, render_pairs
+from server.depth.flight_set import SET_DIR, SHIPPED_ARENAS, ArenaPoses, load_set
+from server.evaluation.depth_flight_bench import score_flight_set
+from server.evaluation.flight_poses import render_pairs
 from sim_client.arena import load_arena
 
 
@@ -126,8 +128,9 @@ def test_an_arena_missing_from_the_set_folder_is_named(tmp_path):
         next(render_pairs(broken))
 
 
+@pytest.mark.process  # git, and `python -m sim_client.random_arenas` for the unseen arena
 def test_a_set_is_recorded_from_flights_and_loads_back(tmp_path):
-    from server.depth.flight_set import record_set
+    from server.evaluation.flight_poses import record_set
 
     doc = record_set(tmp_path, {}, per_arena=4, flights=1, steps=5, unseen=1, seed=3)
     arenas = load_set(tmp_path)

@@ -1,4 +1,5 @@
-"""Depth scored on the flight-pose set (server/depth/flight_set.py), by what the flight reads.
+"""Depth scored on the flight-pose set (server/depth/flight_set.py, rendered by server/evaluation/flight_poses.py),
+by what the flight reads.
 
 Per arena: the virtual-crash call's recall and precision against the oracle's call (the navren
 method's clearance() < d_thresh), the AbsRel of the three window distances (the reward's inputs,
@@ -12,7 +13,8 @@ import time
 import numpy as np
 
 from protocol.messages import axis_step_m
-from server.depth.flight_set import ArenaPoses, render_pairs
+from server.depth.flight_set import ArenaPoses
+from server.evaluation.flight_poses import render_pairs
 from server.depth.metrics import MetricAccumulator
 from server.rl.method import reward_settings
 from server.rl.reward import clearance, depth_values
