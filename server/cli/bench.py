@@ -14,7 +14,7 @@ import numpy as np
 
 from protocol import Action
 from protocol.bus import BusSettings, open_session
-from server.runtime.flight import Flight
+from server.runtime.policy_flight import Flight
 from server.runtime.link import query_info, reset_vehicle, wait_for_vehicle
 from server.runtime.policies import ScriptedExpert
 from server.runtime.procs import free_port, spawn, stop_all, wait_port

@@ -46,7 +46,7 @@ def cmd_access(args) -> int:
 
 def cmd_server(args) -> int:
     from protocol.bus import open_session
-    from server.runtime.flight import Flight, FlightError, query_info, wait_for_vehicle
+    from server.runtime.policy_flight import Flight, FlightError, query_info, wait_for_vehicle
     from server.runtime.settings import FlightSettings
 
     over = {k: v for k, v in (("vehicle", args.vehicle), ("policy", args.policy), ("checkpoint", args.checkpoint),

@@ -1,6 +1,6 @@
 """The one loop of Algorithm 2 for one vehicle (docs/architecture.md, "One training step").
 
-Training (server/runtime/session.py), `navren server` flights (server/runtime/flight.py) and evaluation
+Training (server/runtime/session.py), `navren server` flights (server/runtime/policy_flight.py) and evaluation
 (server/evaluation/evaluate.py) all fly through a Stepper, over any Link (server/runtime/link.py):
 
     s ──a──▶ s′, its depth estimated ──▶ r = f_r(s, a, s′)                       (Algorithm 1)
