@@ -1,4 +1,5 @@
-"""`navren eval` (greedy flights from every start: docs/architecture.md, Evaluation) and `navren baseline` (train LRS/SS/SB3).
+"""`navren eval` (greedy flights from every start and from random free poses: docs/architecture.md, Evaluation)
+and `navren baseline` (train LRS/SS/SB3).
 
     navren eval --arena hallway --method sl --json reports/sl.json
     navren eval --arena hallway --method navren --checkpoint data/checkpoints/S/learner --seeds 3 --bus --json r.json
@@ -14,15 +15,23 @@ from server.evaluation.flights import run_eval
 
 
 def add_eval_parser(sub) -> None:
+    from server.evaluation.evaluate import FRAME_ENCODINGS, RANDOM_POSES
     from server.evaluation.methods import METHODS
 
-    p = sub.add_parser("eval", help="greedy flights from each arena start: safe flight and total distance",
+    p = sub.add_parser("eval", help="greedy flights from each arena start and random free poses: safe flight "
+                                    "and total distance",
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--arena", default="hallway", help="arena name or JSON path")
     p.add_argument("--method", required=True, choices=METHODS)
     p.add_argument("--checkpoint", help="the method's checkpoint (lrs, ss, navren, sb3-dqn)")
-    p.add_argument("--seeds", type=int, default=1, help="flights per start (noise seeds)")
-    p.add_argument("--seed", type=int, default=1000, help="base seed: flight k of start i uses seed + 1000 k + i")
+    p.add_argument("--seeds", type=int, default=1, help="repeats of the whole set of flights (noise seeds)")
+    p.add_argument("--seed", type=int, default=1000,
+                   help="base seed: flight j of repeat k uses seed + 1000 k + j (j < starts: start j; "
+                        "else a random free pose the sim draws from that seed)")
+    p.add_argument("--random-poses", type=int, default=RANDOM_POSES,
+                   help="random free poses flown per repeat beside the arena's starts")
+    p.add_argument("--encoding", choices=FRAME_ENCODINGS, default="jpeg",
+                   help="frames as the wire sends them to training (jpeg) or raw (rgb8)")
     p.add_argument("--max-steps", type=int, default=1000, help="step cap per flight")
     p.add_argument("--stuck-after", type=int, default=10, help="actions without a forward move that end a flight")
     p.add_argument("--bus", action="store_true", help="fly a sim client over Zenoh instead of the in-process env")
@@ -48,16 +57,19 @@ def add_eval_parser(sub) -> None:
 def cmd_eval(args) -> int:
     try:
         r = run_eval(args.arena, args.method, args.checkpoint, args.seeds, args.seed, args.max_steps,
-                     args.stuck_after, args.bus, guard=args.guard, depth=args.depth)
+                     args.stuck_after, args.bus, guard=args.guard, depth=args.depth,
+                     random_poses=args.random_poses, frame_encoding=args.encoding)
     except (ValueError, FileNotFoundError, RuntimeError) as e:
         print(f"navren eval: {e}", file=sys.stderr)
         return 2
     print(f"{'start':>5} {'seed':>6} {'distance m':>11} {'steps':>6}  end")
     for f in r["per_start"]:
-        print(f"{f['start']:>5} {f['seed']:>6} {f['distance_m']:>11.2f} {f['steps']:>6}  {f['end']}")
+        start = "free" if f["start"] is None else f["start"]  # a random free pose
+        print(f"{start:>5} {f['seed']:>6} {f['distance_m']:>11.2f} {f['steps']:>6}  {f['end']}")
     who = r["method"] + (f" behind the flight guard ({r['guard']} depth)" if "guard" in r else "")
     print(f"{who} in {r['arena']}: safe flight {r['safe_flight_mean']:.2f} ± {r['safe_flight_std']:.2f} m, "
-          f"total {r['total_mean']:.2f} m ({r['flights']} flights, {r['link']})")
+          f"total over the starts {r['total_mean']:.2f} m ({r['flights']} flights, {r['random_poses']} of each "
+          f"repeat from random free poses; {r['link']}, {r['frame_encoding']} frames)")
     if args.json:
         write_json(args.json, r)
     return 0

@@ -1,9 +1,11 @@
 """`navren report [--quick]`: the paper's evaluation (§V; docs/architecture.md, Evaluation) reproduced in our arenas.
 
 For each arena and training seed it trains every method on the paper's data budget, flies each
-greedy policy from the arena's starts (the same placements and noise seeds for all methods) and
-writes reports/REPORT.md (Table II analogue), reports/results.json, Fig. 4 (convergence with and
-without DDQN and clipping) and Fig. 5 (trajectories on the floor plan, one panel per method).
+greedy policy from the arena's starts and seeded random free poses (the same poses and noise seeds
+for all methods) and writes reports/REPORT.md (Table II analogue, with IQMs and their intervals),
+reports/results.json, reports/claims.json (every claim REPORT.md states, server/evaluation/claims.py),
+Fig. 4 (convergence with and without DDQN and clipping) and Fig. 5 (trajectories on the floor plan,
+one panel per method); the README's results block is rendered from results.json.
 
 NAVREN-RL appears as two methods (docs/architecture.md): `navren` (the default, the paper plus measured
 departures) and `paper` (the method as written), each learning from the learned depth estimator
@@ -21,13 +23,13 @@ import os
 import shutil
 import sys
 import time
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from multiprocessing import get_context
 from pathlib import Path
 
 from tqdm import tqdm
 
 from server.evaluation.benchio import machine, write_json
+from server.evaluation.evaluate import RANDOM_POSES
+from server.evaluation.report_pool import as_finished, make_pool, stop_workers
 from server.evaluation.run_store import RunStore, code_id, head_commit
 from server.rl.method import DEPARTURES
 from server.defaults import BUDGETS
@@ -36,10 +38,14 @@ QUICK_BUDGET = (24, 40)
 RL = {"navren": ("navren", "learned"), "navren-oracle": ("navren", "oracle"),
       "paper": ("paper", "learned"), "paper-oracle": ("paper", "oracle"),
       "navren-motion": ("navren", "motion")}  # key: (method, depth)
-METHODS = ["sl", "lrs", "ss", "sb3-dqn", "sb3-dqn-oracle", *RL, "reward-greedy"]
-# Runs only when asked for (--method): the motion-cue depth, measured against `navren` (learned depth).
-OPTIONAL = {"navren-motion"}
+SB3 = {"sb3-dqn": ("navren", "learned"), "sb3-dqn-oracle": ("navren", "oracle"),
+       "sb3-dqn-paper": ("paper", "learned")}  # key: (the method whose reward and γ it learns, depth)
+METHODS = ["sl", "lrs", "ss", *SB3, *RL, "reward-greedy"]
+# Run only when asked for (--method): the motion-cue depth, measured against `navren` (learned depth),
+# and SB3's DQN on the paper's reward and γ.
+OPTIONAL = {"navren-motion", "sb3-dqn-paper"}
 LABELS = {"sl": "SL", "lrs": "LRS", "ss": "SS", "sb3-dqn": "SB3 DQN", "sb3-dqn-oracle": "SB3 DQN (oracle depth)",
+          "sb3-dqn-paper": "SB3 DQN (the paper's reward and γ)",
           "navren": "NAVREN-RL", "navren-oracle": "NAVREN-RL (oracle depth)",
           "navren-motion": "NAVREN-RL (motion-cue depth)",
           "paper": "NAVREN-RL as written (`paper`)", "paper-oracle": "NAVREN-RL as written (`paper`, oracle depth)",
@@ -51,6 +57,7 @@ PAPER = {"hallway": {"sl": 16.1, "lrs": 32.6, "ss": 65.0, "navren": 71.9},
 FIG4 = {"DDQN + clip": (True, True), "DDQN, no clip": (True, False), "DQN + clip": (False, True),
              "DQN, no clip": (False, False)}
 EVAL_SEED = 1000  # every method flies the same placements and noise
+QUICK_RANDOM_POSES = 2  # the quick report's random free poses per checkpoint (the full one: RANDOM_POSES)
 
 
 def add_report_parser(sub) -> None:
@@ -59,7 +66,8 @@ def add_report_parser(sub) -> None:
     p.add_argument("--out", default="reports", help="output folder")
     p.add_argument("--seeds", type=int, help="training seeds per method (default 5, quick 1)")
     p.add_argument("--arena", action="append", choices=sorted(BUDGETS), help="default: both")
-    p.add_argument("--method", action="append", choices=METHODS, help="default: all but navren-motion")
+    p.add_argument("--method", action="append", choices=METHODS,
+                   help=f"default: all but {', '.join(sorted(OPTIONAL))}")
     p.add_argument("--max-steps", type=int, help="evaluation step cap (default 1000, quick 30)")
     p.add_argument("--no-ablation", action="store_true", help="skip the Fig. 4 and departure ablation runs")
     p.add_argument("--ablation-seeds", type=int, help="training seeds of the departure ablation (default 3, quick 1)")
@@ -82,14 +90,17 @@ def _sb3_available() -> bool:
 class Runner:
     """Trains one method for one (arena, seed) and evaluates it; records wall times."""
 
-    def __init__(self, work: Path, quick: bool, max_steps: int, log):
+    def __init__(self, work: Path, quick: bool, max_steps: int, log, random_poses: int):
         self.work, self.quick, self.max_steps, self.log = work, quick, max_steps, log
         self.epochs = 2 if quick else 8
+        self.random_poses = random_poses
 
     def _eval(self, arena, method, checkpoint=None) -> dict:
         from server.evaluation.flights import run_eval
 
-        return run_eval(arena, method, checkpoint, seeds=1, seed=EVAL_SEED, max_steps=self.max_steps, progress=False)
+        # The frames training acted on (the wire's JPEG), from the starts and the random free poses.
+        return run_eval(arena, method, checkpoint, seeds=1, seed=EVAL_SEED, max_steps=self.max_steps, progress=False,
+                        random_poses=self.random_poses, frame_encoding="jpeg")
 
     def _navren(self, arena, d, seed, ne, no, depth, double=True, clip=True, method="navren", sid=None,
                 **over) -> Path:
@@ -153,12 +164,12 @@ class Runner:
 
             ckpt = str(d / "ss")
             train_ss(arena, ne + no, ckpt, epochs=self.epochs, seed=seed, progress=False)
-        elif method in ("sb3-dqn", "sb3-dqn-oracle"):
+        elif method in SB3:
             from server.evaluation.baselines.sb3_dqn import train_sb3
 
             ckpt = str(d / method)
-            train_sb3(arena, ne + no, ckpt, seed=seed, depth="oracle" if method.endswith("oracle") else "learned",
-                      progress=False)
+            rl_method, depth = SB3[method]
+            train_sb3(arena, ne + no, ckpt, seed=seed, depth=depth, method=rl_method, progress=False)
             ckpt += ".zip"
         else:
             rl_method, depth = RL[method]
@@ -173,48 +184,6 @@ class Runner:
         r["log"] = (f"{arena} seed {seed} {method}: safe flight {r['safe_flight_mean']:.2f} m "
                     f"(train {t_train:.0f} s, eval {r['eval_s']:.0f} s)")
         return r
-
-
-def _worker_init() -> None:
-    import signal
-
-    from server.runtime.procs import die_with_parent
-
-    # A report killed outright: its results have nowhere to go, so the worker ends at once (and
-    # the kernel sends its router and sim SIGTERM in turn).
-    die_with_parent(signal.SIGKILL)
-    # One torch thread per run: two runs on two cores, instead of four threads spinning on two.
-    os.environ["OMP_NUM_THREADS"] = "1"
-    import torch
-
-    from server.denormals import flush_denormals
-
-    torch.set_num_threads(1)
-    flush_denormals()  # the SB3 and classifier baselines train here too
-
-
-def _stop_workers(pool: ProcessPoolExecutor, timeout_s: float = 30.0) -> None:
-    """Stops the running workers now, not after their runs: SIGTERM lets each stop its router and sim
-    (which also get SIGTERM from the kernel when their worker dies)."""
-    workers = list((pool._processes or {}).values())  # the pool has no public way to stop a running task
-    pool.shutdown(wait=False, cancel_futures=True)
-    for w in workers:
-        w.terminate()
-    deadline = time.monotonic() + timeout_s
-    for w in workers:
-        w.join(max(0.1, deadline - time.monotonic()))
-        if w.is_alive():
-            w.kill()
-
-
-def as_finished(futures, poll_s: float = 0.25):
-    """concurrent.futures.as_completed that wakes every poll_s: the kernel may hand SIGTERM to a pool or
-    tqdm thread, and Python runs the handler only when the main thread next runs bytecode, which a wait
-    without timeout does not do until a run ends (docs/architecture.md, "Processes")."""
-    pending = set(futures)
-    while pending:
-        finished, pending = wait(pending, timeout=poll_s, return_when=FIRST_COMPLETED)
-        yield from finished
 
 
 def _call(runner: "Runner", what: str, *args):
@@ -233,7 +202,7 @@ def run_report(out: Path, quick: bool = False, seeds: int | None = None, arenas=
     ablation_seeds = ablation_seeds or (1 if quick else 3)
     arenas = arenas or list(BUDGETS)
     requested = methods or [m for m in METHODS if m not in OPTIONAL]
-    skipped = ["sb3-dqn"] if "sb3-dqn" in requested and not _sb3_available() else []
+    skipped = [m for m in requested if m in SB3] if not _sb3_available() else []
     methods = [m for m in requested if m not in skipped]
     max_steps = max_steps or (30 if quick else 1000)
     out.mkdir(parents=True, exist_ok=True)
@@ -245,7 +214,8 @@ def run_report(out: Path, quick: bool = False, seeds: int | None = None, arenas=
         if progress:
             tqdm.write(msg)
 
-    runner = Runner(work, quick, max_steps, print)
+    random_poses = QUICK_RANDOM_POSES if quick else RANDOM_POSES
+    runner = Runner(work, quick, max_steps, print, random_poses)
     t_start, commit, code = time.perf_counter(), head_commit(out), code_id(out)  # the code the runs are made with
 
     def budget(arena):
@@ -260,13 +230,14 @@ def run_report(out: Path, quick: bool = False, seeds: int | None = None, arenas=
         for name, (double, clip) in FIG4.items():
             if (double, clip) != (True, True):  # the main curve is the navren run of seed 0
                 tasks[("fig4", arenas[0], name, 0)] = ("curve", arenas[0], 0, budget(arenas[0]), double, clip)
-    store = RunStore(work / "done", code, {"quick": quick, "max_steps": max_steps, "eval_seed": EVAL_SEED},
+    store = RunStore(work / "done", code, {"quick": quick, "max_steps": max_steps, "eval_seed": EVAL_SEED,
+                                           "random_poses": random_poses, "frame_encoding": "jpeg"},
                      fresh=fresh, commit=commit)
     done: dict[tuple, object] = {k: r for k in tasks if (r := store.get(k, budget(k[1]))) is not None}
     for k in done:
         log(f"{_log_line(done[k])} (kept from an earlier run of this code)")
     bar = tqdm(total=len(tasks), initial=len(done), desc="report", unit="run", disable=not progress)
-    pool = ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=get_context("spawn"), initializer=_worker_init)
+    pool = make_pool(jobs)
     made = 0  # runs this sitting finished
     main_curve = ("run", arenas[0], "navren", 0)  # Fig. 4's DDQN-and-clipping curve
     try:
@@ -284,7 +255,7 @@ def run_report(out: Path, quick: bool = False, seeds: int | None = None, arenas=
             bar.update(1)
             made += 1
     except BaseException:  # Ctrl-C, SIGTERM or a failed run: no worker, router or sim is left behind
-        _stop_workers(pool)
+        stop_workers(pool)
         store.add_sitting(time.perf_counter() - t_start, made)
         raise
     pool.shutdown()
@@ -315,6 +286,7 @@ def run_report(out: Path, quick: bool = False, seeds: int | None = None, arenas=
               "arenas": arenas, "methods": methods, "skipped": skipped, "kept": len(tasks) - len(futures),
               "runs": len(tasks), "run_s": round(run_s, 1),
               "budgets": {a: (QUICK_BUDGET if quick else BUDGETS[a]) for a in arenas}, "eval_seed": EVAL_SEED,
+              "random_poses": random_poses, "frame_encoding": "jpeg",
               "max_steps": max_steps, "stuck_after": 10, "lockstep": True, "commit": commit, "code": code,
               "wall_s": round(wall, 1), "sittings": sittings, "run_machines": machines,
               "command": "navren " + " ".join(sys.argv[1:]), "machine": machine(), "log": lines,
@@ -324,22 +296,28 @@ def run_report(out: Path, quick: bool = False, seeds: int | None = None, arenas=
 
 
 def _render(out: Path, runs: dict, record: dict, ablation: dict | None = None) -> dict:
-    """Figures, results.json and REPORT.md from the runs (a report's, or one read back by --render)."""
-    from server.evaluation.report_figures import plot_convergence, plot_trajectories, write_markdown
+    """Figures, results.json, claims.json and REPORT.md from the runs (a report's, or one read back by --render);
+    the README beside the report folder gets its results block again (a full report's only)."""
+    from server.evaluation.claims import ablation_rows, aggregate, arena_claims
+    from server.evaluation.report_figures import plot_convergence, plot_trajectories, write_markdown, write_readme_block
 
-    results = {a: {m: _aggregate(rs) for m, rs in ms.items() if rs} for a, ms in runs.items()}
-    record["ablation"] = {a: {n: _aggregate(rs) for n, rs in v.items() if rs} for a, v in (ablation or {}).items()}
+    results = {a: {m: aggregate(rs) for m, rs in ms.items() if rs} for a, ms in runs.items()}
+    claims = [c for a, ms in runs.items() for c in arena_claims(a, ms, LABELS)]
+    record["ablation"] = {a: ablation_rows(runs[a], v) for a, v in (ablation or {}).items()}
     curves = {k: p for k, v in record.get("curves", {}).items() if (p := _curve_path(out, v))}
     figures = {}
     if curves:
         figures["fig4"] = str(plot_convergence(curves, out / "fig4-convergence.png", record["arenas"][0]))
-    for a in record["arenas"]:
-        panels = {LABELS[m]: {f"start {f['start']}": f["trajectory"] for f in rs[0]["per_start"]}
-                  for m, rs in runs[a].items() if rs}
+    for a in record["arenas"]:  # the fixed starts: the random poses would crowd the floor plan
+        panels = {LABELS[m]: {f"start {f['start']}": f["trajectory"] for f in rs[0]["per_start"]
+                              if f.get("pose_seed") is None} for m, rs in runs[a].items() if rs}
         figures[f"fig5-{a}"] = str(plot_trajectories(a, panels, out / f"fig5-{a}.png"))
     write_json(out / "results.json", results)
-    write_markdown(out / "REPORT.md", results, runs, record, figures, curves, PAPER, LABELS)
-    return {"results": results, "settings": record, "figures": figures}
+    write_json(out / "claims.json", claims)
+    write_markdown(out / "REPORT.md", results, runs, record, figures, curves, PAPER, LABELS, claims)
+    if not record["quick"]:  # a smoke run's numbers say nothing: the README keeps the last full report's
+        write_readme_block(out.parent / "README.md", results)
+    return {"results": results, "claims": claims, "settings": record, "figures": figures}
 
 
 def _curve_path(out: Path, recorded: str) -> str | None:
@@ -365,14 +343,6 @@ def render_report(runs_json: Path) -> dict:
                                    / "metrics.jsonl") for n, dc in FIG4.items()}
     record["rendered"] = {"commit": head_commit(out), "command": "navren " + " ".join(sys.argv[1:])}
     return _render(out, runs, record, saved.get("ablation"))
-
-
-def _aggregate(rs: list[dict]) -> dict:
-    import numpy as np
-
-    sf = np.array([r["safe_flight_mean"] for r in rs])
-    return {"safe_flight_mean": round(float(sf.mean()), 3), "safe_flight_std": round(float(sf.std()), 3),
-            "total_mean": round(float(np.mean([r["total_mean"] for r in rs])), 3), "seeds": len(rs)}
 
 
 def cmd_report(args) -> int:

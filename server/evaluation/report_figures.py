@@ -4,6 +4,7 @@ import json
 import subprocess
 import sys
 import tempfile
+import textwrap
 from pathlib import Path
 
 import matplotlib
@@ -94,67 +95,88 @@ def _fmt(r: dict) -> str:
     return f"{r['safe_flight_mean']:.1f} ± {r['safe_flight_std']:.1f}"
 
 
-CLAIMS = (  # (ours, theirs, the goal's ratio): the issue's goals, on oracle depth for the learner comparisons
-    ("navren-oracle", "ss", 1.5), ("navren-oracle", "sb3-dqn-oracle", 2.0),
-    ("navren", "paper", 3.0), ("navren-oracle", "paper-oracle", 3.0),
-    ("navren", "ss", 1.5), ("navren", "sb3-dqn", 2.0))
+def _v(x: float | None, spec: str = ".1f", none: str = "–") -> str:
+    return none if x is None else format(x, spec)  # null in the JSON: no finite value
 
 
-def claims(ms: dict, labels: dict) -> list[str]:
-    """The paper's claims (the issue's goals) checked on one arena's results: the ordering and the ratios."""
-    sf = {m: r["safe_flight_mean"] for m, r in ms.items()}
-    order = [m for m in ("sl", "lrs", "ss", "navren") if m in sf]
+def _iqm(r: dict) -> str:
+    """IQM [95 % CI], or – for results from before the IQM was recorded."""
+    if r.get("iqm") is None:
+        return "–"
+    return f"{_v(r['iqm'])} [{_v(r['iqm_ci95'][0])}, {_v(r['iqm_ci95'][1])}]"
+
+
+def claim_line(c: dict) -> str:
+    """A claims.json entry as REPORT.md states it."""
+    lo, hi = c["ci95"]
+    pl, ph = c["p_improvement_ci95"]
+    verdict = c["verdict"] + (" (the ratio clears the goal, its interval does not)" if c["verdict"] == "not shown" else "")
+    # No finite value: ∞ over an IQM of 0 (an upper bound is never undefined: those resamples are left out).
+    inf = "∞" if c.get("unbounded") else "–"
+    hi_none = "∞" if lo is not None or c.get("unbounded") else "–"
+    return (f"- {c['claim']}: IQM ratio {_v(c['ratio'], '.2f', inf)} [{_v(lo, '.2f', inf)}, {_v(hi, '.2f', hi_none)}], "
+            f"P(improvement) {_v(c['p_improvement'], '.2f')} [{_v(pl, '.2f')}, {_v(ph, '.2f')}] "
+            f"over {c['seeds'][0]} and {c['seeds'][1]} runs: {verdict}")
+
+
+def claims_block(claims: list[dict], ms: dict) -> list[str]:
+    """The arena's claims (rendered from claims.json's entries) and the reward-greedy reference line."""
     L = []
-    if len(order) == 4:
-        holds = all(sf[a] < sf[b] for a, b in zip(order, order[1:]))
-        found = " < ".join(labels.get(m, m) for m in sorted(order, key=sf.get))
-        L.append(f"- SL < LRS < SS < NAVREN-RL: {'holds' if holds else 'does not hold'} (found {found})")
-    for ours, other, goal in CLAIMS:
-        if ours in sf and sf.get(other):
-            ratio = sf[ours] / sf[other]
-            L.append(f"- {labels.get(ours, ours)} / {labels.get(other, other)} = {ratio:.2f} (claim ≥ {goal}: "
-                     f"{'met' if ratio >= goal else 'not met'})")
-    if sf.get("reward-greedy") is not None and sf.get("ss"):
-        L.append(f"- reward-greedy / SS = {sf['reward-greedy'] / sf['ss']:.2f}: maximising the paper's one-step "
-                 "reward with true depth and foresight flies this fraction of SS's distance")
+    if claims:
+        L += ["Claims (`claims.json`; ratio of the IQMs, ours over theirs, with its 95 % interval; P(improvement) "
+              "= the chance a run of ours flies further than one of theirs; met when the whole interval clears "
+              "the goal):", "", *map(claim_line, claims)]
+    rg, ss = ms.get("reward-greedy", {}).get("iqm"), ms.get("ss", {}).get("iqm")
+    if rg is not None and ss:
+        L.append(f"- reward-greedy / SS = {rg / ss:.2f} (IQMs): maximising the paper's one-step reward with true "
+                 "depth and foresight flies this fraction of SS's distance")
     return L + [""] if L else []
 
 
-def ablation_table(arena: str, ms: dict, abl: dict) -> list[str]:
-    """`navren` against itself with one departure turned back to the paper's value, and against `paper`."""
+def ablation_table(arena: str, rows: list[dict]) -> list[str]:
+    """`navren` against itself with one departure turned back to the paper's value, each on the seeds
+    they share (server/evaluation/claims.py ablation_rows)."""
     from server.rl.method import BY_NAME
 
-    if not abl or "navren" not in ms:
+    if not rows:
         return []
-    full = ms["navren"]["safe_flight_mean"]
     L = [f"Ablation of the `navren` departures in {arena} (learned depth; each row turns one back to the paper's "
-         "value; share = the safe flight it costs, over what `navren` gains on `paper`):", "",
-         "| variant | safe flight (m) | seeds | share of the gain |", "|---|---|---|---|",
-         f"| `navren` (all departures) | {_fmt(ms['navren'])} | {ms['navren']['seeds']} | – |"]
-    gain = full - ms["paper"]["safe_flight_mean"] if "paper" in ms else None
-    for name, r in abl.items():
-        d = BY_NAME[name]
-        share = f"{(full - r['safe_flight_mean']) / gain:.0%}" if gain and gain > 0 else "–"
-        L.append(f"| without `{name}` ({d.navren!r} → the paper's {d.paper!r}) | {_fmt(r)} | {r['seeds']} | {share} |")
-    if "paper" in ms:
-        L.append(f"| `paper` (none) | {_fmt(ms['paper'])} | {ms['paper']['seeds']} | 100% |")
+         "value and is compared with `navren` and `paper` on the same training seeds; share = the IQM it costs, "
+         "over what `navren` gains on `paper`; P = P(`navren` flies further than the variant)):", "",
+         "| variant | seeds | safe flight (m) | IQM [95 % CI] (m) | `navren` on those seeds: IQM (m) "
+         "| share of the gain | P |", "|---|---|---|---|---|---|---|"]
+    for row in rows:
+        d, v = BY_NAME[row["name"]], row["variant"]
+        share = "–" if row["share"] is None else f"{row['share']:.0%}"
+        L.append(f"| without `{row['name']}` ({d.navren!r} → the paper's {d.paper!r}) | "
+                 f"{', '.join(map(str, row['seeds']))} | {_fmt(v)} | {_iqm(v)} | {_iqm(row['navren'])} | {share} "
+                 f"| {_v(row['p_improvement'], '.2f')} |")
+    with_paper = next((r for r in rows if r["paper"]), None)
+    if with_paper:
+        L.append(f"| `paper` (none) | {', '.join(map(str, with_paper['seeds']))} | {_fmt(with_paper['paper'])} | "
+                 f"{_iqm(with_paper['paper'])} | | 100% | |")
     return L + [""]
 
 
 # Long on purpose: REPORT.md written section by section, in the order it reads.
 def write_markdown(path: Path, results: dict, runs: dict, rec: dict, figures: dict, curves: dict,
-                   paper: dict, labels: dict) -> Path:
+                   paper: dict, labels: dict, claims: list[dict]) -> Path:
     L = ["# NAVREN-RL reproduction report", ""]
     if rec["quick"]:
         L += ["**Quick smoke run** (`--quick`): tiny budgets, one seed. The numbers say nothing about the methods.", ""]
     elif rec["seeds"] < 5 or len(rec["arenas"]) < 2:
         L += [f"**Partial run**: {', '.join(rec['arenas'])}, {rec['seeds']} seed(s); the full protocol is both "
               "arenas with at least 5 seeds (`navren report`).", ""]
-    L += ["Table II analogue: greedy flights from each arena start (docs/architecture.md, Evaluation), ending at "
-          "a collision, 10 actions without a forward move, or the step cap. Safe flight = mean distance over the "
-          "starts; mean ± spread "
-          f"(standard deviation) over {rec['seeds']} training seed(s); total = sum over the starts, mean over seeds. "
-          "Improvement = NAVREN-RL's safe flight / the method's, as in the paper's last column."
+    poses = rec.get("random_poses", 0)  # runs.json from before the random poses: the starts alone
+    frames = "the wire's JPEG frames" if rec.get("frame_encoding") == "jpeg" else "raw (rgb8) frames"
+    L += ["Table II analogue: each checkpoint's greedy flights from each arena start"
+          + (f" and from {poses} seeded random free poses, the same for every method" if poses else "")
+          + " (docs/architecture.md, Evaluation), ending at a collision, 10 actions without a forward move, or the "
+          f"step cap, on {frames}. A run (one training seed) scores its safe flight, "
+          f"the mean distance over its flights; safe flight = mean ± spread (standard deviation) over {rec['seeds']} "
+          "run(s); IQM = the interquartile mean of the runs with its 95 % stratified-bootstrap interval "
+          "(server/evaluation/stats.py); total = sum over the fixed starts, mean over runs. Improvement = "
+          "NAVREN-RL's mean safe flight / the method's, as in the paper's last column."
           + (" *reward-greedy* is not a method a drone can fly: it tries each action in the sim (true depth, "
              "collisions scored as crashes) and takes the best one-step reward of Algorithm 1, so it shows "
              "what maximising the paper's reward itself flies here." if "reward-greedy" in rec["methods"] else ""),
@@ -162,18 +184,20 @@ def write_markdown(path: Path, results: dict, runs: dict, rec: dict, figures: di
     for arena, ms in results.items():
         ne, no = rec["budgets"][arena]
         L += [f"## {arena} ({ne} expert + {no} online data points)", "",
-              "| method | safe flight (m) | total (m) | improvement | paper safe flight (m) | paper improvement |",
-              "|---|---|---|---|---|---|"]
+              "| method | safe flight (m) | IQM [95 % CI] (m) | runs × flights | total (m) | improvement "
+              "| paper safe flight (m) | paper improvement |", "|---|---|---|---|---|---|---|---|"]
         ours = ms.get("navren", {}).get("safe_flight_mean")
         p_ours = paper.get(arena, {}).get("navren")
         for m, r in ms.items():
             imp = f"{ours / r['safe_flight_mean']:.2f}x" if ours and r["safe_flight_mean"] > 0 and m != "navren" else "–"
             p = paper.get(arena, {}).get(m)
             p_imp = f"{p_ours / p:.2f}x" if p and p_ours and m != "navren" else "–"
-            L.append(f"| {labels.get(m, m)} | {_fmt(r)} | {r['total_mean']:.1f} | {imp} | {p if p else '–'} | {p_imp} |")
+            flights = f"{r['seeds']} × {r['flights'] // r['seeds']}" if r.get("flights") else "–"
+            L.append(f"| {labels.get(m, m)} | {_fmt(r)} | {_iqm(r)} | {flights} | {r['total_mean']:.1f} | {imp} "
+                     f"| {p if p else '–'} | {p_imp} |")
         L.append("")
-        L += claims(ms, labels)
-        L += ablation_table(arena, ms, rec.get("ablation", {}).get(arena, {}))
+        L += claims_block([c for c in claims if c["arena"] == arena], ms)
+        L += ablation_table(arena, rec.get("ablation", {}).get(arena, []))
         ends = {m: _ends(rs) for m, rs in runs[arena].items()}
         L += ["Flight ends (collision / stuck / cap) per method: " +
               "; ".join(f"{labels.get(m, m)} {e}" for m, e in ends.items()), ""]
@@ -196,8 +220,8 @@ def write_markdown(path: Path, results: dict, runs: dict, rec: dict, figures: di
           *_sittings(rec),
           f"- ablation of the departures: {rec['ablation_seeds']} seed(s) per arena" if rec.get("ablation_seeds")
           else "- no ablation of the departures",
-          f"- seeds: training 0..{rec['seeds'] - 1}; evaluation base seed {rec['eval_seed']} "
-          f"(flight of start i uses seed {rec['eval_seed']} + i) for every method",
+          f"- seeds: training 0..{rec['seeds'] - 1}; evaluation base seed {rec['eval_seed']} for every method "
+          f"(flight j uses seed {rec['eval_seed']} + j: start j, then the random free pose the sim draws from it)",
           f"- step cap {rec['max_steps']}, stuck after {rec['stuck_after']} actions"
           + ("; NAVREN-RL trained in lock-step (`--lockstep`: the same seed gives the same network)"
              if rec.get("lockstep") else ""),
@@ -226,3 +250,76 @@ def _sittings(rec: dict) -> list[str]:
 def _ends(rs: list[dict]) -> str:
     ends = [f["end"] for r in rs for f in r["per_start"]]
     return "/".join(str(ends.count(k)) for k in ("collision", "stuck", "cap"))
+
+
+# The README's results (README.md, before "make test"): rendered from results.json, never typed.
+README_BEGIN = ("<!-- results: rendered from reports/results.json by `navren report` "
+                "(server/evaluation/report_figures.py readme_block); do not edit by hand -->")
+README_END = "<!-- /results -->"
+README_COLUMNS = {"navren": "NAVREN-RL (learned depth)", "navren-oracle": "NAVREN-RL (true depth)",
+                  "paper": "`paper` as written", "ss": "SS", "sl": "SL (always forward)"}
+
+
+def _cell(r: dict | None) -> str:
+    if r is None:
+        return "–"
+    spread = f" ± {r['safe_flight_std']:.1f}" if r["safe_flight_std"] else ""  # 0: a method with no learning
+    return f"{r['safe_flight_mean']:.1f}{spread} m" + (f"; IQM {_iqm(r)}" if r.get("iqm") is not None else "")
+
+
+def _wrap(text: str) -> str:
+    return textwrap.fill(text, 95, break_long_words=False, break_on_hyphens=False)  # as the README is wrapped
+
+
+def _span(values) -> str:
+    lo, hi = min(values), max(values)
+    return f"{lo}" if lo == hi else f"{lo}–{hi}"
+
+
+def readme_block(results: dict) -> str:
+    """The README's table and its sentence on NAVREN-RL over SS, from a results.json (IQMs where it has them)."""
+    rows = [r for ms in results.values() for m, r in ms.items() if m in README_COLUMNS]
+    if not rows:
+        raise ValueError("results.json holds none of the README's methods (" + ", ".join(README_COLUMNS) + ")")
+    with_iqm = all(r.get("iqm") is not None for r in rows)
+    per_run = {r["flights"] // r["seeds"] for r in rows if r.get("flights")}
+    over = (f"each checkpoint over its {_span(per_run)} flights (the arena's starts and seeded random free poses)"
+            if per_run else "each checkpoint from the arena's starts")
+    L = [_wrap(f"Today ([reports/results.json](reports/results.json)), as greedy safe flight, {over}: mean ± std "
+               f"over {_span({r['seeds'] for r in rows})} training seeds per method and arena"
+               + (", and the IQM of the seeds with its 95 % interval" if with_iqm else "") + ":"), "",
+         "| | " + " | ".join(README_COLUMNS.values()) + " |", "|---" * (len(README_COLUMNS) + 1) + "|"]
+    L += [f"| {a} | " + " | ".join(_cell(ms.get(m)) for m in README_COLUMNS) + " |" for a, ms in results.items()]
+    key = "iqm" if with_iqm else "safe_flight_mean"
+
+    def over_ss(m: str) -> str:
+        return " and ".join(f"{ms[m][key] / ms['ss'][key]:.2f}× in {a}" for a, ms in results.items()
+                            if m in ms and ms.get("ss", {}).get(key))
+
+    true, learned = over_ss("navren-oracle"), over_ss("navren")
+    if true or learned:
+        L += ["", _wrap("Over the self-supervised baseline SS, NAVREN-RL flies "
+                        + "; ".join(x for x in (f"{true} on the sim's true depth" if true else "",
+                                                f"{learned} on depth learned from the camera" if learned else "") if x)
+                        + (" (ratios of the IQMs; [reports/claims.json](reports/claims.json) gives their 95 % "
+                           "intervals and REPORT.md which claims they meet)" if with_iqm
+                           else " (ratios of the means over the seeds)")
+                        + ": above 1× it flies further than SS, below it less far.")]
+    return "\n".join(L)
+
+
+def write_readme_block(readme: Path, results: dict) -> bool:
+    """Renders the block between the README's markers again; False where the README has none."""
+    text = readme.read_text() if readme.is_file() else ""
+    if README_BEGIN not in text or README_END not in text:
+        return False
+    head, rest = text.split(README_BEGIN, 1)
+    readme.write_text(f"{head}{README_BEGIN}\n{readme_block(results)}\n{README_END}{rest.split(README_END, 1)[1]}")
+    return True
+
+
+def readme_block_in(text: str) -> str | None:
+    """What stands between the README's markers (None without them)."""
+    if README_BEGIN not in text or README_END not in text:
+        return None
+    return text.split(README_BEGIN, 1)[1].split(README_END, 1)[0].strip("\n")

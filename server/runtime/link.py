@@ -34,7 +34,9 @@ class Link(Protocol):
     rejects: int  # faulty messages counted (and dropped) so far
 
     def request(self, action: Action, last: Observation | None = None) -> Observation: ...
-    def reset(self, start: int | None = None, seed: int | None = None) -> Observation: ...  # a sim's start
+    # A sim's start, or the random free pose it draws from free_pose_seed (evaluation).
+    def reset(self, start: int | None = None, seed: int | None = None,
+              free_pose_seed: int | None = None) -> Observation: ...
     def watch(self) -> None: ...  # raises VehicleLost once the vehicle has gone
     def publish_status(self, status: SessionStatus) -> None: ...
     def close(self) -> None: ...
@@ -76,9 +78,9 @@ def query_info(session: zenoh.Session, bus: BusSettings, vehicle: str, timeout_s
 
 
 def reset_vehicle(session: zenoh.Session, bus: BusSettings, vehicle: str, start: int | None = None,
-                  seed: int | None = None, timeout_s: float = 5.0) -> Pose:
-    """Puts a sim vehicle at an arena start (`sim/reset`, sim only)."""
-    payload, att = encode(ResetRequest(start=start, seed=seed))
+                  seed: int | None = None, timeout_s: float = 5.0, free_pose_seed: int | None = None) -> Pose:
+    """Puts a sim vehicle at an arena start, or at the free pose it draws from a seed (`sim/reset`, sim only)."""
+    payload, att = encode(ResetRequest(start=start, seed=seed, free_pose_seed=free_pose_seed))
     for reply in session.get(bus.keys.sim_reset(vehicle), payload=payload, attachment=att, timeout=timeout_s):
         if reply.ok is not None:
             return decode(reply.ok.payload.to_bytes(), reply.ok.attachment.to_bytes(), Pose)
@@ -177,8 +179,9 @@ class VehicleLink:
         self.publish(action, last)
         return self.reply()
 
-    def reset(self, start: int | None = None, seed: int | None = None) -> Observation:
-        reset_vehicle(self.session, self.bus, self.vid, start=start, seed=seed)
+    def reset(self, start: int | None = None, seed: int | None = None,
+              free_pose_seed: int | None = None) -> Observation:
+        reset_vehicle(self.session, self.bus, self.vid, start=start, seed=seed, free_pose_seed=free_pose_seed)
         return self.request(Action.observe)
 
     def publish_status(self, status: SessionStatus) -> None:

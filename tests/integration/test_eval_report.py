@@ -13,15 +13,22 @@ from server.evaluation.flights import run_eval
 from server.evaluation.report import ABLATION_DEPARTURES
 
 
+pytestmark = pytest.mark.process  # `python -m server eval|baseline|report`, and the report's worker pool
+
+
 def navren(*args, timeout=600):
     return subprocess.run([sys.executable, "-m", "server", *args], capture_output=True, text=True, timeout=timeout)
 
 
+@pytest.mark.bus  # the bus flights start a router and a sim
 @pytest.mark.parametrize("method", ["sl", "expert"])
 def test_bus_and_in_process_give_the_same_flights(method):
-    env = run_eval("hallway", method, seed=7, max_steps=40, progress=False)
-    bus = run_eval("hallway", method, seed=7, max_steps=40, bus=True, progress=False)
+    # The same JPEG frames and the same random free poses: the sim draws a pose from its seed either way.
+    env = run_eval("hallway", method, seed=7, max_steps=40, progress=False, random_poses=2)
+    bus = run_eval("hallway", method, seed=7, max_steps=40, bus=True, progress=False, random_poses=2)
     assert (env["link"], bus["link"]) == ("env", "bus")
+    assert env["frame_encoding"] == bus["frame_encoding"] == "jpeg" and env["flights"] == bus["flights"] == 7
+    assert [f["pose_seed"] for f in bus["per_start"]] == [None] * 5 + [12, 13]
     assert [(f["distance_m"], f["steps"], f["end"]) for f in env["per_start"]] == \
         [(f["distance_m"], f["steps"], f["end"]) for f in bus["per_start"]]
     assert np.allclose([p for f in env["per_start"] for p in f["trajectory"]],
@@ -31,12 +38,16 @@ def test_bus_and_in_process_give_the_same_flights(method):
 
 def test_eval_cli_writes_the_json_keys(tmp_path):
     out = tmp_path / "sl.json"
-    r = navren("eval", "--arena", "sc_room", "--method", "sl", "--seeds", "2", "--json", str(out))
+    r = navren("eval", "--arena", "sc_room", "--method", "sl", "--seeds", "2", "--random-poses", "1",
+               "--encoding", "rgb8", "--json", str(out))
     assert r.returncode == 0, r.stderr
     d = json.loads(out.read_text())
     assert {"safe_flight_mean", "safe_flight_std", "total_mean", "per_start"} <= set(d)
-    assert len(d["per_start"]) == 10 and {"distance_m", "steps", "end"} <= set(d["per_start"][0])
-    assert "safe flight" in r.stdout
+    assert len(d["per_start"]) == 12 and {"distance_m", "steps", "end", "pose_seed"} <= set(d["per_start"][0])
+    assert [f["start"] for f in d["per_start"]][:6] == [0, 1, 2, 3, 4, None] and d["frame_encoding"] == "rgb8"
+    assert "safe flight" in r.stdout and " free " in r.stdout
+    r = navren("eval", "--arena", "sc_room", "--method", "sl", "--random-poses", "-1", "--json", str(out))
+    assert r.returncode == 2 and "random poses must be ≥ 0" in r.stderr
 
 
 def test_reward_greedy_flies_in_process_and_refuses_the_bus(tmp_path):
@@ -56,6 +67,7 @@ def test_eval_cli_refuses_a_missing_checkpoint(tmp_path):
     assert r.returncode == 2 and "no learner checkpoint at" in r.stderr and "session id" in r.stderr, r.stderr
 
 
+@pytest.mark.slow  # renders and trains SS
 def test_baseline_cli_trains_a_checkpoint_that_eval_flies(tmp_path):
     ck = tmp_path / "ss"
     r = navren("baseline", "ss", "--arena", "hallway", "--frames", "80", "--epochs", "1", "--out", str(ck))
@@ -77,8 +89,11 @@ def turn_costs(store) -> float:
     return costs.pop()
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(1500)  # it trains every method, 7 departure ablations and the Fig. 4 variants
 def test_report_quick(tmp_path):
+    from server.evaluation.claims import mismatches
+
     out = tmp_path / "reports"
     r = navren("report", "--quick", "--arena", "hallway", "--out", str(out), timeout=1500)
     assert r.returncode == 0, r.stderr[-3000:]
@@ -87,9 +102,19 @@ def test_report_quick(tmp_path):
     assert {"sl", "lrs", "ss", "sb3-dqn", "sb3-dqn-oracle", "navren", "navren-oracle", "paper", "paper-oracle",
             "reward-greedy"} == methods
     for m in methods:
-        assert set(results["hallway"][m]) == {"safe_flight_mean", "safe_flight_std", "total_mean", "seeds"}
+        r = results["hallway"][m]
+        assert set(r) == {"safe_flight_mean", "safe_flight_std", "total_mean", "seeds", "iqm", "iqm_ci95", "flights"}
+        assert r["flights"] == 7 and r["iqm"] == r["safe_flight_mean"]  # 1 run × (5 starts + 2 random poses)
+    claims = json.loads((out / "claims.json").read_text())
+    assert {c["claim"] for c in claims} >= {"LRS > SL", "SS > LRS", "NAVREN-RL > SS", "NAVREN-RL ≥ 1.5× SS",
+                                            "NAVREN-RL ≥ 3× NAVREN-RL as written (`paper`)"}
+    assert mismatches(claims, results) == []
     md = (out / "REPORT.md").read_text()
     assert "| SL |" in md and "| NAVREN-RL |" in md and "commit `" in md and "wall time" in md
+    from server.evaluation.report_figures import claim_line
+
+    assert all(claim_line(c) in md for c in claims)  # REPORT.md states the claims claims.json holds
+    assert not (tmp_path / "README.md").exists()  # no README beside the folder: none written
     assert "| reward-greedy (tries each action) |" in md and "lock-step" in md
     for png in ("fig4-convergence.png", "fig5-hallway.png"):
         assert (out / png).stat().st_size > 10_000
@@ -101,7 +126,8 @@ def test_report_quick(tmp_path):
             assert {r[0] for r in db.execute("SELECT DISTINCT session FROM transitions")} == {sid}
     runs = json.loads((out / "runs.json").read_text())
     assert runs["settings"]["budgets"]["hallway"] == [24, 40]
-    assert len(runs["runs"]["hallway"]["navren"][0]["per_start"]) == 5
+    assert len(runs["runs"]["hallway"]["navren"][0]["per_start"]) == 7
+    assert runs["settings"]["random_poses"] == 2 and runs["settings"]["frame_encoding"] == "jpeg"
     assert "| DQN, no clip |" in md  # Fig. 4 says in numbers what it shows
     assert "| without `turn_cost` (0.1 → the paper's 0.0) |" in md and "| `paper` (none) |" in md
     assert set(runs["ablation"]["hallway"]) == {d.name for d in ABLATION_DEPARTURES} >= {"turn_cost"}

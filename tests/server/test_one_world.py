@@ -42,7 +42,8 @@ def test_the_store_keeps_the_wire_bytes_and_learning_decodes_what_acting_saw(tmp
     assert len(stored) >= 7  # s_0 and one s' per expert step
     for data, enc in stored:
         assert data in sent, "a stored frame is not byte for byte a frame that arrived"
-        assert enc == ("jpeg" if encoding == "jpeg" else "rgb8:%dx%d" % sent[data][1].shape[1::-1])
+        h, w = sent[data][1].shape[:2]
+        assert enc == ("jpeg" if encoding == "jpeg" else f"rgb8:{w}x{h}")
         assert np.array_equal(decode_frame(data, enc), sent[data][1])  # what the learner decodes is what acting saw
 
 
