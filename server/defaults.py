@@ -16,6 +16,12 @@ DEFAULT_BUDGET = BUDGETS["hallway"]
 CHECKPOINT_EVERY = 200  # data points between a session's checkpoints
 MAX_RECOVER_STEPS = 8  # §IV-C: opposite moves at most before a recovery gives up
 
+# The evaluation's settings (server/evaluation/greedy_flights.py), stated once for the CLI, the report and tests.
+MAX_STEPS = 1000  # step cap per flight
+STUCK_AFTER = 10  # §V: actions without a forward move that end a flight ("does not move forward for 10 iterations")
+EVAL_SEED = 1000  # base seed: every method flies the same placements and noise
+RANDOM_POSES = 15  # random free poses per repeat beside the 5 starts: 20 flights per checkpoint and arena
+
 
 def budget(arena: str | None) -> tuple[int, int]:
     """(expert, online) data points for an arena: a shipped name or a file path (its stem)."""

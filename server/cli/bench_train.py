@@ -9,7 +9,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from server.evaluation.evaluate import evaluate
+from server.evaluation.greedy_flights import evaluate
 from server.evaluation.benchio import machine, write_json
 from server.cli.train import FLAGS, METHOD_FLAGS, TRUNK_FLAGS, add_method_options, add_trunk_options, config_option
 from server.rl.method import REWARD_DEPARTURES

@@ -11,11 +11,12 @@ import sys
 
 from server.evaluation.benchio import write_json
 from server.defaults import PRESETS
-from server.evaluation.flights import run_eval
+from server.evaluation.eval_runs import run_eval
 
 
 def add_eval_parser(sub) -> None:
-    from server.evaluation.evaluate import FRAME_ENCODINGS, RANDOM_POSES
+    from protocol.codec import FRAME_ENCODINGS
+    from server.defaults import EVAL_SEED, MAX_STEPS, RANDOM_POSES, STUCK_AFTER
     from server.evaluation.methods import METHODS
 
     p = sub.add_parser("eval", help="greedy flights from each arena start and random free poses: safe flight "
@@ -25,15 +26,15 @@ def add_eval_parser(sub) -> None:
     p.add_argument("--method", required=True, choices=METHODS)
     p.add_argument("--checkpoint", help="the method's checkpoint (lrs, ss, navren, sb3-dqn)")
     p.add_argument("--seeds", type=int, default=1, help="repeats of the whole set of flights (noise seeds)")
-    p.add_argument("--seed", type=int, default=1000,
+    p.add_argument("--seed", type=int, default=EVAL_SEED,
                    help="base seed: flight j of repeat k uses seed + 1000 k + j (j < starts: start j; "
                         "else a random free pose the sim draws from that seed)")
     p.add_argument("--random-poses", type=int, default=RANDOM_POSES,
                    help="random free poses flown per repeat beside the arena's starts")
     p.add_argument("--encoding", choices=FRAME_ENCODINGS, default="jpeg",
                    help="frames as the wire sends them to training (jpeg) or raw (rgb8)")
-    p.add_argument("--max-steps", type=int, default=1000, help="step cap per flight")
-    p.add_argument("--stuck-after", type=int, default=10, help="actions without a forward move that end a flight")
+    p.add_argument("--max-steps", type=int, default=MAX_STEPS, help="step cap per flight")
+    p.add_argument("--stuck-after", type=int, default=STUCK_AFTER, help="actions without a forward move that end a flight")
     p.add_argument("--bus", action="store_true", help="fly a sim client over Zenoh instead of the in-process env")
     p.add_argument("--guard", action="store_true",
                    help="fly behind the flight guard: actions whose depth window reads a virtual crash are masked")

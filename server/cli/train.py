@@ -312,7 +312,7 @@ def _run_session(ts, cfg, args, data_dir: Path) -> int:
 
 def _quick_eval(arena: str, ckpt, max_steps: int, progress: bool) -> dict:
     """The final checkpoint's greedy safe flight from each of the arena's starts (in process)."""
-    from server.evaluation.flights import run_eval
+    from server.evaluation.eval_runs import run_eval
 
     r = run_eval(arena, "navren", str(ckpt), seeds=1, max_steps=max_steps, progress=progress)
     return {k: r[k] for k in ("safe_flight_mean", "safe_flight_std", "total_mean", "flights", "max_steps")}

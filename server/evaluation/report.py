@@ -28,11 +28,11 @@ from pathlib import Path
 from tqdm import tqdm
 
 from server.evaluation.benchio import machine, write_json
-from server.evaluation.evaluate import RANDOM_POSES
+from server.evaluation.greedy_flights import RANDOM_POSES
 from server.evaluation.report_pool import as_finished, make_pool, stop_workers
 from server.evaluation.run_store import RunStore, code_id, head_commit
 from server.rl.method import DEPARTURES
-from server.defaults import BUDGETS
+from server.defaults import BUDGETS, EVAL_SEED, MAX_STEPS, STUCK_AFTER
 
 QUICK_BUDGET = (24, 40)
 RL = {"navren": ("navren", "learned"), "navren-oracle": ("navren", "oracle"),
@@ -56,7 +56,6 @@ PAPER = {"hallway": {"sl": 16.1, "lrs": 32.6, "ss": 65.0, "navren": 71.9},
          "sc_room": {"sl": 1.3, "lrs": 2.2, "ss": 5.0, "navren": 5.8}}  # Table II safe flight (m)
 FIG4 = {"DDQN + clip": (True, True), "DDQN, no clip": (True, False), "DQN + clip": (False, True),
              "DQN, no clip": (False, False)}
-EVAL_SEED = 1000  # every method flies the same placements and noise
 QUICK_RANDOM_POSES = 2  # the quick report's random free poses per checkpoint (the full one: RANDOM_POSES)
 
 
@@ -68,7 +67,7 @@ def add_report_parser(sub) -> None:
     p.add_argument("--arena", action="append", choices=sorted(BUDGETS), help="default: both")
     p.add_argument("--method", action="append", choices=METHODS,
                    help=f"default: all but {', '.join(sorted(OPTIONAL))}")
-    p.add_argument("--max-steps", type=int, help="evaluation step cap (default 1000, quick 30)")
+    p.add_argument("--max-steps", type=int, help=f"evaluation step cap (default {MAX_STEPS}, quick 30)")
     p.add_argument("--no-ablation", action="store_true", help="skip the Fig. 4 and departure ablation runs")
     p.add_argument("--ablation-seeds", type=int, help="training seeds of the departure ablation (default 3, quick 1)")
     p.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1),
@@ -96,7 +95,7 @@ class Runner:
         self.random_poses = random_poses
 
     def _eval(self, arena, method, checkpoint=None) -> dict:
-        from server.evaluation.flights import run_eval
+        from server.evaluation.eval_runs import run_eval
 
         # The frames training acted on (the wire's JPEG), from the starts and the random free poses.
         return run_eval(arena, method, checkpoint, seeds=1, seed=EVAL_SEED, max_steps=self.max_steps, progress=False,
@@ -204,7 +203,7 @@ def run_report(out: Path, quick: bool = False, seeds: int | None = None, arenas=
     requested = methods or [m for m in METHODS if m not in OPTIONAL]
     skipped = [m for m in requested if m in SB3] if not _sb3_available() else []
     methods = [m for m in requested if m not in skipped]
-    max_steps = max_steps or (30 if quick else 1000)
+    max_steps = max_steps or (30 if quick else MAX_STEPS)
     out.mkdir(parents=True, exist_ok=True)
     work = out / ("work-quick" if quick else "work")
     lines: list[str] = []
@@ -287,7 +286,7 @@ def run_report(out: Path, quick: bool = False, seeds: int | None = None, arenas=
               "runs": len(tasks), "run_s": round(run_s, 1),
               "budgets": {a: (QUICK_BUDGET if quick else BUDGETS[a]) for a in arenas}, "eval_seed": EVAL_SEED,
               "random_poses": random_poses, "frame_encoding": "jpeg",
-              "max_steps": max_steps, "stuck_after": 10, "lockstep": True, "commit": commit, "code": code,
+              "max_steps": max_steps, "stuck_after": STUCK_AFTER, "lockstep": True, "commit": commit, "code": code,
               "wall_s": round(wall, 1), "sittings": sittings, "run_machines": machines,
               "command": "navren " + " ".join(sys.argv[1:]), "machine": machine(), "log": lines,
               "curves": curves}

@@ -60,7 +60,7 @@ class SessionOutputs:
         return self.evaluation
 
     def _evaluate(self, arena: Path, max_steps: int) -> None:
-        from server.evaluation.flights import run_eval
+        from server.evaluation.eval_runs import run_eval
 
         try:
             r = run_eval(str(arena), "navren", str(self.ckpt), seeds=1, max_steps=max_steps, progress=False)

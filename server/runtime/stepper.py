@@ -1,7 +1,7 @@
 """The one loop of Algorithm 2 for one vehicle (docs/architecture.md, "One training step").
 
 Training (server/runtime/session.py), `navren server` flights (server/runtime/policy_flight.py) and evaluation
-(server/evaluation/evaluate.py) all fly through a Stepper, over any Link (server/runtime/link.py):
+(server/evaluation/greedy_flights.py) all fly through a Stepper, over any Link (server/runtime/link.py):
 
     s ──a──▶ s′, its depth estimated ──▶ r = f_r(s, a, s′)                       (Algorithm 1)
     a virtual crash (clearance of s′ < d_thresh) ──▶ recover: the opposite action until the

@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from server.evaluation.flights import run_eval
+from server.evaluation.eval_runs import run_eval
 from server.evaluation.report import ABLATION_DEPARTURES
 
 

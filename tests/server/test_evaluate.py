@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from protocol import Action
-from server.evaluation.evaluate import FlightResult, eval_link, evaluate_link, flight_plan, fly, summarize
+from server.evaluation.greedy_flights import FlightResult, eval_link, evaluate_link, flight_plan, fly, summarize
 from server.runtime.policies import StraightLine
 
 
@@ -29,9 +29,10 @@ def test_turning_on_the_spot_is_stuck_after_ten_actions(link):
 def test_straight_line_hits_the_wall_and_counts_forward_distance(link):
     f = fly(link, StraightLine(), start=0, seed=0)
     assert f.end == "collision"
-    # Exact kinematics: every step but the last covers 0.25 m; the last stops at the contact.
-    assert (f.steps - 1) * 0.25 <= f.distance_m <= f.steps * 0.25
-    (x0, y0), (x1, y1) = f.trajectory[0], f.trajectory[-1]
+    # Exact kinematics: every step but the last covers 0.25 m; the last stops at the contact and is not
+    # distance flown (Step.forward_m: the flight before the crash, as the paper's safe flight).
+    assert f.distance_m == pytest.approx((f.steps - 1) * 0.25, abs=0.05)
+    (x0, y0), (x1, y1) = f.trajectory[0], f.trajectory[-2]
     assert f.distance_m == pytest.approx(np.hypot(x1 - x0, y1 - y0), abs=1e-2)
 
 

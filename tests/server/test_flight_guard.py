@@ -124,9 +124,10 @@ def test_flight_settings_guard_is_off_unless_asked(monkeypatch):
     assert (ev.guard, ev.depth) == (True, "oracle") and p.parse_args(["eval", "--method", "sl"]).guard is False
 
 
+@pytest.mark.slow  # ten 120-step pybullet flights: ~5 s on 2 cores
 def test_in_the_sim_straight_line_behind_the_guard_never_collides_where_alone_it_always_does():
     """Real pybullet, sc_room, every start, the sim's depth (oracle): the guard turns SL into a wall follower."""
-    from server.evaluation.flights import run_eval
+    from server.evaluation.eval_runs import run_eval
 
     alone = run_eval("sc_room", "sl", max_steps=120, progress=False)
     guarded = run_eval("sc_room", "sl", max_steps=120, progress=False, guard=True, depth="oracle")

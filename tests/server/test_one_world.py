@@ -10,7 +10,7 @@ import pytest
 from navren_testing import arena_file
 from protocol import Action
 from protocol.codec import WIRE_JPEG_QUALITY, on_the_wire
-from server.evaluation.evaluate import eval_link
+from server.evaluation.greedy_flights import eval_link
 from server.rl.replay import decode_frame
 from server.runtime.session import TrainingSession
 from server.runtime.session_config import SessionConfig

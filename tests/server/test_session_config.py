@@ -105,3 +105,24 @@ def test_one_reward_and_discount_per_method_at_every_entry_point():
     assert FlightSettings().reward == SessionConfig().reward == reward_settings()
     assert (discount("paper"), discount("navren")) == (0.9, 0.7)
     assert SessionConfig().max_recover_steps == FlightSettings().max_recover_steps == MAX_RECOVER_STEPS
+
+
+def test_the_evaluations_settings_are_stated_once():
+    """Every evaluation entry point defaults to server/defaults.py's cap, stuck rule and seed."""
+    import inspect
+
+    from server.cli.eval import add_eval_parser
+    from server.defaults import EVAL_SEED, MAX_STEPS, RANDOM_POSES, STUCK_AFTER
+    from server.evaluation.eval_runs import run_eval
+    from server.evaluation.greedy_flights import evaluate, evaluate_link, fly
+
+    want = {"max_steps": MAX_STEPS, "stuck_after": STUCK_AFTER, "seed": EVAL_SEED}
+    for fn in (fly, evaluate_link, evaluate, run_eval):
+        for name, p in inspect.signature(fn).parameters.items():
+            if name in want and p.default is not inspect.Parameter.empty:
+                assert p.default == want[name], f"{fn.__name__}({name}={p.default}) has a default of its own"
+    sub = argparse.ArgumentParser().add_subparsers()
+    add_eval_parser(sub)
+    args = sub.choices["eval"].parse_args(["--method", "sl"])
+    assert (args.max_steps, args.stuck_after, args.seed, args.random_poses) == (MAX_STEPS, STUCK_AFTER, EVAL_SEED,
+                                                                               RANDOM_POSES)

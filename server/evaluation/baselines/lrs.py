@@ -15,7 +15,7 @@ from protocol import Action
 from protocol.messages import LEARNED_ACTIONS
 from server.evaluation.baselines.classifier import FrameClassifier
 from server.evaluation.baselines.wire import WireFrames
-from server.evaluation.evaluate import ENV_ID
+from server.evaluation.greedy_flights import ENV_ID
 from server.runtime.policies import ScriptedExpert
 
 CLASSES = [a.value for a in LEARNED_ACTIONS]  # forward, left, right

@@ -22,7 +22,7 @@ from protocol import Action
 from protocol.messages import LEARNED_ACTIONS
 from server.denormals import flush_denormals
 from server.evaluation.baselines.wire import WireFrames
-from server.evaluation.evaluate import ENV_ID
+from server.evaluation.greedy_flights import ENV_ID
 from server.rl.method import DEFAULT_METHOD, discount, reward_settings
 from server.rl.reward import RewardSettings, compute_reward
 

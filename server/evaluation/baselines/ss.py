@@ -21,7 +21,7 @@ from protocol import Action
 from protocol.messages import LEARNED_ACTIONS
 from server.evaluation.baselines.classifier import FrameClassifier
 from server.evaluation.baselines.wire import WireFrames
-from server.evaluation.evaluate import ENV_ID
+from server.evaluation.greedy_flights import ENV_ID
 
 CLASSES = ["crash", "safe"]
 FORWARD, LEFT, RIGHT = (LEARNED_ACTIONS.index(a) for a in (Action.forward, Action.left, Action.right))

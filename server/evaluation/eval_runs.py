@@ -1,9 +1,12 @@
 """Evaluation runs as the CLI, the panel and the report ask for them: a method's greedy flights
 from every start of an arena and from seeded random free poses, in process or over a bus of their
-own (server/evaluation/evaluate.py)."""
+own (server/evaluation/greedy_flights.py)."""
 
 from contextlib import closing, contextmanager
 from pathlib import Path
+
+from protocol.codec import WIRE_JPEG_QUALITY
+from server.defaults import EVAL_SEED, MAX_STEPS, STUCK_AFTER
 
 
 @contextmanager
@@ -13,7 +16,7 @@ def bus_link(arena: str, seed: int = 0, frame_encoding: str = "jpeg"):
     import uuid
 
     from protocol.bus import BusSettings, open_session
-    from server.evaluation.evaluate import FRAME_ENCODINGS, JPEG_QUALITY
+    from server.evaluation.greedy_flights import FRAME_ENCODINGS
     from server.runtime.link import VehicleLink, wait_for_vehicle
     from server.runtime.procs import endpoint_port, free_port, spawn, stop_all, wait_port
 
@@ -25,7 +28,7 @@ def bus_link(arena: str, seed: int = 0, frame_encoding: str = "jpeg"):
     try:
         wait_port(*endpoint_port(bus.router), proc=procs[0])
         procs.append(spawn("sim_client", "--arena", arena, "--router", bus.router, "--prefix", bus.prefix,
-                           "--encoding", frame_encoding, "--jpeg-quality", str(JPEG_QUALITY),
+                           "--encoding", frame_encoding, "--jpeg-quality", str(WIRE_JPEG_QUALITY),
                            "--stay-on-collision", "--seed", str(seed), log_path=logs / "sim.log"))
         with open_session(bus) as zs:
             link = VehicleLink(zs, bus, wait_for_vehicle(zs, bus, None, 60.0), f"eval-{uuid.uuid4().hex[:8]}")
@@ -37,15 +40,15 @@ def bus_link(arena: str, seed: int = 0, frame_encoding: str = "jpeg"):
         stop_all(procs)
 
 
-def run_eval(arena: str, method: str, checkpoint: str | None = None, seeds: int = 1, seed: int = 1000,
-             max_steps: int = 1000, stuck_after: int = 10, bus: bool = False, progress: bool = True,
+def run_eval(arena: str, method: str, checkpoint: str | None = None, seeds: int = 1, seed: int = EVAL_SEED,
+             max_steps: int = MAX_STEPS, stuck_after: int = STUCK_AFTER, bus: bool = False, progress: bool = True,
              guard: bool = False, depth: str = "learned", depth_model: str | None = None,
              random_poses: int = 0, frame_encoding: str = "jpeg") -> dict:
     """`random_poses`: free poses flown beside the starts per repeat (0: the starts alone, as a training
     summary flies them; `navren eval` and the report fly RANDOM_POSES)."""
     from tqdm import tqdm
 
-    from server.evaluation.evaluate import eval_link, evaluate_link, flight_plan
+    from server.evaluation.greedy_flights import eval_link, evaluate_link, flight_plan
     from server.evaluation.methods import policy_factory
 
     make = policy_factory(method, checkpoint, guard, depth, depth_model)

@@ -3,8 +3,8 @@
 
 A flight ends at a collision, at the stuck rule (10 consecutive actions without a forward move)
 or at the step cap: it has no virtual crash and no recovery, so the stepper
-(server/runtime/stepper.py) flies it without a reward. Its distance is the ground covered by
-forward moves (from the sim's pose). Safe flight is the mean distance over all flights (the
+(server/runtime/stepper.py) flies it without a reward. Its distance is Step.forward_m: the ground covered by
+forward moves that ended without contact (from the sim's pose). Safe flight is the mean distance over all flights (the
 starts and the random poses, times the repeats); total distance is the sum over the arena's fixed
 starts alone (the paper's Table II), averaged over the repeats.
 
@@ -14,20 +14,18 @@ seed, as every observation goes through the wire codec. The frames are the ones 
 on: JPEG at the wire's quality unless `frame_encoding="rgb8"`.
 """
 
-import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
 from protocol import Action
+from protocol.codec import FRAME_ENCODINGS, WIRE_JPEG_QUALITY
+from server.defaults import EVAL_SEED, MAX_STEPS, RANDOM_POSES, STUCK_AFTER  # noqa: F401 - RANDOM_POSES re-exported
 from server.depth.estimator import make_estimator
 from server.runtime.sim_link import ENV_ID, SimLink  # noqa: F401 - ENV_ID: the baselines' env id, re-exported
 from server.runtime.stepper import Stepper
 
-FRAME_ENCODINGS = ("jpeg", "rgb8")
-JPEG_QUALITY = 90  # the wire's: SimLink's and the sim client's default, so training's frames
-RANDOM_POSES = 15  # random free poses per repeat beside the 5 starts: 20 flights per checkpoint and arena
 SEED_STRIDE = 1000  # flight j of repeat k uses seed + SEED_STRIDE k + j
 
 
@@ -62,10 +60,10 @@ def eval_link(arena: str, sim: dict | None = None, frame_encoding: str = "jpeg")
     """The in-process sim as evaluation flies it: the wire's frames, the vehicle stays where it hit."""
     if frame_encoding not in FRAME_ENCODINGS:
         raise ValueError(f"frame encoding {frame_encoding!r}: choose one of {', '.join(FRAME_ENCODINGS)}")
-    return SimLink(arena, frame_encoding=frame_encoding, jpeg_quality=JPEG_QUALITY, stay_on_collision=True, sim=sim)
+    return SimLink(arena, frame_encoding=frame_encoding, jpeg_quality=WIRE_JPEG_QUALITY, stay_on_collision=True, sim=sim)
 
 
-def fly(link, policy, start: int | None, seed: int, max_steps: int = 1000, stuck_after: int = 10,
+def fly(link, policy, start: int | None, seed: int, max_steps: int = MAX_STEPS, stuck_after: int = STUCK_AFTER,
         pose_seed: int | None = None) -> FlightResult:
     """One greedy flight from arena start `start`, or from the free pose the sim draws from `pose_seed`."""
     if (start is None) == (pose_seed is None):
@@ -76,17 +74,14 @@ def fly(link, policy, start: int | None, seed: int, max_steps: int = 1000, stuck
     else:  # the sim draws the pose: it knows the arena's geometry
         link.reset(seed=seed, free_pose_seed=pose_seed)
         obs = sp.observe()
-    pose = (obs.pose.x, obs.pose.y)
-    traj = [pose]
+    traj = [(obs.pose.x, obs.pose.y)]
     dist, no_forward, end, step = 0.0, 0, "cap", 0
     for step in range(1, max_steps + 1):  # noqa: B007 - the step it ends at is the result
         a = policy.act(sp.obs.frame, sp.obs.depth)
-        nxt = sp.step(a).obs
-        new = (nxt.pose.x, nxt.pose.y)
-        if a == Action.forward:
-            dist += math.hypot(new[0] - pose[0], new[1] - pose[1])
-        pose = new
-        traj.append(pose)
+        st = sp.step(a)
+        nxt = st.obs
+        dist += st.forward_m  # distance flown, as every count measures it (server/runtime/stepper.py)
+        traj.append((nxt.pose.x, nxt.pose.y))
         no_forward = 0 if a == Action.forward else no_forward + 1
         if nxt.collided:
             end = "collision"
@@ -110,8 +105,8 @@ def summarize(flights: list[FlightResult], n_starts: int) -> dict:
             "random_poses": (len(d) - len(fixed)) // len(totals), "per_start": [asdict(f) for f in flights]}
 
 
-def evaluate_link(link, make_policy: Callable, seeds: int = 1, seed: int = 0, max_steps: int = 1000,
-                  stuck_after: int = 10, progress=None, random_poses: int = 0) -> dict:
+def evaluate_link(link, make_policy: Callable, seeds: int = 1, seed: int = EVAL_SEED, max_steps: int = MAX_STEPS,
+                  stuck_after: int = STUCK_AFTER, progress=None, random_poses: int = 0) -> dict:
     """Flies `flight_plan`; `make_policy(link)` gives a fresh policy per flight (scripted ones keep
     hysteresis state)."""
     flights, n_starts = [], link.info.starts
@@ -122,7 +117,7 @@ def evaluate_link(link, make_policy: Callable, seeds: int = 1, seed: int = 0, ma
     return summarize(flights, n_starts)
 
 
-def evaluate(arena: str, make_policy: Callable, seed: int = 0, max_steps: int = 1000, seeds: int = 1,
+def evaluate(arena: str, make_policy: Callable, seed: int = EVAL_SEED, max_steps: int = MAX_STEPS, seeds: int = 1,
              random_poses: int = 0) -> dict:
     """In process on the Gymnasium env."""
     link = eval_link(arena)
