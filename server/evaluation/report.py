@@ -107,8 +107,7 @@ class Runner:
 
         sid = sid or self.sid(depth, double, clip, method)
         pretrain = ne if not self.quick else 8
-        # Each run gets its own, fresh data folder: a replay store samples every session it holds,
-        # and a session refuses an id that exists (an earlier report's).
+        # Each run gets its own, fresh data folder: a session refuses an id that exists (an earlier report's).
         shutil.rmtree(d / sid, ignore_errors=True)
         # Lock-step: the same seed trains the same network, so the report can be reproduced.
         rc = train_session(arena, d / sid, sid, seed, ne, no, depth, progress=False, pretrain=pretrain,
