@@ -11,6 +11,7 @@ from drone_client.drone import Drone, DroneError, Ports
 from drone_client.primitives import PrimitiveSettings
 from drone_client.safety import SafetySettings
 from protocol.bus import BusSettings, add_bus_args
+from protocol.codec import WIRE_JPEG_QUALITY
 from protocol.lifecycle import LAND_GRACE_S, stop_on_signals
 
 
@@ -25,13 +26,17 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--width", type=int, default=640, help="published frame width (frames are resized)")
     ap.add_argument("--height", type=int, default=360, help="published frame height")
     ap.add_argument("--encoding", choices=["jpeg", "rgb8"], default="jpeg", help="frame encoding on the wire")
-    ap.add_argument("--jpeg-quality", type=int, default=90)
+    ap.add_argument("--jpeg-quality", type=int, default=WIRE_JPEG_QUALITY)
     ap.add_argument("--no-auto-takeoff", action="store_true", help="a move while landed does not take off")
-    ap.add_argument("--hover-after-s", type=float, default=1.0, help="hover when no command came for this long")
-    ap.add_argument("--land-after-s", type=float, default=20.0, help="land when no command came for this long")
+    safe = SafetySettings.model_fields  # the timers' defaults are the settings' own
+    ap.add_argument("--hover-after-s", type=float, default=safe["hover_after_s"].default,
+                    help="hover when no command came for this long (s)")
+    ap.add_argument("--land-after-s", type=float, default=safe["land_after_s"].default,
+                    help="land when no command came for this long (s)")
     ap.add_argument("--euler-max-deg", type=float, help="max tilt (control:euler_angle_max; the drone's default 12)")
     ap.add_argument("--control-yaw-deg", type=float, help="max yaw rate, deg/s (control:control_yaw; default 100)")
-    ap.add_argument("--settle-s", type=float, default=0.3, help="hover this long after a move before the frame")
+    ap.add_argument("--settle-s", type=float, default=PrimitiveSettings.model_fields["settle_s"].default,
+                    help="hover this long after a move before the frame (s)")
     return ap
 
 

@@ -23,7 +23,8 @@ from typing import NamedTuple, Self
 import cv2
 import numpy as np
 
-FORMAT, VERSION = "navren-expert-dataset", 1
+from server.rl.replay_files import FORMAT, VERSION, check_row, read_dataset
+
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS observations (
     id INTEGER PRIMARY KEY AUTOINCREMENT, session TEXT NOT NULL, episode INTEGER NOT NULL,
@@ -41,11 +42,6 @@ CREATE INDEX IF NOT EXISTS transitions_s ON transitions(s_id);
 CREATE INDEX IF NOT EXISTS transitions_s2 ON transitions(s2_id);
 CREATE TABLE IF NOT EXISTS sessions (session TEXT PRIMARY KEY, state TEXT NOT NULL, updated REAL NOT NULL);
 """
-# `jpeg` holds the frame's wire bytes whatever their `encoding` (the name is older than rgb8 frames; kept so
-# that stores and exports written before still open). A file without `encoding` holds JPEG.
-OBS_COLS = ("id", "session", "episode", "step", "jpeg", "d_l", "d_c", "d_r")
-TR_COLS = ("id", "session", "origin", "s_id", "action", "reward", "s2_id", "terminal", "expert",
-           "aggregated", "episode", "step")
 FRAME_CACHE = 1024
 CHUNK = 500  # ids per `IN (...)`, well under SQLite's variable limit
 
@@ -105,20 +101,6 @@ def _in(db, sql: str, ids: list[int]):
         yield from db.execute(sql.format(",".join("?" * len(c))), c)
 
 
-def _check_row(i: int, row) -> tuple:
-    if len(row) != 9:
-        raise ValueError(f"row {i}: expected 9 fields (s_id, action, reward, s2_id, ..., step), got {len(row)}")
-    s, a, r, s2, term, exp, agg, ep, st = row
-    if not all(isinstance(x, (int, np.integer)) and not isinstance(x, bool) and abs(x) < 2**63
-               for x in (s, s2, ep, st)):
-        raise ValueError(f"row {i}: s_id, s2_id, episode and step must be 64-bit integers")
-    if isinstance(a, bool) or not isinstance(a, (int, np.integer)) or int(a) not in (0, 1, 2):
-        raise ValueError(f"row {i}: action {a!r} is not in {{0, 1, 2}}")
-    if isinstance(r, bool) or not isinstance(r, (int, float, np.number)) or not -1.0 <= float(r) <= 1.0:
-        raise ValueError(f"row {i}: reward {r!r} is not a finite number in [-1, 1]")  # NaN fails too
-    return int(s), int(a), float(r), int(s2), int(bool(term)), int(bool(exp)), int(bool(agg)), int(ep), int(st)
-
-
 class ReplayStore:
     def __init__(self, path: str | Path, online_capacity: int = 50_000):
         self.path, self.online_capacity = Path(path), int(online_capacity)
@@ -164,7 +146,7 @@ class ReplayStore:
                               (session, int(episode), int(step), bytes(frame), *w, encoding)).lastrowid
 
     def add_transitions(self, session: str, rows: list[TransitionRow | tuple]) -> list[int]:
-        clean = [_check_row(i, r) for i, r in enumerate(rows)]
+        clean = [check_row(i, r) for i, r in enumerate(rows)]
         with self._lock:
             with self._tx() as db:
                 want = sorted({x for r in clean for x in (r[0], r[3])})
@@ -332,13 +314,13 @@ class ReplayStore:
         return n
 
     def import_expert(self, path: str | Path, session: str) -> int:
-        return self.import_rows(*_read_dataset(Path(path)), session)
+        return self.import_rows(*read_dataset(Path(path)), session)
 
     def import_rows(self, obs: list, trs: list, session: str) -> int:
         """Adds observations (OBS_COLS, then optionally the encoding) and expert transitions (TR_COLS, ids
         local to `obs`) to a session."""
         for i, t in enumerate(trs):
-            _check_row(i, t[3:])
+            check_row(i, t[3:])
         with self._lock, self._tx() as db:
             remap = {o[0]: db.execute("INSERT INTO observations (session, episode, step, jpeg, d_l, d_c, d_r, "
                                       "encoding) VALUES (?,?,?,?,?,?,?,?)",
@@ -374,43 +356,6 @@ class ReplayStore:
 
     def __exit__(self, *exc) -> None:
         self.close()
-
-
-def _read_dataset(path: Path) -> tuple[list, list]:
-    """Validate an exported expert dataset and read it whole (expert sets are small: D_E is ~10^3 rows)."""
-    if not path.is_file():
-        raise ValueError(f"{path}: no such file")
-    with open(path, "rb") as f:
-        if f.read(16) != b"SQLite format 3\x00":
-            raise ValueError(f"{path}: not a SQLite file")
-    src = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True)
-    try:
-        tables = {t for (t,) in src.execute("SELECT name FROM sqlite_master WHERE type='table'")}
-        if "meta" not in tables:
-            raise ValueError(f"{path}: no meta table, not a {FORMAT} file")
-        meta = dict(src.execute("SELECT key, value FROM meta"))
-        if meta.get("format") != FORMAT:
-            raise ValueError(f"{path}: meta format is {meta.get('format')!r}, expected {FORMAT!r}")
-        if meta.get("version") != str(VERSION):
-            raise ValueError(f"{path}: unsupported format version {meta.get('version')!r}, expected {VERSION}")
-        for table, cols in (("observations", OBS_COLS), ("transitions", TR_COLS)):
-            have = [r[1] for r in src.execute(f"PRAGMA table_info({table})")] if table in tables else []
-            if missing := [c for c in cols if c not in have]:
-                raise ValueError(f"{path}: schema mismatch, table {table} lacks column(s) {missing}")
-        cols = [r[1] for r in src.execute("PRAGMA table_info(observations)")]
-        obs = src.execute(f"SELECT {', '.join(OBS_COLS)}{', encoding' if 'encoding' in cols else ''} "
-                          "FROM observations").fetchall()
-        trs = src.execute(f"SELECT {', '.join(TR_COLS)} FROM transitions ORDER BY id").fetchall()
-    except sqlite3.Error as e:
-        raise ValueError(f"{path}: unreadable dataset ({e})") from None
-    finally:
-        src.close()
-    known = {o[0] for o in obs}
-    for i, t in enumerate(trs):
-        _check_row(i, t[3:])
-        if t[3] not in known or t[6] not in known:
-            raise ValueError(f"{path}: transition {t[0]} references a missing observation")
-    return obs, trs
 
 
 def open_store(data_dir: str | Path, online_capacity: int = 50_000) -> ReplayStore:
