@@ -27,9 +27,11 @@ lint: setup
 test: setup browser
 	$(PY) -m pytest -q
 
-# The fast run: no processes, bus, browser or long training (markers in tests/support/navren_testing.py).
+# The fast run (about 50 s on 2 cores): the tests that start no process, open no Zenoh session,
+# drive no browser and train nothing long (markers in pyproject.toml). --unit fails a test that
+# starts a process or opens a session without its marker (tests/support/navren_testing.py).
 test-unit: setup
-	$(PY) -m pytest -q -m "not e2e and not slow"
+	$(PY) -m pytest -q --unit -m "not process and not bus and not browser and not slow"
 
 bench: setup
 	$(VENV)/bin/navren bench loop --json reports/bench-loop.json

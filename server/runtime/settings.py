@@ -19,7 +19,8 @@ class FlightSettings(BaseSettings):
                                "window reads a virtual crash (server/runtime/policies.py Guarded)")
     # The reward is the method's (server/rl/method.py), as a session's; NAVREN_REWARD__* variables apply.
     method: Method = Field(default=DEFAULT_METHOD, description="the method whose reward the flight logs and recovers by")
-    reward: RewardSettings | None = None
+    # Only the fields given (here or as NAVREN_REWARD__*) override the method's reward.
+    reward: RewardSettings = Field(default_factory=RewardSettings)
     depth_estimator: Estimator = "learned"
     depth_model: str | None = Field(default=None, description="checkpoint (learned) or TorchScript file (file)")
     # §IV-C: recover until the centre distance is at least d_recover (scaled units, like d_thresh).
@@ -31,6 +32,6 @@ class FlightSettings(BaseSettings):
 
     @model_validator(mode="after")
     def _method_reward(self):
-        if self.reward is None:
-            self.reward = reward_settings(self.method)
+        given = {k: getattr(self.reward, k) for k in self.reward.model_fields_set}
+        self.reward = reward_settings(self.method, **given)
         return self

@@ -12,12 +12,12 @@ import secrets
 import signal
 import subprocess
 import sys
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from compose_file import environment, interpolate, load
 
+from navren_testing import wait_until
 from server.runtime.procs import endpoint_port, free_port, wait_port
 
 
@@ -127,15 +127,18 @@ class LocalStack:
                 host, port = endpoint_port(rep.argv[rep.argv.index("--listen") + 1])
                 wait_port(host, port, timeout_s=timeout_s, proc=rep.proc)
                 continue
-            deadline, last = time.monotonic() + timeout_s, None
-            while time.monotonic() < deadline:
-                assert rep.proc.poll() is None, f"{name}-{rep.index} exited with {rep.proc.returncode}:\n{self.tail(rep)}"
-                last = self.healthcheck(rep, timeout_s=60)
-                if last.returncode == 0:
-                    break
-                time.sleep(1.0)
-            else:
-                raise AssertionError(f"{name}-{rep.index} not healthy after {timeout_s:.0f} s: {last.stderr}")
+            self._wait_replica_healthy(rep, timeout_s)
+
+    def _wait_replica_healthy(self, rep: Replica, timeout_s: float) -> None:
+        last: list[subprocess.CompletedProcess] = []
+
+        def healthy():
+            assert rep.proc.poll() is None, f"{rep.service}-{rep.index} exited with {rep.proc.returncode}:\n{self.tail(rep)}"
+            last[:] = [self.healthcheck(rep, timeout_s=60)]
+            return last[0].returncode == 0
+
+        wait_until(healthy, timeout_s, lambda: f"{rep.service}-{rep.index} healthy: {last[0].stderr if last else ''}",
+                   poll_s=1.0)
 
     def _process_env(self, rep: Replica) -> dict[str, str]:
         base = {k: v for k, v in os.environ.items() if not k.startswith("NAVREN_")}

@@ -50,8 +50,9 @@ def test_one_session_per_new_vehicle_with_the_kinds_defaults_and_distinct_seeds(
     created = [b for p, b in posts(panel) if p == "/api/v1/sessions"]
     assert [b["vehicle"] for b in created] == ["sim-a", "sim-b", "drone0"]
     assert [b["seed"] for b in created] == [0, 1, 2] and all(b["n_expert"] == 30 for b in created)
-    assert created[2]["expert_source"] == "teleop" and created[2]["depth_estimator"] == "learned"
-    assert created[0]["expert_source"] == "scripted" and created[0]["depth_estimator"] == "learned"
+    # A drone gets the teleop expert; the depth is left to the session config's default (learned).
+    assert created[2]["expert_source"] == "teleop" and "depth_estimator" not in created[2]
+    assert "expert_source" not in created[0] and "depth_estimator" not in created[0]  # a sim: the config's
     assert "n_online" not in created[0]
     assert [p for p, _ in posts(panel) if p.endswith("/start")] == [f"/api/v1/sessions/{v}-1/start"
                                                                     for v in ("sim-a", "sim-b", "drone0")]

@@ -135,6 +135,7 @@ def test_drone_profile_uses_the_host_network_and_the_published_router(services):
     assert BusSettings(router=router).router == router
 
 
+@pytest.mark.process  # a fresh interpreter without the server's packages
 def test_client_image_runs_its_verbs_without_the_server_dependencies():
     """The client image installs docker/client-requirements.txt only: the CLI, sim and drone
     entry points and the probe must import with torch, fastapi and the rest absent."""

@@ -4,11 +4,11 @@ a clean stop (SIGTERM, exit code 0 everywhere, the session's checkpoint written)
 
 import json
 import signal
-import time
 import urllib.request
 
 import pytest
 from local_stack import LocalStack
+from navren_testing import wait_until
 
 # Small budgets through the trainer's pass-through variables (a user's .env could say the same):
 # 50 steps cover the expert phase, pre-training and online steps with learner updates. The online
@@ -18,6 +18,8 @@ BUDGET = {"NAVREN_TRAIN_EXPERT": "30", "NAVREN_TRAIN_PRETRAIN": "10", "NAVREN_TR
           "NAVREN_TRAIN_CHECKPOINT_EVERY": "20"}
 STEPS = 50
 
+pytestmark = [pytest.mark.process, pytest.mark.bus, pytest.mark.slow]  # the compose services as processes
+
 
 def get(url: str):
     with urllib.request.urlopen(url, timeout=30) as r:
@@ -25,14 +27,15 @@ def get(url: str):
 
 
 def wait_sessions(panel: str, n: int, steps: int, timeout_s: float) -> list[dict]:
-    deadline, sessions = time.monotonic() + timeout_s, []
-    while time.monotonic() < deadline:
-        sessions = get(panel + "/api/v1/sessions")
-        if len(sessions) >= n and all(s["step"] >= steps for s in sessions):
-            return sessions
+    sessions: list[dict] = []
+
+    def there():
+        sessions[:] = get(panel + "/api/v1/sessions")
         assert not [s for s in sessions if s["state"] == "failed"], sessions
-        time.sleep(1.0)
-    raise AssertionError(f"after {timeout_s:.0f} s: {sessions}")
+        return len(sessions) >= n and all(s["step"] >= steps for s in sessions)
+
+    wait_until(there, timeout_s, lambda: f"{n} sessions at step {steps}, last seen {sessions}", poll_s=1.0)
+    return sessions
 
 
 @pytest.fixture

@@ -12,6 +12,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 
+pytestmark = [pytest.mark.process, pytest.mark.slow]  # the script renders, trains and scores
+
 
 @pytest.mark.timeout(400)
 def test_the_script_trains_for_a_bounded_time_and_scores_on_flight_poses(tmp_path):

@@ -2,6 +2,8 @@
 import subprocess
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "scripts" / "ensure-chromium.sh"
 
@@ -18,12 +20,14 @@ def test_make_test_ensures_the_browser_and_ci_is_only_make_test():
     assert ci[-1] == "make test" and not any("apt-get" in ln for ln in ci)
 
 
+@pytest.mark.process  # bash runs the script
 def test_a_box_without_chromium_or_apt_is_told_what_to_install(tmp_path):
     done = run({}, tmp_path)       # an empty PATH: no chromium, no apt-get
     assert done.returncode == 1
     assert "chromium" in done.stderr and "NAVREN_CHROMIUM" in done.stderr
 
 
+@pytest.mark.process
 def test_a_chromium_on_path_or_named_is_used_as_is(tmp_path):
     fake = tmp_path / "chromium"
     fake.write_text("#!/bin/sh\n")

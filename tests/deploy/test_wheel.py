@@ -11,6 +11,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 
+pytestmark = [pytest.mark.process, pytest.mark.slow]  # pip builds the wheel; a fresh interpreter loads it
+
 LOAD_EACH = r"""
 import sys
 sys.path.insert(0, sys.argv[1])

@@ -2,14 +2,15 @@
 
 import json
 
+import pytest
+
 from protocol import Telemetry, VehicleInfo, decode
 from protocol.bus import BusSettings, open_session
 
 from helpers import wait_until
 from navren_testing import free_port, free_udp_port, start, stop
 
-import pytest
-pytestmark = pytest.mark.e2e  # starts navren's processes
+pytestmark = [pytest.mark.process, pytest.mark.bus]  # router, emulator, bridge and server processes
 
 PREFIX = "dtest"
 

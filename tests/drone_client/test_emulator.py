@@ -25,7 +25,7 @@ def test_bootstrap_then_demo_and_config_ack_bit():
         assert nav.wait(lambda n: not n.bit(State.COMMAND_ACK), 2.0) is not None
         # Demo packets come at about 15 Hz.
         n0, t0 = nav.received, time.monotonic()
-        time.sleep(1.0)
+        time.sleep(1.0)  # deliberate: the window the packets are counted over
         rate = (nav.received - n0) / (time.monotonic() - t0)
         assert 8 <= rate <= 20, rate
         assert nav.rejected == 0  # every packet's checksum held
@@ -77,6 +77,7 @@ def test_com_watchdog_bit_and_landing_on_silence():
         for seq in range(2, 40):  # a client flying, then going silent
             at.send(f"AT*REF={seq},290718208\rAT*PCMD={seq + 100},1,0,-1102263091,0,0\r"
                     if seq < 20 else f"AT*REF={seq + 200},290718208\r")
+            time.sleep(0.03)  # deliberate: a client's 30 ms command period, past the 0.3 s takeoff by seq 20
             if seq == 20:
                 assert d.major in (CtrlState.FLYING, CtrlState.HOVERING)
         t_silent = time.monotonic()

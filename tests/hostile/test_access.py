@@ -5,13 +5,15 @@ import json
 import os
 import subprocess
 import sys
-import time
 
 import pytest
 import zenoh
 
 from protocol.bus import zenoh_config
+from navren_testing import wait_until
 from server.runtime.procs import free_port, stop_all, wait_port
+
+pytestmark = [pytest.mark.process, pytest.mark.bus]  # a guarded router process and sessions on it
 
 PREFIX = "navren"
 
@@ -48,18 +50,29 @@ def test_clients_without_the_right_credentials_are_refused(guarded):
 def test_each_role_says_only_its_own_things(guarded):
     endpoint, folder = guarded
     got = []
+    sim_obs, drone_telemetry = f"{PREFIX}/vehicle/sim-a/obs", f"{PREFIX}/vehicle/drone0/telemetry"
+
+    def heard(session, key, payload):  # puts on the sender's own key until the server hears it
+        session.put(key, payload)
+        return (key, payload) in got
+
     with client(endpoint, folder, "server") as srv, client(endpoint, folder, "sims") as sims, \
             client(endpoint, folder, "vehicle-drone0") as drone:
-        srv.declare_subscriber(f"{PREFIX}/vehicle/**", lambda s: got.append(str(s.key_expr)))
-        time.sleep(0.5)
-        sims.put(f"{PREFIX}/vehicle/sim-a/obs", b"own")  # allowed
+        srv.declare_subscriber(f"{PREFIX}/vehicle/**", lambda s: got.append((str(s.key_expr), s.payload.to_bytes())))
+        wait_until(lambda: heard(sims, sim_obs, b"probe") and heard(drone, drone_telemetry, b"probe"), 10,
+                   "the server's subscription to reach each sender")
+        sims.put(sim_obs, b"own")  # allowed
         sims.put(f"{PREFIX}/vehicle/sim-a/cmd", b"a command")  # only the server commands
         sims.put(f"{PREFIX}/vehicle/drone0/obs", b"the drone's")  # not a sim's key
-        drone.put(f"{PREFIX}/vehicle/drone0/telemetry", b"own")
+        drone.put(drone_telemetry, b"own")
         drone.put(f"{PREFIX}/vehicle/sim-a/obs", b"a sim's")
         drone.put(f"{PREFIX}/vehicle/drone0/cmd", b"a command")
-        time.sleep(1.0)
-    assert sorted(got) == [f"{PREFIX}/vehicle/drone0/telemetry", f"{PREFIX}/vehicle/sim-a/obs"]
+        # A session's puts arrive in order: once each sender's last put is in, a refused one never comes.
+        sims.put(sim_obs, b"last")
+        drone.put(drone_telemetry, b"last")
+        wait_until(lambda: {(sim_obs, b"last"), (drone_telemetry, b"last")} <= set(got), 10, "each sender's last put")
+    assert sorted((k, p) for k, p in got if p not in (b"probe", b"last")) == [(drone_telemetry, b"own"),
+                                                                               (sim_obs, b"own")]
 
 
 def test_a_flight_runs_over_a_guarded_router(guarded, tmp_path):

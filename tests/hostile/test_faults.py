@@ -8,9 +8,13 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 import navren_testing
 from navren_testing import wait_until
 from server.runtime.procs import free_port, stop_all, wait_port
+
+pytestmark = [pytest.mark.process, pytest.mark.bus, pytest.mark.slow]  # training through outages
 
 PREFIX = "tfault"
 
@@ -91,7 +95,7 @@ def test_the_router_killed_mid_online_and_restarted(tmp_path):
         router.send_signal(signal.SIGKILL)
         router.wait()
         before = rows(data)
-        time.sleep(3.0)  # an outage longer than one command's resend budget
+        time.sleep(3.0)  # deliberate: an outage longer than one command's resend budget
         assert proc.poll() is None and sim.poll() is None
         router = start_router(tmp_path, port)
         finish(tmp_path, proc, data, before)
@@ -122,7 +126,7 @@ def test_a_flight_survives_a_router_restart(tmp_path):
         wait_until(lambda: steps_flown(log) >= 50, 60, "50 steps flown")
         router.send_signal(signal.SIGKILL)
         router.wait()
-        time.sleep(3.0)
+        time.sleep(3.0)  # deliberate: an outage longer than one command's resend budget
         assert server.poll() is None
         router = start_router(tmp_path, port)
         assert server.wait(120) == 0, log.read_text()[-3000:]
@@ -146,7 +150,7 @@ def test_a_strangers_emergency_pauses_the_flight_until_the_vehicle_comes_back(tm
             zs.put(bus.keys.cmd("sim0"), p, attachment=a)
         wait_until(lambda: "is not executing" in log.read_text(), 30, "the server to notice the frozen vehicle")
         steps = steps_flown(log)
-        time.sleep(2.0)
+        time.sleep(2.0)  # deliberate: a window in which a flight that went on would log steps
         assert steps_flown(log) == steps  # paused: no more moves into the void
         sim.send_signal(signal.SIGKILL)
         sim.wait()

@@ -22,6 +22,10 @@ from server.panel.teleop import parse as parse_teleop
 from sim_client.arena import ARENA_DIR, ArenaError, load_arena
 
 FIXTURES = Path(__file__).resolve().parents[1] / "drone_client" / "fixtures"
+
+# Hundreds of examples a decoder (tests/hostile/conftest.py): ~30 s on 2 cores, half of it the PaVE stream.
+pytestmark = pytest.mark.slow
+
 json_values = st.recursive(st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=20),
                            lambda c: st.lists(c, max_size=5) | st.dictionaries(st.text(max_size=10), c, max_size=5),
                            max_leaves=20)

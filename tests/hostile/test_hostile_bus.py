@@ -10,6 +10,7 @@ import signal
 
 import cv2
 import numpy as np
+import pytest
 import zenoh
 
 from protocol import Command, Observation, Pose, ResetRequest, encode
@@ -17,6 +18,8 @@ from protocol.bus import BusSettings, open_session
 from server.runtime.link import query_info
 from navren_testing import start, wait_until
 from server.runtime.procs import stop_all
+
+pytestmark = [pytest.mark.process, pytest.mark.bus]  # router, sim and server processes
 
 PREFIX = "hostile"
 DEEP = b"[" * 30_000 + b"]" * 30_000  # past the JSON parser's recursion limit, under the header cap

@@ -14,6 +14,8 @@ from protocol import SessionStatus, decode
 from protocol.bus import BusSettings, open_session
 from server.runtime.procs import stop_all
 
+pytestmark = [pytest.mark.process, pytest.mark.bus, pytest.mark.slow]  # training killed and resumed
+
 PREFIX = "tresume"
 ROOM = {"name": "small_room", "flight_height": 0.8,  # a small room with a pillar: crashes come often
         "walls": [{"from": a, "to": b, "height": 2.6} for a, b in

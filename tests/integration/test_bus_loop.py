@@ -3,11 +3,15 @@
 import json
 import queue
 
+import pytest
+
 from protocol import Command, Observation, decode
 from protocol.bus import BusSettings, open_session
 from server.runtime.procs import stop_all
 
 from procs_util import json_lines, start, wait_until
+
+pytestmark = [pytest.mark.process, pytest.mark.bus]  # router, server and sim processes
 
 PREFIX = "itest"
 

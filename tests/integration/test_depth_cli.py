@@ -4,7 +4,11 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 from protocol.depth_shards import read_manifest
+
+pytestmark = [pytest.mark.process, pytest.mark.slow]  # `navren depth ...` processes that render and train
 
 
 def navren(*args, timeout=300):

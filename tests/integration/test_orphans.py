@@ -17,6 +17,9 @@ from navren_testing import wait_until
 from server.runtime.procs import free_port, wait_port
 
 
+pytestmark = [pytest.mark.process, pytest.mark.bus]  # navren up, train and report, and what they start
+
+
 def children_of(pid: int) -> dict[int, str]:
     """Every live descendant of pid (from /proc): {pid: command line}."""
     parents: dict[int, int] = {}
@@ -67,14 +70,15 @@ def started(proc, tmp_path, names, timeout_s=90.0) -> dict[int, str]:
         kids = children_of(proc.pid)
         return all(any(n in cmd for cmd in kids.values()) for n in names)
     wait_until(ready, timeout_s, f"children {names}", poll_s=0.3)
-    time.sleep(1.0)  # a moment in the middle of its work
+    time.sleep(1.0)  # deliberate: the signal comes in the middle of its work, not at its start
     return children_of(proc.pid)
 
 
 def assert_all_gone(kids: dict[int, str], timeout_s: float) -> None:
-    deadline = time.monotonic() + timeout_s
-    while alive(kids) and time.monotonic() < deadline:
-        time.sleep(0.2)
+    try:
+        wait_until(lambda: not alive(kids), timeout_s, "its children to exit", poll_s=0.2)
+    except AssertionError:
+        pass  # named below, once killed
     left = {p: kids[p] for p in alive(kids)}
     for p in left:
         os.kill(p, signal.SIGKILL)
@@ -83,6 +87,9 @@ def assert_all_gone(kids: dict[int, str], timeout_s: float) -> None:
 
 def threads(pid: int) -> list[int]:
     return sorted(int(t) for t in os.listdir(f"/proc/{pid}/task"))
+
+
+READY = {"router": "zenoh router", "drone-emulator": "AR.Drone emulator on"}  # their start lines
 
 
 @pytest.mark.parametrize("verb", ["router", "drone-emulator"])
@@ -99,7 +106,8 @@ def test_a_sigterm_on_any_thread_stops_a_bus_process(tmp_path, verb):
         proc = navren(tmp_path, verb, *args)
         try:
             wait_port("127.0.0.1", port, 60, proc)
-            time.sleep(0.5)  # in its wait, past the log line
+            # In its wait for a stop: past the line it logs once it has started.
+            wait_until(lambda: READY[verb] in (tmp_path / "parent.log").read_text(), 30, f"{verb}'s start line")
             tids = threads(proc.pid)
             n = n or len(tids)
             assert libc.tgkill(proc.pid, tids[i % len(tids)], signal.SIGTERM) == 0

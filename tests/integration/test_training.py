@@ -5,8 +5,10 @@ import signal
 import sqlite3
 import subprocess
 import sys
-import time
 from pathlib import Path
+
+import numpy as np
+import pytest
 
 from server.runtime.procs import free_port, stop_all
 
@@ -21,11 +23,17 @@ ROOM = {  # a small room with a pillar: random flight crashes often
     "objects": [{"kind": "box", "label": "pillar", "center": [2.6, 1.5, 1.3], "size": [0.4, 0.4, 2.6]}],
     "starts": [{"xy": [1.0, 1.5], "yaw_deg": 0}, {"xy": [3.3, 0.7], "yaw_deg": 90}],
 }
+# The room with a pane of invisible glass across the first start's way: depth does not see it,
+# so flights collide with it (physical collisions, not only virtual crashes).
+GLASS_ROOM = {**ROOM, "walls": ROOM["walls"] + [{"from": [1.9, 1.1], "to": [1.9, 1.9], "height": 2.6, "glass": True,
+                                                 "glass_frames": False}]}
+
+pytestmark = [pytest.mark.process, pytest.mark.slow]  # each test trains in `python -m server train`
 
 
-def sim_and_arena(router, tmp_path):
+def sim_and_arena(router, tmp_path, room=ROOM):
     arena = tmp_path / "small_room.json"
-    arena.write_text(json.dumps(ROOM))
+    arena.write_text(json.dumps(room))
     return start(tmp_path, "sim", "sim_client", "--arena", str(arena), "--router", router, "--prefix", PREFIX)
 
 
@@ -40,7 +48,7 @@ def metrics(data_dir):
 
 
 def test_session_stores_the_papers_tuples_and_masks_the_crash_action(router, tmp_path):
-    sim = sim_and_arena(router, tmp_path)
+    sim = sim_and_arena(router, tmp_path, GLASS_ROOM)
     data = tmp_path / "data"
     try:
         r = subprocess.run(train_cmd(router, data, "--expert", "20", "--online", "80", "--pretrain", "10",
@@ -60,6 +68,11 @@ def test_session_stores_the_papers_tuples_and_masks_the_crash_action(router, tmp
             "navren/virtual_crashes", "navren/collisions", "navren/safe_flight_m", "navren/epsilon_greedy"} <= set(tb)
     assert tb["navren/virtual_crashes"][-1][1] == summary["crashes"]
     assert summary["crashes"] >= 1
+    # The learner learned: a finite loss that changes from update to update, and Q estimates that moved.
+    loss = [v for _, v in tb["train/loss"]]
+    assert len(loss) >= 10 and np.isfinite(loss).all() and len(set(loss)) > 1
+    q = [v for _, v in tb["train/q_mean"]]
+    assert q[0] != q[-1]
 
     db = sqlite3.connect(data / "replay.sqlite")
     rows = db.execute("SELECT id, s_id, action, reward, s2_id, terminal, expert, aggregated FROM transitions "
@@ -68,11 +81,19 @@ def test_session_stores_the_papers_tuples_and_masks_the_crash_action(router, tmp
     assert sum(1 for r in flown if r[6]) == 20 and sum(1 for r in flown if not r[6]) == 80
     # --learn-collisions: a physical collision is (s, a, s, r_crash), terminal, with no aggregation after it.
     hits = [r for r in flown if r[5] and r[1] == r[4]]
-    assert len(hits) == summary["collisions"] and all(r[3] == -1.0 for r in hits)
+    assert hits and all(r[3] == -1.0 for r in hits)  # the glass was hit
     for h in hits:
         assert not any(r[7] for r in rows if r[0] == h[0] + 1)
     crashes = [r for r in flown if r[5] and r[1] != r[4]]  # virtual crashes
     assert crashes and all(r[3] == -1.0 for r in crashes)
+    # A recovery that ends in a collision stores no hit: the vehicle restarts, and the next flight
+    # starts from a pose of the next episode instead of the crash episode's last recovery state.
+    episode_of = dict(db.execute("SELECT id, episode FROM observations").fetchall())
+    restarted = 0
+    for c in crashes:
+        nxt = next((r for r in flown if r[0] > c[0]), None)
+        restarted += episode_of[nxt[1] if nxt else max(episode_of)] != episode_of[c[4]]
+    assert len(hits) + restarted == summary["collisions"]
     for c in crashes:
         after = [r for r in rows if r[0] > c[0]]
         agg = []
@@ -96,9 +117,10 @@ def test_session_stores_the_papers_tuples_and_masks_the_crash_action(router, tmp
                 prev = back[1]
 
     steps = [m for m in metrics(data) if m.get("event") == "step"]
-    for a, b in zip(steps, steps[1:]):
-        if a["crash"] and a["phase"] == "online" and b["phase"] == "online":
-            assert b["action"] != a["action"], "the first state of the next episode masks the crash action"
+    after_crash = [(a, b) for a, b in zip(steps, steps[1:]) if a["crash"] and a["phase"] == b["phase"] == "online"]
+    assert after_crash, "no online crash was followed by an online step"
+    for a, b in after_crash:
+        assert b["action"] != a["action"], "the first state of the next episode masks the crash action"
     online = [m for m in steps if m["phase"] == "online"]
     assert online[0]["p_greedy"] < online[-1]["p_greedy"] <= 0.9  # the paper's ε rises toward 0.9
     assert (data / "sessions" / "train" / "curves.png").stat().st_size > 10_000
@@ -160,10 +182,12 @@ def test_train_says_its_plan_first_and_ends_with_a_safe_flight_and_what_to_run_n
     lines = r.stderr.splitlines()
     assert lines[0].startswith("navren train: session 'first'") and "under a minute" in lines[3]
     assert summary["outcome"] == "finished"
+    assert (summary["expert"], summary["online"], summary["updates"]) == (10, 10, 5 + 10)
     q = summary["quick_eval"]
     assert q["flights"] == 5 and q["max_steps"] == 20 and q["safe_flight_mean"] > 0
     assert f"greedy safe flight {q['safe_flight_mean']:.1f} ± " in r.stderr
     ckpt = tmp_path / "d" / "checkpoints" / "first" / "learner"
+    assert json.loads(ckpt.with_suffix(".json").read_text())["updates"] == 5 + 10  # what eval would load
     assert f"navren eval --arena hallway --method navren --checkpoint {ckpt}" in r.stderr
     assert "navren up --arena hallway --policy navren --checkpoint" in r.stderr
 
@@ -186,11 +210,16 @@ def test_lockstep_sessions_are_the_same_for_a_seed_over_the_bus_and_in_process(t
             rows = db.execute("SELECT action, reward, terminal, expert, aggregated, s_id, s2_id FROM transitions "
                               "ORDER BY id").fetchall()
             frames = db.execute("SELECT jpeg, d_l, d_c, d_r FROM observations ORDER BY id").fetchall()
-        weights = load_file(str(d / "checkpoints" / "lock" / "learner.safetensors"))
+        ckpt = d / "checkpoints" / "lock" / "learner"
+        assert json.loads(ckpt.with_suffix(".json").read_text())["updates"] == 10 + 45
+        weights = load_file(str(ckpt.with_suffix(".safetensors")))
+        head = [k for k in weights if k.startswith("online.head.")]
+        # The net learned: 55 updates moved its head off the target copy (synced only every 200).
+        assert head and all((weights[k] != weights["target." + k[len("online."):]]).any() for k in head)
         runs.append((rows, frames, {k: v for k, v in weights.items() if not k.startswith("rng.")}))
     (rows0, frames0, w0), (rows1, frames1, w1) = runs
     assert len(rows0) >= 60 and rows0 == rows1  # the same actions, rewards, crashes and aggregation
-    assert frames0 == frames1  # the same stored frames, byte for byte
+    assert len(frames0) >= 60 and frames0 == frames1  # the same stored frames, byte for byte
     assert w0.keys() == w1.keys() and all((w0[k] == w1[k]).all() for k in w0)  # and the same weights
 
 
@@ -203,12 +232,22 @@ def test_train_inprocess_starts_no_router_or_sim_and_refuses_bus_flags(tmp_path)
     bad = subprocess.run([*base, "--router", "tcp/127.0.0.1:7447"], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "--inprocess flies no bus: drop --router" in bad.stderr
     proc = subprocess.Popen(base, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    kids = set()
-    while proc.poll() is None:
-        kids |= {c for c in Path(f"/proc/{proc.pid}/task").glob("*/children") for c in c.read_text().split()}
-        time.sleep(0.2)
+    kids, looked = set(), []
+
+    def children_until_it_ends():  # each poll reads the children of each of its threads
+        files = list(Path(f"/proc/{proc.pid}/task").glob("*/children"))
+        looked.append(len(files))
+        for f in files:
+            try:
+                kids.update(f.read_text().split())
+            except FileNotFoundError:  # a thread that ended since the glob
+                pass
+        return proc.poll() is not None
+
+    wait_until(children_until_it_ends, 120, "train --inprocess to end", poll_s=0.1)
     out, err = proc.communicate()
     assert proc.returncode == 0, err[-2000:]
+    assert max(looked) > 0, "no /proc children file was read while it ran"
     assert not kids, f"--inprocess started child processes {kids}"
     summary = json.loads(out.strip().splitlines()[-1])
     assert (summary["outcome"], summary["expert"], summary["online"]) == ("finished", 5, 5)

@@ -10,11 +10,14 @@ import pytest
 from server.runtime.procs import free_port
 from sim_client.arena import ARENA_DIR
 
+pytestmark = pytest.mark.process  # `python -m server up|bench`
+
 
 def run_navren(*args, timeout=180):
     return subprocess.run([sys.executable, "-m", "server", *args], capture_output=True, text=True, timeout=timeout)
 
 
+@pytest.mark.bus  # up starts a router and a sim
 @pytest.mark.parametrize("arena", ["hallway", "sc_room", "path"])
 def test_up_steps_prints_summary(arena, tmp_path):
     if arena == "path":
@@ -34,6 +37,7 @@ def test_up_steps_prints_summary(arena, tmp_path):
     assert (tmp_path / "logs" / "server.log").read_text().count('"event": "step"') == 200
 
 
+@pytest.mark.bus
 def test_bench_loop_writes_the_table_and_json(tmp_path):
     out = tmp_path / "bench.json"
     r = run_navren("bench", "loop", "--json", str(out), "--steps", "20", "--warmup", "2", "--repeats", "1")
@@ -46,6 +50,7 @@ def test_bench_loop_writes_the_table_and_json(tmp_path):
     assert "ratio" in r.stdout and "over the bus" in r.stdout
 
 
+@pytest.mark.bus  # the router is up before the sim fails
 def test_up_with_a_bad_arena_says_which_file_and_exits_nonzero(tmp_path):
     bad = tmp_path / "broken.json"
     bad.write_text('{"name": "x", "flight_height": 0.8, "walls": [{"from": [0, 0], "to": [1, 0], "height": -2}], '

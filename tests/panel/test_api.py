@@ -4,8 +4,11 @@ import sqlite3
 
 import cv2
 import numpy as np
+import pytest
 
 from panel_util import new_session, sse, stop_and_delete, wait_for
+
+pytestmark = [pytest.mark.process, pytest.mark.bus]  # the panel stack (tests/panel/conftest.py)
 
 
 def test_health_and_vehicles_from_liveliness(stack):

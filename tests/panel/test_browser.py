@@ -12,6 +12,9 @@ from panel_util import ARTIFACTS
 from server.cli.bench_panel import find_chromium
 
 
+pytestmark = [pytest.mark.browser, pytest.mark.process, pytest.mark.bus]  # chromium against the panel stack
+
+
 def chromium() -> str:
     path = find_chromium()
     if not path:

@@ -2,6 +2,7 @@
 
 import re
 
+import pytest
 from fastapi.testclient import TestClient
 from prometheus_client.parser import text_string_to_metric_families
 
@@ -33,6 +34,8 @@ def test_requests_are_counted_by_route_template_and_timed(tmp_path):
     assert not any(k[0] == "navren_sessions" for k in s)  # no manager yet: no sessions, no error
 
 
+@pytest.mark.process
+@pytest.mark.bus  # the panel stack
 def test_a_flying_session_shows_in_metrics(stack):
     with stack.client() as c:
         new_session(c, session="metered", n_expert=5000)

@@ -6,9 +6,12 @@ import schemathesis
 from schemathesis import GenerationMode
 from hypothesis import HealthCheck, given, settings
 from hypothesis.errors import Unsatisfiable
+import pytest
 
 from panel_util import start_panel, wait_for
 from server.runtime.procs import stop_all
+
+pytestmark = [pytest.mark.process, pytest.mark.bus]  # the panel stack, and a panel of its own
 
 
 def test_generated_requests_get_no_server_errors(stack):

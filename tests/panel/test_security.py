@@ -6,9 +6,12 @@ import socket
 
 import httpx
 from websockets.sync.client import connect
+import pytest
 
 from panel_util import start_panel, stop_and_delete, wait_for
 from server.runtime.procs import stop_all
+
+pytestmark = [pytest.mark.process, pytest.mark.bus]  # the panel stack, and panels of their own
 
 
 def test_exposed_panel_generates_a_token_and_refuses_calls_without_it(stack):

@@ -11,8 +11,11 @@ import time
 import pexpect
 import pyte
 from websockets.sync.client import connect
+import pytest
 
 from panel_util import new_session, reset_sim, stop_and_delete, wait_for
+
+pytestmark = [pytest.mark.process, pytest.mark.bus]  # the panel stack, and the keyboard client in a pty
 
 
 def ws_url(stack, sid, token=None):

@@ -6,9 +6,12 @@ import subprocess
 import sys
 
 import httpx
+import pytest
 
 from panel_util import wait_for
 from server.runtime.procs import free_port
+
+pytestmark = [pytest.mark.process, pytest.mark.bus]  # navren up with its panel
 
 
 def test_up_with_the_panel_leaves_the_vehicle_to_a_panel_session(tmp_path):

@@ -2,7 +2,6 @@
 
 import json
 import queue
-import time
 
 import numpy as np
 import pydantic
@@ -10,7 +9,7 @@ import pytest
 import zenoh
 
 from protocol import bus
-from navren_testing import free_port
+from navren_testing import free_port, wait_until
 from protocol.bus import BusSettings, open_session, zenoh_config
 from protocol.codec import DEFAULT_MAX_BYTES, decode, encode
 from protocol.keys import Keys
@@ -119,6 +118,7 @@ def test_bus_settings_bad_prefix_fails_at_keys(clean_env):
 
 # --------------------------------------------------------------------------- loopback
 
+@pytest.mark.bus  # a router and two clients, in this process
 @pytest.mark.timeout(30)
 def test_loopback_observation_through_router(clean_env):
     endpoint = f"tcp/127.0.0.1:{free_port()}"
@@ -138,14 +138,15 @@ def test_loopback_observation_through_router(clean_env):
             got.put((str(sample.key_expr), sample.payload.to_bytes(), att))
 
         sub = sub_side.declare_subscriber(keys.obs("d1"), on_sample)
-        time.sleep(0.5)
+        pub = pub_side.declare_publisher(keys.obs("d1"))
+        # A fresh publisher drops what it puts until it learns of a subscriber: wait for it.
+        wait_until(lambda: pub.matching_status.matching, 10, "the subscriber on the router")
 
         frame = np.random.default_rng(3).integers(0, 256, size=(24, 32, 3), dtype=np.uint8)
         depth = np.linspace(0.0, 9.0, 24 * 32, dtype=np.float32).reshape(24, 32)
         obs = Observation(vehicle="d1", seq=42, cmd_seq=41, t_capture_ns=123_456_789, t_send_ns=5,
                           width=32, height=24, collided=False, pose=Pose(x=1, y=2, z=1, yaw_deg=30),
                           frame=frame, depth=depth)
-        pub = pub_side.declare_publisher(keys.obs("d1"))
         payload, att = encode(obs, frame_encoding="rgb8")
         pub.put(payload, attachment=att)
 

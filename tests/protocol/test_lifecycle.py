@@ -6,15 +6,20 @@ import subprocess
 import sys
 import time
 
+import pytest
+
+pytestmark = pytest.mark.process  # each test signals a child interpreter
+
 CHILD = """
-import sys, threading, time
+import sys, threading
 from protocol.lifecycle import stop_on_signals, wait_for_stop
 stop = threading.Event()
 stop_on_signals(stop.set, grace_s=1)
-other = []
-threading.Thread(target=lambda: (other.append(threading.get_native_id()), time.sleep(60)), daemon=True).start()
-while not other:
-    time.sleep(0.01)
+other, started = [], threading.Event()
+# A second thread that stays alive (a target for tgkill), as zenoh's own threads do.
+threading.Thread(target=lambda: (other.append(threading.get_native_id()), started.set(), threading.Event().wait()),
+                 daemon=True).start()
+started.wait(10)
 print("ready", other[0], flush=True)
 wait_for_stop(stop)
 if sys.argv[1] == "hang":  # a bus close that waits on a peer which died with us
@@ -62,7 +67,7 @@ def test_a_second_request_keeps_the_first_deadline():
     p = start("hang")
     t0 = time.monotonic()
     p.send_signal(signal.SIGINT)
-    time.sleep(0.6)
+    time.sleep(0.6)  # deliberate: the second request comes 0.6 s into the first one's grace
     p.send_signal(signal.SIGTERM)  # would move the deadline to 1.6 s if it re-armed
     assert p.wait(10) == -signal.SIGALRM
     assert time.monotonic() - t0 < 1.5

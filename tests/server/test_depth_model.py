@@ -251,6 +251,7 @@ def test_training_input_checks():
         train_depth(rgb, depth[:, :-1], epochs=1, progress=False)
 
 
+@pytest.mark.slow  # bfloat16 autocast on a CPU: ~2 s an epoch on 2 cores
 def test_mixed_precision_and_the_time_bound(tmp_path):
     rgb, depth = ramp_data(n=24)
     kw = {"batch": 8, "lr": 3e-3, "seed": 7, "val_fraction": 0.25, "progress": False}

@@ -94,6 +94,7 @@ class Oracle:
         return oracle_depth
 
 
+@pytest.mark.slow  # renders the set's pairs in six arenas, three times: ~3 s on 2 cores
 def test_the_scores_of_estimators_whose_calls_are_known(tmp_path):
     arenas = load_set(small_set(tmp_path))
     exact = score_flight_set(Oracle(), arenas)
@@ -109,6 +110,7 @@ def test_the_scores_of_estimators_whose_calls_are_known(tmp_path):
     assert never["crash_recall"] == 0 and never["crash_precision"] is None  # no call made
 
 
+@pytest.mark.slow  # renders the set's pairs in six arenas: ~3 s on 2 cores
 def test_bench_depth_on_flight_poses_writes_the_issue_keys(tmp_path, capsys):
     out = tmp_path / "bench.json"
     rc = main(["bench", "depth", "--poses", "flight", "--set", str(small_set(tmp_path / "set", n=2)), "--json", str(out)])

@@ -219,6 +219,7 @@ def test_a_broken_dataset_is_refused_with_what_is_wrong(store, tmp_path, damage,
         assert other.counts("x")["transitions"] == 0  # nothing half-imported
 
 
+@pytest.mark.process  # `python -m server data export|import`
 def test_the_cli_exports_and_imports_a_lerobot_folder(store, tmp_path):
     store.close()
     run = [sys.executable, "-m", "server", "data"]

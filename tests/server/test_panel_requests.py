@@ -9,6 +9,8 @@ from protocol.bus import BusSettings
 from server.panel.app import create_app
 from server.panel.settings import PanelSettings
 
+pytestmark = pytest.mark.bus  # the panel opens its Zenoh peer at start-up
+
 
 @pytest.fixture
 def client(tmp_path):

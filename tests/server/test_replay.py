@@ -335,6 +335,7 @@ while True:
 """
 
 
+@pytest.mark.process  # a writer process killed mid-write
 def test_kill_9_loses_nothing_committed(tmp_path):
     path = tmp_path / "replay.sqlite"
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))

@@ -3,7 +3,12 @@
 import subprocess
 from pathlib import Path
 
+import pytest
+
 from server.evaluation.run_store import RunStore, code_id, head_commit
+
+
+pytestmark = pytest.mark.process  # git, in a repository of its own
 
 
 def _git(*args, cwd):

@@ -7,6 +7,8 @@ import pytest
 
 from navren_testing import arena_file
 from protocol import Action
+from server.rl.learner import Learner, LearnerConfig
+from server.rl.method import LEARNER_DEPARTURES
 from server.runtime.session import TrainingSession
 from server.runtime.session_config import SessionConfig
 from server.runtime.sim_link import SimLink
@@ -24,6 +26,14 @@ def session(arena, data, cfg=None, **kw) -> TrainingSession:
     return TrainingSession(SimLink(arena, seed=2), cfg or config(), data, **kw)
 
 
+def tiny_learner(cfg: SessionConfig, seed: int = 4) -> Learner:
+    """A tiny Q-network with the session's method: these tests are about the loop (budgets, aggregation,
+    masks, resume), not the net, whose cpu preset costs ~0.2 s an update on 2 cores (test_learner.py).
+    Seed 4's greedy choices crash both forward and turning in the small room."""
+    return Learner(LearnerConfig(input_size=16, widths=(2, 2, 2, 2, 2), fc=(3, 3), seed=seed,
+                                 **{k: cfg.resolved(k) for k in LEARNER_DEPARTURES}))
+
+
 def rows(data) -> list[tuple]:
     with sqlite3.connect(data / "replay.sqlite") as db:
         return db.execute("SELECT action, reward, terminal, expert, aggregated, episode, step, s_id, s2_id "
@@ -39,7 +49,7 @@ def observations(data) -> list[tuple]:
 def finished(tmp_path_factory):
     """One session flown to the end: (its data dir, the session, its final state)."""
     tmp = tmp_path_factory.mktemp("session")
-    ts = session(arena_file(tmp), tmp / "data")
+    ts = session(arena_file(tmp), tmp / "data", learner=tiny_learner(config()))
     return tmp / "data", ts, ts.run()
 
 
@@ -59,6 +69,7 @@ def test_each_virtual_crash_stores_its_aggregated_data_points(finished):
     rs, obs = rows(data), observations(data)
     crashes = [r for r in rs if r[2] and not r[4]]
     assert len(crashes) == st.crashes >= 2  # the small room crashes often
+    assert {r[0] == 0 for r in crashes} == {True, False}  # forward and turn crashes: both rules below
     expected = 0
     for action, _, _, _, _, episode, step, _, _ in crashes:
         recovery = [o for o in obs if o[1] == episode and o[2] > step]
@@ -85,11 +96,12 @@ def test_a_live_view_reads_the_snapshot(finished):
 def test_a_stopped_session_resumes_to_the_same_totals(tmp_path):
     arena = arena_file(tmp_path)
     data = tmp_path / "data"
-    first = session(arena, data)
+    first = session(arena, data, learner=tiny_learner(config()))
     first.on_step = lambda ts: ts.stop() if ts.state.n_online_done >= 5 else None
     st = first.run()
     assert st.phase == "stopped" and st.resume_phase == "online" and st.n_online_done == 5
-    again = session(arena, data, resume=True)
+    again = session(arena, data, resume=True)  # the learner from the first one's checkpoint
+    assert again.learner.cfg == first.learner.cfg and again.learner.updates == M_PRETRAIN + 5
     st = again.run()
     assert (st.n_expert_done, st.n_online_done) == (N_EXPERT, N_ONLINE)
     assert again.learner.updates == M_PRETRAIN + N_ONLINE  # the checkpoint's updates, then the rest

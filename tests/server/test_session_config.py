@@ -126,3 +126,10 @@ def test_the_evaluations_settings_are_stated_once():
     args = sub.choices["eval"].parse_args(["--method", "sl"])
     assert (args.max_steps, args.stuck_after, args.seed, args.random_poses) == (MAX_STEPS, STUCK_AFTER, EVAL_SEED,
                                                                                RANDOM_POSES)
+
+
+def test_navren_server_takes_reward_variables_over_the_methods_reward(monkeypatch):
+    monkeypatch.setenv("NAVREN_REWARD__D_THRESH", "0.06")
+    s = FlightSettings()
+    assert s.reward == reward_settings("navren", d_thresh=0.06)  # the turn cost stays the method's
+    assert FlightSettings(method="paper").reward.turn_cost == 0.0

@@ -1,6 +1,7 @@
 """Shared by the test packages (a pytest plugin, `-p navren_testing`): real processes and a real
 Zenoh router on free loopback ports, waiting on conditions, arenas, and the test markers."""
 
+import os
 import socket
 import subprocess
 import sys
@@ -14,19 +15,90 @@ from server.runtime.procs import free_port, stop_all, wait_port
 __all__ = ["free_port", "free_udp_port", "start", "stop", "wait_port", "wait_until"]
 stop = stop_all  # SIGTERM in reverse order, then kill what has not exited after 5 s
 
-# Folders whose tests start processes, a bus or a browser: `make test-unit` leaves them out.
-E2E = ("integration", "deploy", "hostile", "panel")
+# A test is marked by what it does (markers declared in pyproject.toml): `process`, `bus`,
+# `browser`, `slow`. Explicitly (pytestmark, decorators), or here from the fixtures it uses.
+FIXTURE_MARKS = {
+    "router": ("process", "bus"),  # below
+    "stack": ("process", "bus"),  # tests/panel/conftest.py and tests/deploy/test_compose_smoke.py
+}
+# What each guarded call needs the test to be marked with (one of).
+ALLOWS = {"process": ("process", "browser"), "bus": ("bus",)}
 
 
-def pytest_configure(config):
-    config.addinivalue_line("markers", "e2e: starts real processes, a bus or a browser (tests/" + ", ".join(E2E) + ")")
-    config.addinivalue_line("markers", "slow: takes more than a few seconds on 2 cores (training, rendering sets)")
+def pytest_addoption(parser):
+    parser.addoption("--unit", action="store_true", default=os.environ.get("NAVREN_UNIT") == "1",
+                     help="fail a test that starts a process or opens a Zenoh session without its marker "
+                          "(`process`, `bus`); also NAVREN_UNIT=1")
 
 
 def pytest_collection_modifyitems(config, items):
     for item in items:
-        if Path(str(item.fspath)).parent.name in E2E:
-            item.add_marker(pytest.mark.e2e)
+        for fixture, marks in FIXTURE_MARKS.items():
+            if fixture in item.fixturenames:
+                for m in marks:
+                    item.add_marker(m)
+
+
+# --------------------------------------------------------------------------- the unit guard
+
+_running = None  # the test item being set up, run or torn down; None while collecting
+_tripped: list[str] = []
+
+
+def _guard(need: str, what: str, real):
+    def guarded(*args, **kwargs):
+        item = _running
+        if item is None or not any(item.get_closest_marker(m) for m in ALLOWS[need]):
+            msg = f"unit tests {what}: mark {item.nodeid if item else 'the test'} `{need}`"
+            _tripped.append(msg)
+            # Failed is a BaseException: product code's `except OSError` cannot swallow it.
+            raise pytest.fail.Exception(msg, pytrace=False)
+        return real(*args, **kwargs)
+    return guarded
+
+
+def pytest_configure(config):
+    if not config.getoption("--unit"):
+        return
+    import _posixsubprocess
+    import multiprocessing.process
+
+    import zenoh
+
+    mp = pytest.MonkeyPatch()
+    config.add_cleanup(mp.undo)
+    mp.setattr(subprocess.Popen, "__init__", _guard("process", "start no process", subprocess.Popen.__init__))
+    for name in ("fork", "forkpty", "posix_spawn", "posix_spawnp", "system"):
+        mp.setattr(os, name, _guard("process", "start no process", getattr(os, name)))
+    # Where subprocess and multiprocessing's helpers (its resource tracker, say) fork and exec.
+    mp.setattr(_posixsubprocess, "fork_exec", _guard("process", "start no process", _posixsubprocess.fork_exec))
+    start = multiprocessing.process.BaseProcess.start
+    mp.setattr(multiprocessing.process.BaseProcess, "start", _guard("process", "start no process", start))
+    mp.setattr(zenoh, "open", _guard("bus", "open no Zenoh session", zenoh.open))
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    global _running
+    _running = item
+    _tripped.clear()
+    try:
+        return (yield)
+    finally:
+        _running = None
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_makereport(item, call):
+    """A trip the code under test caught, or one that ended a thread of its own, still fails the test."""
+    report = yield
+    if _tripped and report.passed:
+        report.outcome, report.longrepr = "failed", _tripped[0]
+    _tripped.clear()
+    return report
+
+
+# --------------------------------------------------------------------------- fixtures and helpers
 
 
 @pytest.fixture(autouse=True)
@@ -63,14 +135,15 @@ def router(tmp_path):
     stop_all([proc])
 
 
-def wait_until(pred, timeout_s: float = 20.0, what: str = "condition", poll_s: float = 0.05):
-    """pred()'s first true value, polled until timeout_s; an AssertionError naming `what` after that."""
+def wait_until(pred, timeout_s: float = 20.0, what="condition", poll_s: float = 0.05):
+    """pred()'s first true value, polled until timeout_s; an AssertionError naming `what` after that
+    (`what` may be a function, called then: to say what was last seen)."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if v := pred():
             return v
         time.sleep(poll_s)
-    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+    raise AssertionError(f"timed out after {timeout_s} s waiting for {what() if callable(what) else what}")
 
 
 def tensorboard_scalars(folder) -> dict[str, list[tuple[int, float]]]:
