@@ -18,7 +18,8 @@ from server.runtime.policy_flight import Flight
 from server.runtime.link import query_info, reset_vehicle, wait_for_vehicle
 from server.runtime.policies import ScriptedExpert
 from server.runtime.procs import free_port, spawn, stop_all, wait_port
-from server.rl.reward import RewardSettings, depth_values, reward_from_windows
+from server.rl.method import reward_settings
+from server.rl.reward import depth_values, reward_from_windows
 from server.runtime.settings import FlightSettings
 from server.evaluation.benchio import machine, write_json
 
@@ -30,18 +31,19 @@ def run_inproc(env, steps: int, warmup: int, seed: int = 0) -> list[int]:
     world = env.unwrapped.world
     expert = ScriptedExpert(world.hfov_deg, world.vfov_deg)
     _, info = env.reset(seed=seed, options={"start": 0})
-    w = depth_values(info["depth"], RewardSettings())
+    rs = reward_settings()  # the default method's, as a session's
+    w = depth_values(info["depth"], rs)
     times = []
     for i in range(warmup + steps):
         t0 = time.perf_counter_ns()
         a = expert.act(None, info["depth"])
         _, _, terminated, truncated, info = env.step(INDEX[a])
-        w_next = depth_values(info["depth"], RewardSettings())
-        reward_from_windows(w, a, w_next)
+        w_next = depth_values(info["depth"], rs)
+        reward_from_windows(w, a, w_next, rs)
         w = w_next
         if terminated or truncated:
             _, info = env.reset(options={"start": 0})
-            w = depth_values(info["depth"], RewardSettings())
+            w = depth_values(info["depth"], rs)
         if i >= warmup:
             times.append(time.perf_counter_ns() - t0)
     return times

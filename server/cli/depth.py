@@ -141,10 +141,11 @@ def evaluate_depth(arenas: list[str], model: str | None, n: int, seed: int) -> d
     """Metrics of the learned estimator against oracle renders of arenas it never saw."""
     from server.depth.estimator import make_estimator
     from server.depth.metrics import MetricAccumulator
-    from server.rl.reward import RewardSettings, depth_values
+    from server.rl.method import reward_settings
+    from server.rl.reward import depth_values
 
     est = make_estimator("learned", model)
-    rs = RewardSettings()
+    rs = reward_settings()  # the windows and d_thresh are the same in both methods
     out, acc_all = {}, MetricAccumulator()
     # Error by true distance: near walls are what a virtual crash is about.
     bins = [(lo, hi, MetricAccumulator(lo, hi, clamp_pred=False)) for lo, hi in RANGE_BINS]
