@@ -34,7 +34,8 @@ def aggregate(runs: list[dict]) -> dict:
     return {"safe_flight_mean": round(float(sf.mean()), 3), "safe_flight_std": round(float(sf.std()), 3),
             "total_mean": round(float(np.mean([r["total_mean"] for r in runs])), 3), "seeds": len(runs),
             "iqm": _num(iqm(sf)), "iqm_ci95": [_num(v) for v in iqm_ci([sf])],
-            "flights": sum(r.get("flights", len(r.get("per_start", []))) for r in runs)}
+            "flights": sum(r.get("flights", len(r.get("per_start", []))) for r in runs),
+            "random_poses": max(r.get("random_poses", 0) for r in runs)}
 
 
 @dataclass(frozen=True)

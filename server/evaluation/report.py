@@ -31,7 +31,7 @@ from server.evaluation.benchio import machine, write_json
 from server.evaluation.greedy_flights import RANDOM_POSES
 from server.evaluation.report_pool import as_finished, make_pool, stop_workers
 from server.evaluation.run_store import RunStore, code_id, head_commit
-from server.rl.method import DEPARTURES
+from server.rl.method import DEFAULT_METHOD, DEPARTURES
 from server.defaults import BUDGETS, EVAL_SEED, MAX_STEPS, STUCK_AFTER
 
 QUICK_BUDGET = (24, 40)
@@ -288,7 +288,7 @@ def run_report(out: Path, quick: bool = False, seeds: int | None = None, arenas=
               "max_steps": max_steps, "stuck_after": STUCK_AFTER, "lockstep": True, "commit": commit, "code": code,
               "wall_s": round(wall, 1), "sittings": sittings, "run_machines": machines,
               "command": "navren " + " ".join(sys.argv[1:]), "machine": machine(), "log": lines,
-              "curves": curves}
+              "curves": curves, "reward_greedy_method": DEFAULT_METHOD}
     write_json(out / "runs.json", {"settings": record, "runs": runs, "ablation": abl})
     return _render(out, runs, record, abl)
 

@@ -119,7 +119,7 @@ def claim_line(c: dict) -> str:
             f"over {c['seeds'][0]} and {c['seeds'][1]} runs: {verdict}")
 
 
-def claims_block(claims: list[dict], ms: dict) -> list[str]:
+def claims_block(claims: list[dict], ms: dict, greedy_reward: str = "paper") -> list[str]:
     """The arena's claims (rendered from claims.json's entries) and the reward-greedy reference line."""
     L = []
     if claims:
@@ -128,8 +128,8 @@ def claims_block(claims: list[dict], ms: dict) -> list[str]:
               "the goal):", "", *map(claim_line, claims)]
     rg, ss = ms.get("reward-greedy", {}).get("iqm"), ms.get("ss", {}).get("iqm")
     if rg is not None and ss:
-        L.append(f"- reward-greedy / SS = {rg / ss:.2f} (IQMs): maximising the paper's one-step reward with true "
-                 "depth and foresight flies this fraction of SS's distance")
+        L.append(f"- reward-greedy / SS = {rg / ss:.2f} (IQMs): maximising the `{greedy_reward}` method's one-step "
+                 "reward with true depth and foresight flies this fraction of SS's distance")
     return L + [""] if L else []
 
 
@@ -168,6 +168,7 @@ def write_markdown(path: Path, results: dict, runs: dict, rec: dict, figures: di
         L += [f"**Partial run**: {', '.join(rec['arenas'])}, {rec['seeds']} seed(s); the full protocol is both "
               "arenas with at least 5 seeds (`navren report`).", ""]
     poses = rec.get("random_poses", 0)  # runs.json from before the random poses: the starts alone
+    greedy = rec.get("reward_greedy_method", "paper")  # reports from before the one-world change: the paper's
     frames = "the wire's JPEG frames" if rec.get("frame_encoding") == "jpeg" else "raw (rgb8) frames"
     L += ["Table II analogue: each checkpoint's greedy flights from each arena start"
           + (f" and from {poses} seeded random free poses, the same for every method" if poses else "")
@@ -178,8 +179,8 @@ def write_markdown(path: Path, results: dict, runs: dict, rec: dict, figures: di
           "(server/evaluation/stats.py); total = sum over the fixed starts, mean over runs. Improvement = "
           "NAVREN-RL's mean safe flight / the method's, as in the paper's last column."
           + (" *reward-greedy* is not a method a drone can fly: it tries each action in the sim (true depth, "
-             "collisions scored as crashes) and takes the best one-step reward of Algorithm 1, so it shows "
-             "what maximising the paper's reward itself flies here." if "reward-greedy" in rec["methods"] else ""),
+             f"collisions scored as crashes) and takes the best one-step reward (the `{greedy}` method's), so it "
+             "shows what maximising that reward itself flies here." if "reward-greedy" in rec["methods"] else ""),
           ""]
     for arena, ms in results.items():
         ne, no = rec["budgets"][arena]
@@ -196,7 +197,7 @@ def write_markdown(path: Path, results: dict, runs: dict, rec: dict, figures: di
             L.append(f"| {labels.get(m, m)} | {_fmt(r)} | {_iqm(r)} | {flights} | {r['total_mean']:.1f} | {imp} "
                      f"| {p if p else '–'} | {p_imp} |")
         L.append("")
-        L += claims_block([c for c in claims if c["arena"] == arena], ms)
+        L += claims_block([c for c in claims if c["arena"] == arena], ms, greedy)
         L += ablation_table(arena, rec.get("ablation", {}).get(arena, []))
         ends = {m: _ends(rs) for m, rs in runs[arena].items()}
         L += ["Flight ends (collision / stuck / cap) per method: " +
@@ -283,7 +284,8 @@ def readme_block(results: dict) -> str:
         raise ValueError("results.json holds none of the README's methods (" + ", ".join(README_COLUMNS) + ")")
     with_iqm = all(r.get("iqm") is not None for r in rows)
     per_run = {r["flights"] // r["seeds"] for r in rows if r.get("flights")}
-    over = (f"each checkpoint over its {_span(per_run)} flights (the arena's starts and seeded random free poses)"
+    poses = " and seeded random free poses" if any(r.get("random_poses") for r in rows) else ""
+    over = (f"each checkpoint over its {_span(per_run)} flights (the arena's starts{poses})"
             if per_run else "each checkpoint from the arena's starts")
     L = [_wrap(f"Today ([reports/results.json](reports/results.json)), as greedy safe flight, {over}: mean ± std "
                f"over {_span({r['seeds'] for r in rows})} training seeds per method and arena"
