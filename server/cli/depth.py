@@ -1,4 +1,4 @@
-"""`navren depth dataset|train|eval` and `navren bench depth`.
+"""`navren depth dataset|train|eval|poses` and `navren bench depth` (export and depth-runtime: depth_onnx.py).
 
 Rendering belongs to the sim: `dataset` and `eval` run `python -m sim_client.depth_dataset`
 as a process and read back the shards it writes (format in protocol/depth_shards.py).
@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from protocol.depth_shards import read_manifest, read_shards
+from server.cli.depth_onnx import add_onnx_parsers
 from server.depth.flight_set import SET_DIR
 from server.evaluation.benchio import write_json
 
@@ -33,7 +34,7 @@ RANGE_BINS = ((0.1, 0.5), (0.5, 1.0), (1.0, 2.0), (2.0, 4.0), (4.0, 20.0))
 
 
 def add_depth_parser(sub, bsub) -> None:
-    p = sub.add_parser("depth", help="monocular depth: dataset, train, eval")
+    p = sub.add_parser("depth", help="monocular depth: dataset, train, eval, poses, export")
     dsub = p.add_subparsers(dest="depth", required=True)
     d = dsub.add_parser("dataset", help="render RGB + depth pairs from procedural indoor scenes")
     d.add_argument("--out", required=True)
@@ -84,6 +85,7 @@ def add_depth_parser(sub, bsub) -> None:
     b.add_argument("--seed", type=int, default=7)
     b.add_argument("--arena", action="append", help="with --poses random: arena name or path (default both)")
     b.set_defaults(func=cmd_bench)
+    add_onnx_parsers(dsub, bsub)
 
 
 def _render(out: Path, *args: str) -> int:

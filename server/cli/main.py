@@ -143,7 +143,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _depth_opts(p) -> None:
     p.add_argument("--depth", choices=ESTIMATORS, help="depth estimator for the reward")
-    p.add_argument("--depth-model", help="depth checkpoint (learned) or TorchScript file (file)")
+    p.add_argument("--depth-model", help="depth checkpoint (learned), TorchScript file (file) or ONNX file (onnx)")
 
 
 def add_bus_verbs(sub) -> None:

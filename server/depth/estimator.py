@@ -5,6 +5,8 @@
 - `motion`: `learned`, its scale fixed by the image expansion of a known forward step
   (server/depth/motion.py); it keeps the previous frame, and the stepper tells it each move.
 - `file`: a user-supplied TorchScript model, e.g. for a real drone.
+- `onnx`: a user-supplied ONNX model run by ONNX Runtime, metric or relative inverse depth, the
+  latter scaled by the commanded step (server/depth/onnx_depth.py).
 Only an estimator with `camera_only = True` lets a session call itself camera-only.
 """
 
@@ -28,4 +30,10 @@ def make_estimator(name: str, model: str | None = None):
         if not model:
             raise ValueError("the file depth estimator needs a model path (--depth-model)")
         return FileDepth(model)
+    if name == "onnx":
+        if not model:
+            raise ValueError("the onnx depth estimator needs a model path (--depth-model)")
+        from server.depth.onnx_depth import OnnxDepth  # onnxruntime only when asked for
+
+        return OnnxDepth(model)
     raise ValueError(f"unknown depth estimator {name!r}; choose one of {NAMES}")

@@ -211,7 +211,7 @@ def coord_channels(x: torch.Tensor) -> torch.Tensor:
     b, _, h, w = x.shape
     rows = torch.linspace(-1.0, 1.0, h, dtype=x.dtype).view(1, 1, h, 1).expand(b, 1, h, w)
     cols = torch.linspace(-1.0, 1.0, w, dtype=x.dtype).view(1, 1, 1, w).expand(b, 1, h, w)
-    return torch.cat([rows, cols], 1)
+    return torch.cat([rows, cols], 1).to(x.dtype)  # a no-op here; the ONNX export's linspace comes out double
 
 
 def n_params(net: nn.Module) -> int:

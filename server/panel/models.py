@@ -34,8 +34,9 @@ class CreateSession(BaseModel):
 
     @model_validator(mode="after")
     def _depth_model(self):
-        if self.depth_estimator == "file" and not self.depth_model:
-            raise ValueError("depth_estimator 'file' needs depth_model (a TorchScript or ONNX file)")
+        if self.depth_estimator in ("file", "onnx") and not self.depth_model:
+            raise ValueError(f"depth_estimator {self.depth_estimator!r} needs depth_model "
+                             f"(a {'TorchScript' if self.depth_estimator == 'file' else 'ONNX'} file)")
         return self
 
 

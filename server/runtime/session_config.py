@@ -61,7 +61,8 @@ class SessionConfig(BaseModel):
     # with: the glass hits it learns from look like far, open views.
     learn_collisions: bool = Field(default=False, description="store a physical collision as a crash transition")
     depth_estimator: Estimator = Field(default="learned", description="depth estimator for the reward")
-    depth_model: str | None = Field(default=None, description="depth checkpoint (learned) or TorchScript file (file)")
+    depth_model: str | None = Field(default=None,
+                                    description="depth checkpoint (learned), TorchScript (file) or ONNX (onnx) file")
     online_capacity: int = Field(default=50_000, ge=100, description="online transitions kept, oldest dropped first")
     gamma: float | None = Field(default=None, ge=0.0, le=1.0, description="the discount (default: the method's)")
     lr: float | None = Field(default=None, gt=0.0, description="learning rate (default: the preset's)")

@@ -22,7 +22,7 @@ class FlightSettings(BaseSettings):
     # Only the fields given (here or as NAVREN_REWARD__*) override the method's reward.
     reward: RewardSettings = Field(default_factory=RewardSettings)
     depth_estimator: Estimator = "learned"
-    depth_model: str | None = Field(default=None, description="checkpoint (learned) or TorchScript file (file)")
+    depth_model: str | None = Field(default=None, description="checkpoint (learned), TorchScript (file) or ONNX (onnx) file")
     # §IV-C: recover until the centre distance is at least d_recover (scaled units, like d_thresh).
     d_recover: float = Field(default=D_RECOVER, gt=0.0, le=0.75)
     max_recover_steps: int = Field(default=MAX_RECOVER_STEPS, ge=1)

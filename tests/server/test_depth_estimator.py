@@ -1,5 +1,7 @@
 """Every estimator honours the contract: RGB uint8 HxWx3 in, finite float32 metres HxW out."""
 
+import warnings
+
 import numpy as np
 import pytest
 import torch
@@ -15,21 +17,33 @@ class Constant(torch.nn.Module):
         return torch.full((1, 1, x.shape[2] // 2, x.shape[3] // 2), 3.0)
 
 
+class HalfOf(torch.nn.Module):
+    """3 m at half the input's size, from the input (an ONNX graph keeps only what its output uses)."""
+
+    def forward(self, x):
+        return x[:, :1, ::2, ::2] * 0.0 + 3.0
+
+
 class WrongShape(torch.nn.Module):
     def forward(self, x):
         return torch.zeros(2, 3, 4, 5)
 
 
 def estimators(tmp_path):
-    ts = tmp_path / "const.pt"
+    ts, ox = tmp_path / "const.pt", tmp_path / "const.onnx"
     torch.jit.script(Constant()).save(str(ts))
-    return [make_estimator("oracle"), make_estimator("learned"), make_estimator("motion"), make_estimator("file", str(ts))]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the legacy exporter's deprecation
+        torch.onnx.export(HalfOf(), (torch.zeros(1, 3, 8, 8),), str(ox), dynamo=False, input_names=["rgb"],
+                          dynamic_axes={"rgb": {2: "h", 3: "w"}})
+    return [make_estimator("oracle"), make_estimator("learned"), make_estimator("motion"), make_estimator("file", str(ts)),
+            make_estimator("onnx", str(ox))]
 
 
 def test_names_and_camera_only(tmp_path):
     ests = estimators(tmp_path)
     assert [e.name for e in ests] == list(NAMES)
-    assert [e.camera_only for e in ests] == [False, True, True, True]
+    assert [e.camera_only for e in ests] == [False, True, True, True, True]
 
 
 @pytest.mark.parametrize("shape", [(90, 160, 3), (48, 64, 3)])
