@@ -81,8 +81,8 @@ def cmd_bench_runtime(args) -> int:
         par = parity(views, model, onnx_file)
         for threads in (1, 2):
             torch.set_num_threads(threads)
-            rows.append({"runtime": "torch", "threads": threads, **time_estimator(LearnedDepth(model), frame,
-                                                                                  args.frames)})
+            rows.append({"runtime": "torch", "threads": threads,
+                         **time_estimator(LearnedDepth(model, runtime="torch"), frame, args.frames)})
             rows.append({"runtime": "onnxruntime", "threads": threads,
                          **time_estimator(OnnxDepth(onnx_file, threads=threads), frame, args.frames)})
     print(f"DepthNet {FRAME[1]}x{FRAME[0]}, one frame at a time, {args.frames} frames ({os.cpu_count()} cores)")

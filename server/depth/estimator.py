@@ -1,7 +1,8 @@
 """Depth estimators: an RGB uint8 H×W×3 frame in, float32 metric depth (metres) out.
 
 - `oracle`: the sim's evaluation-only depth part; refuses frames that come without one.
-- `learned`: our own monocular network (server/depth/model.py), trained on sim renders.
+- `learned`: our own monocular network (server/depth/model.py), trained on sim renders; 160×90 frames
+  run on its shipped ONNX twin (ONNX Runtime, the same metres in less time), others on torch.
 - `motion`: `learned`, its scale fixed by the image expansion of a known forward step
   (server/depth/motion.py); it keeps the previous frame, and the stepper tells it each move.
 - `file`: a user-supplied TorchScript model, e.g. for a real drone.

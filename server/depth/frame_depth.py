@@ -1,6 +1,7 @@
 """The estimators that read one frame (server/depth/estimator.py makes each by name): the sim's depth
-(`oracle`), our network (`learned`) and a user's TorchScript model (`file`). The motion cue builds on
-`learned` in server/depth/motion.py; this module imports neither that nor the factory."""
+(`oracle`), our network (`learned`, on torch or on its ONNX twin) and a user's TorchScript model
+(`file`). The motion cue builds on `learned` in server/depth/motion.py; this module imports neither
+that nor the factory."""
 
 from pathlib import Path
 
@@ -33,25 +34,82 @@ class OracleDepth:
 
 
 class LearnedDepth:
+    """Our network. It runs on ONNX Runtime where its checkpoint has a fresh ONNX twin beside it
+    (`<checkpoint>-ort.onnx`, from `navren depth export`, whose side file names the safetensors'
+    sha256) and the frame is the twin's size: the same metres, in less time on a 2-core CPU
+    (`navren bench depth-runtime`). Any other frame size, a stale twin or none runs on torch."""
+
     name, camera_only = "learned", True
 
-    def __init__(self, checkpoint: str | Path = WEIGHTS):
+    def __init__(self, checkpoint: str | Path = WEIGHTS, runtime: str = "auto"):
         import torch  # noqa: F401 (the server's own dependency; imported only when used)
 
         from server.denormals import flush_denormals
         from server.depth.model import load_checkpoint
 
+        if runtime not in RUNTIMES:
+            raise ValueError(f"unknown depth runtime {runtime!r}; choose one of {RUNTIMES}")
         flush_denormals()  # this thread runs the network on every frame
         self.net, self.cfg, self.meta = load_checkpoint(checkpoint)
         self.checkpoint = str(checkpoint)
+        self.twin = onnx_twin(checkpoint) if runtime == "auto" else None
+
+    @property
+    def runtime(self) -> str:
+        return "onnxruntime" if self.twin is not None else "torch"
 
     def estimate(self, frame, oracle_depth=None) -> np.ndarray:
         from server.depth.model import predict
 
-        return predict(self.net, check_frame(frame)[None])[0]
+        f = check_frame(frame)
+        if self.twin is not None and f.shape[:2] == self.twin.size:
+            return self.twin.run(f)
+        return predict(self.net, f[None])[0]
 
     def resolution(self, frame_shape) -> tuple[int, int]:
         return tuple(frame_shape[:2])  # predicted at the frame's own size
+
+
+RUNTIMES = ("auto", "torch")  # auto: ONNX Runtime where a fresh twin fits the frame, torch otherwise
+
+
+def twin_path(checkpoint: str | Path) -> Path:
+    from server.depth.model import _paths
+
+    st = _paths(checkpoint)[0]
+    return st.with_name(st.stem + "-ort.onnx")
+
+
+def safetensors_sha256(checkpoint: str | Path) -> str:
+    import hashlib
+
+    from server.depth.model import _paths
+
+    return hashlib.sha256(_paths(checkpoint)[0].read_bytes()).hexdigest()
+
+
+def onnx_twin(checkpoint: str | Path):
+    """The checkpoint's ONNX twin on ONNX Runtime, or None: none beside it, no onnxruntime, or one
+    exported from other weights (its side file's `source_sha256` is not the safetensors')."""
+    import json
+    import logging
+
+    p = twin_path(checkpoint)
+    if not p.is_file():
+        return None
+    try:
+        import onnxruntime  # noqa: F401
+    except ImportError:
+        return None
+    side = p.with_suffix(".json")
+    source = json.loads(side.read_text()).get("source_sha256") if side.is_file() else None
+    if source != safetensors_sha256(checkpoint):
+        logging.getLogger(__name__).warning("%s was exported from other weights than %s; running torch", p,
+                                            checkpoint)
+        return None
+    from server.depth.onnx_model import OnnxModel
+
+    return OnnxModel(p)
 
 
 class FileDepth:

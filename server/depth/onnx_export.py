@@ -21,6 +21,7 @@ def export_depthnet(checkpoint, out: str | Path, size: tuple[int, int] = FRAME) 
     """Write `out` (.onnx) and its side file (.json) from a DepthNet checkpoint."""
     import torch
 
+    from server.depth.frame_depth import safetensors_sha256
     from server.depth.model import load_checkpoint
 
     try:
@@ -50,7 +51,9 @@ def export_depthnet(checkpoint, out: str | Path, size: tuple[int, int] = FRAME) 
         warnings.simplefilter("ignore")  # the legacy exporter's deprecation and the tracer's fixed-size notes
         torch.onnx.export(FromUnit().eval(), (torch.zeros(1, 3, *size),), str(out), dynamo=False, opset_version=OPSET,
                           input_names=["rgb"], output_names=["depth_m"], do_constant_folding=False)
-    out.with_suffix(".json").write_text(json.dumps({"output": "metric"}) + "\n")
+    # The weights it came from: `learned` runs a twin only while it matches them (frame_depth.onnx_twin).
+    side = {"output": "metric", "source_sha256": safetensors_sha256(checkpoint)}
+    out.with_suffix(".json").write_text(json.dumps(side) + "\n")
     return out
 
 
@@ -59,7 +62,7 @@ def parity(frames: np.ndarray, checkpoint, onnx_file) -> dict:
     from server.depth.frame_depth import LearnedDepth
     from server.depth.onnx_depth import OnnxDepth
 
-    a, b = LearnedDepth(checkpoint), OnnxDepth(onnx_file)
+    a, b = LearnedDepth(checkpoint, runtime="torch"), OnnxDepth(onnx_file)
     d = np.abs(np.stack([a.estimate(f) - b.estimate(f) for f in frames]))
     return {"median_m": float(np.median(d)), "p99_m": float(np.percentile(d, 99)), "max_m": float(d.max()),
             "frames": len(frames)}

@@ -24,8 +24,10 @@ from server.rl.trunk import FORMAT, SHIPPED, read_pair_json
 info, st = read_pair_json(SHIPPED, FORMAT, "trunk")
 assert load_file(str(st)), "empty trunk"
 from server.depth.estimator import LearnedDepth
-depth = LearnedDepth().estimate(np.zeros((90, 160, 3), np.uint8))
+learned = LearnedDepth()
+depth = learned.estimate(np.zeros((90, 160, 3), np.uint8))
 assert depth.shape == (90, 160) and np.isfinite(depth).all()
+assert learned.runtime == "onnxruntime", "the shipped ONNX twin did not load from the wheel"
 from sim_client.arena import arena_names, load_arena
 from server.depth.flight_set import load_set
 fset = load_set()

@@ -11,7 +11,7 @@ import torch
 
 from protocol.messages import FORWARD_STEP_M
 from server.depth.estimator import make_estimator
-from server.depth.frame_depth import WEIGHTS, LearnedDepth
+from server.depth.frame_depth import WEIGHTS, LearnedDepth, safetensors_sha256, twin_path
 from server.depth.onnx_depth import PRIOR_M, OnnxDepth, centre
 from server.depth.onnx_export import export_depthnet, parity
 from test_motion_depth import plane, rgb
@@ -130,14 +130,43 @@ def test_bad_models_and_side_files_are_refused_by_name(tmp_path):
 
 def test_depthnet_on_onnx_runtime_matches_torch_to_a_hundredth_of_a_millimetre(tmp_path):
     onnx_file = export_depthnet(WEIGHTS, tmp_path / "depthnet.onnx")
-    assert json.loads(onnx_file.with_suffix(".json").read_text()) == {"output": "metric"}
+    assert json.loads(onnx_file.with_suffix(".json").read_text()) == {"output": "metric",
+                                                                     "source_sha256": safetensors_sha256(WEIGHTS)}
     views = np.stack([rgb(plane(z)) for z in (0.4, 1.0, 2.5)] +
                      [np.random.default_rng(0).integers(0, 256, (90, 160, 3), dtype=np.uint8)])
     p = parity(views, WEIGHTS, onnx_file)
     assert p["median_m"] <= 1e-5 and p["max_m"] <= 1e-3, p  # the goal is a median within 1 cm
-    learned, onnx = LearnedDepth(WEIGHTS), make_estimator("onnx", str(onnx_file))
+    learned, onnx = LearnedDepth(WEIGHTS, runtime="torch"), make_estimator("onnx", str(onnx_file))
     assert np.median(centre(onnx.estimate(views[1]))) == pytest.approx(np.median(centre(learned.estimate(views[1]))),
                                                                           abs=1e-4)
+
+
+def test_learned_runs_its_shipped_onnx_twin_at_its_size_and_torch_at_any_other():
+    assert twin_path(WEIGHTS).is_file()  # navren depth export --out server/depth/weights/depthnet-ort.onnx
+    auto, torch_only = LearnedDepth(), LearnedDepth(runtime="torch")
+    assert auto.runtime == "onnxruntime" and auto.twin.size == (90, 160) and torch_only.runtime == "torch"
+    views = [rgb(plane(z)) for z in (0.4, 1.0, 2.5)]
+    d = np.abs(np.stack([auto.estimate(v) - torch_only.estimate(v) for v in views]))
+    assert np.median(d) <= 1e-5 and d.max() <= 1e-3  # the same metres
+    other = np.random.default_rng(1).integers(0, 256, (48, 80, 3), dtype=np.uint8)
+    assert np.array_equal(auto.estimate(other), torch_only.estimate(other))  # not the twin's size: torch
+    with pytest.raises(ValueError, match="unknown depth runtime"):
+        LearnedDepth(runtime="tensorrt")
+
+
+def test_a_twin_exported_from_other_weights_is_not_run(tmp_path, caplog):
+    import shutil
+
+    ckpt = tmp_path / "depthnet"
+    for ext in (".safetensors", ".json"):
+        shutil.copy(f"{WEIGHTS}{ext}", f"{ckpt}{ext}")
+    export_depthnet(ckpt, twin_path(ckpt))
+    assert LearnedDepth(ckpt).runtime == "onnxruntime"
+    side = twin_path(ckpt).with_suffix(".json")
+    side.write_text(json.dumps({"output": "metric", "source_sha256": "0" * 64}))  # the weights moved on
+    assert LearnedDepth(ckpt).runtime == "torch" and "exported from other weights" in caplog.text
+    side.unlink()  # a twin that names no weights is not trusted either
+    assert LearnedDepth(ckpt).runtime == "torch"
 
 
 @pytest.mark.process
