@@ -147,7 +147,7 @@ def test_client_image_runs_its_verbs_without_the_server_dependencies():
     assert set(client) <= set(declared), "client requirements must be pyproject's own specifiers"
     modules = {"torch": "torch", "fastapi": "fastapi", "uvicorn": "uvicorn", "safetensors": "safetensors",
                "websockets": "websockets", "tensorboard": "tensorboard", "prometheus-client": "prometheus_client",
-        "pyarrow": "pyarrow"}
+               "pyarrow": "pyarrow", "onnxruntime": "onnxruntime"}
     left_out = {re.split(r"[=<>]", d)[0] for d in declared} - {re.split(r"[=<>]", c)[0] for c in client}
     assert left_out == set(modules), f"map these to modules: {left_out - set(modules)}"
     code = ("import sys\n"

@@ -103,8 +103,10 @@ def test_report_quick(tmp_path):
             "reward-greedy"} == methods
     for m in methods:
         r = results["hallway"][m]
-        assert set(r) == {"safe_flight_mean", "safe_flight_std", "total_mean", "seeds", "iqm", "iqm_ci95", "flights"}
+        assert set(r) == {"safe_flight_mean", "safe_flight_std", "total_mean", "seeds", "iqm", "iqm_ci95", "flights",
+                          "random_poses"}
         assert r["flights"] == 7 and r["iqm"] == r["safe_flight_mean"]  # 1 run × (5 starts + 2 random poses)
+        assert r["random_poses"] == 2
     claims = json.loads((out / "claims.json").read_text())
     assert {c["claim"] for c in claims} >= {"LRS > SL", "SS > LRS", "NAVREN-RL > SS", "NAVREN-RL ≥ 1.5× SS",
                                             "NAVREN-RL ≥ 3× NAVREN-RL as written (`paper`)"}
