@@ -1,7 +1,7 @@
 """Render docs/real-frames.png: the AR.Drone 2.0 captures, decoded by the drone client's own video path and
-sent over the wire as the drone client sends them, beside the depth the shipped network reads from them
-at the drone's size (640×360, `navren drone`'s default) and at the size it was trained at (160×90,
-`navren drone --width 160 --height 90`), with the windows the reward takes from each
+sent over the wire at the drone's 640×360 as the drone client sends them, beside the depth `learned` reads
+from them (the network at its training size, 160×90) and the network run at 640×360 itself (what
+`learned` did before it read frames at its training size), with the windows the reward takes from each
 (tests/integration/test_real_frames.py runs the same path).
 
     .venv/bin/python reports/real_frames.py [--out docs/real-frames.png] [--json reports/real-frames.json]
@@ -15,7 +15,6 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 from drone_client.pave import PaVEReader  # noqa: E402
@@ -23,12 +22,13 @@ from drone_client.video import H264Decoder, to_rgb  # noqa: E402
 from protocol.codec import decode, encode  # noqa: E402
 from protocol.messages import Observation  # noqa: E402
 from server.depth.estimator import make_estimator  # noqa: E402
+from server.depth.model import predict  # noqa: E402
 from server.rl.method import reward_settings  # noqa: E402
 from server.rl.reward import clearance, depth_values  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 FIXTURES = ROOT / "tests" / "drone_client" / "fixtures"
-SIZES = ((640, 360), (160, 90))  # (W, H) published
+READINGS = ("learned", "network at 640x360")
 SHOWN = (("pave.bin", 0), ("pave.bin", -1), ("pave-68.bin", -1))  # (capture, decoded picture)
 
 
@@ -59,25 +59,24 @@ def main() -> None:
     p.add_argument("--json", default=str(ROOT / "reports" / "real-frames.json"))
     a = p.parse_args()
     est, settings = make_estimator("learned"), reward_settings("navren")
-    fig, axes = plt.subplots(len(SHOWN), 1 + len(SIZES), figsize=(15, 2.9 * len(SHOWN)), squeeze=False)
+    fig, axes = plt.subplots(len(SHOWN), 1 + len(READINGS), figsize=(15, 2.9 * len(SHOWN)), squeeze=False)
     rows = []
     for (name, index), (ax_f, *ax_ds) in zip(SHOWN, axes):
-        rgb = pictures(name)[index]
-        for (w_px, h_px), ax_d in zip(SIZES, ax_ds):
-            frame = on_the_server(cv2.resize(rgb, (w_px, h_px), interpolation=cv2.INTER_AREA))  # as DroneBridge
-            d = est.estimate(frame)
+        frame = on_the_server(pictures(name)[index])
+        ax_f.imshow(frame)
+        ax_f.set_title(f"{name}, picture {index}: as the server receives it (640x360)", fontsize=9)
+        for reading, ax_d in zip(READINGS, ax_ds):
+            d = est.estimate(frame) if reading == "learned" else predict(est.net, frame[None])[0]
             w = depth_values(d, settings)
             crash = clearance(w, settings) < settings.d_thresh
-            rows.append({"capture": name, "picture": index, "size": [w_px, h_px], "d_m": [w.d_l, w.d_c, w.d_r],
+            rows.append({"capture": name, "picture": index, "reading": reading, "d_m": [w.d_l, w.d_c, w.d_r],
                          "virtual_crash": bool(crash), "depth_p5_m": float(np.percentile(d, 5)),
                          "depth_p95_m": float(np.percentile(d, 95))})
-            if w_px == SIZES[0][0]:
-                ax_f.imshow(frame)
-                ax_f.set_title(f"{name}, picture {index}: as the server receives it", fontsize=9)
             im = ax_d.imshow(d, cmap="magma_r", vmin=0, vmax=5)
             for win, colour in ((w.left, "tab:blue"), (w.centre, "white"), (w.right, "tab:green")):
                 box(ax_d, win, colour)
-            ax_d.set_title(f"learned at {w_px}x{h_px}: d_l {w.d_l:.2f}  d_c {w.d_c:.2f}  d_r {w.d_r:.2f} m"
+            label = "learned (read at 160x90)" if reading == "learned" else reading
+            ax_d.set_title(f"{label}: d_l {w.d_l:.2f}  d_c {w.d_c:.2f}  d_r {w.d_r:.2f} m"
                            f"{'  (virtual crash)' if crash else ''}", fontsize=9)
             fig.colorbar(im, ax=ax_d, fraction=0.03, label="m")
         for ax in (ax_f, *ax_ds):
@@ -87,8 +86,8 @@ def main() -> None:
     Path(a.json).write_text(json.dumps({"estimator": "learned", "checkpoint": Path(est.checkpoint).name,
                                         "reward": "navren", "frames": rows}, indent=1) + "\n")
     for r in rows:
-        size, (dl, dc, dr) = "x".join(map(str, r["size"])), r["d_m"]
-        print(f"{r['capture']:12s} {r['picture']:3d} {size:8s} d_l/d_c/d_r {dl:.2f} {dc:.2f} {dr:.2f} m"
+        dl, dc, dr = r["d_m"]
+        print(f"{r['capture']:12s} {r['picture']:3d} {r['reading']:20s} d_l/d_c/d_r {dl:.2f} {dc:.2f} {dr:.2f} m"
               f"  crash {r['virtual_crash']}")
     print(f"wrote {a.out} and {a.json}")
 

@@ -34,10 +34,14 @@ class OracleDepth:
 
 
 class LearnedDepth:
-    """Our network. It runs on ONNX Runtime where its checkpoint has a fresh ONNX twin beside it
+    """Our network, run at the frame size it was trained at (`frame_hw` in its checkpoint) for any
+    frame of the same shape: a drone's 640×360 frame is read at 160×90 and the map resized back, so
+    objects span the pixels they did in training (at 640×360 itself the network saw everything four
+    times too large; docs/real-frames.png). Frames of another aspect are read at their own size.
+    It runs on ONNX Runtime where its checkpoint has a fresh ONNX twin beside it
     (`<checkpoint>-ort.onnx`, from `navren depth export`, whose side file names the safetensors'
-    sha256) and the frame is the twin's size: the same metres, in less time on a 2-core CPU
-    (`navren bench depth-runtime`). Any other frame size, a stale twin or none runs on torch."""
+    sha256) and the size read at is the twin's: the same metres, in less time on a 2-core CPU
+    (`navren bench depth-runtime`). Any other size, a stale twin or none runs on torch."""
 
     name, camera_only = "learned", True
 
@@ -53,21 +57,32 @@ class LearnedDepth:
         self.net, self.cfg, self.meta = load_checkpoint(checkpoint)
         self.checkpoint = str(checkpoint)
         self.twin = onnx_twin(checkpoint) if runtime == "auto" else None
+        trained = self.meta.get("train", {}).get("frame_hw")
+        self.trained_hw = tuple(trained) if trained else None
 
     @property
     def runtime(self) -> str:
         return "onnxruntime" if self.twin is not None else "torch"
 
     def estimate(self, frame, oracle_depth=None) -> np.ndarray:
+        import cv2
+
         from server.depth.model import predict
 
         f = check_frame(frame)
-        if self.twin is not None and f.shape[:2] == self.twin.size:
-            return self.twin.run(f)
-        return predict(self.net, f[None])[0]
+        hw = f.shape[:2]
+        size = self.resolution(hw)
+        x = f if size == hw else cv2.resize(f, size[::-1], interpolation=cv2.INTER_AREA)
+        d = self.twin.run(x) if self.twin is not None and size == self.twin.size else predict(self.net, x[None])[0]
+        return d if size == hw else cv2.resize(d, hw[::-1], interpolation=cv2.INTER_LINEAR)
 
     def resolution(self, frame_shape) -> tuple[int, int]:
-        return tuple(frame_shape[:2])  # predicted at the frame's own size
+        """The size a frame is read at: the trained size for a frame of its shape (within 1 %)."""
+        h, w = frame_shape[:2]
+        t = self.trained_hw
+        if t is not None and abs(w * t[0] - h * t[1]) <= 0.01 * h * t[1]:
+            return t
+        return h, w
 
 
 RUNTIMES = ("auto", "torch")  # auto: ONNX Runtime where a fresh twin fits the frame, torch otherwise

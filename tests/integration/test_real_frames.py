@@ -11,7 +11,7 @@ from drone_client.video import H264Decoder, to_rgb
 from protocol.codec import decode, encode, on_the_wire
 from protocol.messages import Action, Observation
 from server.depth.estimator import make_estimator
-from server.depth.frame_depth import WEIGHTS
+from server.depth.frame_depth import WEIGHTS, LearnedDepth
 from server.depth.onnx_export import export_depthnet
 from server.rl.method import reward_settings
 from server.rl.reward import compute_reward, depth_values
@@ -72,27 +72,39 @@ def test_each_estimator_gives_a_reward_on_the_real_frames(frames, estimator, tmp
         assert r.d_m == pytest.approx((w.d_l, w.d_c, w.d_r))
 
 
-def test_our_network_on_onnx_runtime_reads_the_real_frames_as_torch_does(frames, tmp_path):
-    onnx_file = export_depthnet(WEIGHTS, tmp_path / "depthnet.onnx", size=(SIZE[1], SIZE[0]))
-    torch_est, ort_est = make_estimator("learned"), make_estimator("onnx", str(onnx_file))
-    diff = np.stack([np.abs(torch_est.estimate(f) - ort_est.estimate(f)) for f in frames[:4]])
+def test_our_network_on_onnx_runtime_reads_the_real_frames_as_torch_does(frames):
+    on_ort, on_torch = make_estimator("learned"), LearnedDepth(runtime="torch")
+    assert on_ort.runtime == "onnxruntime"
+    diff = np.stack([np.abs(on_ort.estimate(f) - on_torch.estimate(f)) for f in frames[:4]])
     assert np.median(diff) <= 0.01  # the parity: 1 cm median
 
 
 def test_the_docs_real_frame_figures_are_what_the_path_gives_now():
     import json
 
-    import cv2
-
+    from server.depth.model import predict
     from server.rl.reward import clearance
 
     shown = json.loads((Path(__file__).resolve().parents[2] / "reports" / "real-frames.json").read_text())
     est, settings = make_estimator(shown["estimator"]), reward_settings(shown["reward"])
     for row in shown["frames"]:
-        rgb = cv2.resize(pictures(row["capture"])[row["picture"]], tuple(row["size"]), interpolation=cv2.INTER_AREA)
-        w = depth_values(est.estimate(over_the_wire(rgb, 1, tuple(row["size"])).frame), settings)
+        frame = over_the_wire(pictures(row["capture"])[row["picture"]], 1).frame
+        d = est.estimate(frame) if row["reading"] == "learned" else predict(est.net, frame[None])[0]
+        w = depth_values(d, settings)
         assert [w.d_l, w.d_c, w.d_r] == pytest.approx(row["d_m"], abs=1e-3)
         assert (clearance(w, settings) < settings.d_thresh) == row["virtual_crash"]
-    # what docs/architecture.md says of them: a crash called on every frame at 640x360, none at 160x90
-    assert {r["virtual_crash"] for r in shown["frames"] if r["size"] == [640, 360]} == {True}
-    assert {r["virtual_crash"] for r in shown["frames"] if r["size"] == [160, 90]} == {False}
+    # what docs/architecture.md says of them: the network at 640x360 called a crash on every frame, learned on none
+    assert {r["virtual_crash"] for r in shown["frames"] if r["reading"] == "network at 640x360"} == {True}
+    assert {r["virtual_crash"] for r in shown["frames"] if r["reading"] == "learned"} == {False}
+
+
+def test_learned_reads_a_drone_frame_at_the_size_it_was_trained_at(frames):
+    import cv2
+
+    est = make_estimator("learned")
+    assert est.resolution((360, 640, 3)) == (90, 160) == est.trained_hw
+    small = cv2.resize(frames[0], (160, 90), interpolation=cv2.INTER_AREA)
+    at_640 = est.estimate(frames[0])
+    assert at_640.shape == (360, 640)
+    back = cv2.resize(at_640, (160, 90), interpolation=cv2.INTER_AREA)
+    assert np.median(np.abs(back - est.estimate(small))) < 0.05  # the same reading, resized back
