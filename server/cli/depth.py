@@ -56,6 +56,9 @@ def add_depth_parser(sub, bsub) -> None:
     t.add_argument("--device", default="cpu", help="cpu, or cuda (the whole set is copied to the GPU once)")
     t.add_argument("--amp", action="store_true", help="bfloat16 autocast for the forward pass (for a GPU)")
     t.add_argument("--max-minutes", type=float, help="end training after this long, keeping the best epoch")
+    t.add_argument("--window-loss", type=float, default=0.0,
+                   help="weight of the window-distance loss (server/depth/decision_loss.py; default 0: off)")
+    t.add_argument("--crash-loss", type=float, default=0.0, help="weight of the crash-call loss (default 0: off)")
     t.add_argument("--no-coords", dest="coords", action="store_false",
                    help="leave out the row/column input channels (DepthNetConfig.coords)")
     t.set_defaults(func=cmd_train)
@@ -73,6 +76,19 @@ def add_depth_parser(sub, bsub) -> None:
     f.add_argument("--per-arena", type=int, default=300, help="pose pairs kept per arena")
     f.add_argument("--seed", type=int, default=0)
     f.set_defaults(func=cmd_poses)
+    g = dsub.add_parser("flight-data", help="depth training data from flights (views a flight meets, near ones kept)")
+    g.add_argument("--out", required=True)
+    g.add_argument("--arenas", type=int, default=12, help="procedural arenas to fly in")
+    g.add_argument("--seed", type=int, required=True, help="their seed (not the flight-pose set's)")
+    g.add_argument("--navren", action="append", default=[], metavar="CKPT",
+                   help="a trained NAVREN-RL checkpoint that flies too (DAgger: the one trained on the last round)")
+    g.add_argument("--depth", default="learned", choices=("learned", "oracle", "motion"),
+                   help="the estimator the flights' reward and expert read (default learned)")
+    g.add_argument("--flights", type=int, default=2, help="rounds from every start and free pose")
+    g.add_argument("--free-poses", type=int, default=4, help="random free poses flown from per round")
+    g.add_argument("--steps", type=int, default=150, help="moves per flight at most")
+    g.add_argument("--near-share", type=float, default=1 / 3, help="near views' least share of the set")
+    g.set_defaults(func=cmd_flight_data)
     b = bsub.add_parser("depth", help="depth speed and accuracy: on flight poses, or on random poses")
     b.add_argument("--json", required=True)
     b.add_argument("--poses", choices=("flight", "random"), default="flight",
@@ -131,6 +147,7 @@ def cmd_train(args) -> int:
                              curve_png=out.with_name(out.name + "-loss.png"), command=command, init=args.init,
                              cfg=DepthNetConfig(coords=args.coords), device=args.device, amp=args.amp,
                              max_seconds=args.max_minutes * 60 if args.max_minutes else None,
+                             window_weight=args.window_loss, crash_weight=args.crash_loss,
                              dataset={"datasets": datasets, "reproduce": REPRODUCE})
     except ValueError as e:
         print(f"navren depth train: {e}", file=sys.stderr)
@@ -206,6 +223,21 @@ def cmd_poses(args) -> int:
         return 2
     for a in doc["arenas"]:
         print(f"{a['name']:<18} {len(a['pairs']):>5} pairs of {a['flown']} flown")
+    return 0
+
+
+def cmd_flight_data(args) -> int:
+    from server.evaluation.flight_data import record_flight_data
+
+    try:
+        s = record_flight_data(Path(args.out), args.arenas, args.seed, args.navren, flights=args.flights,
+                               steps=args.steps, free_poses=args.free_poses, near_share=args.near_share,
+                               depth=args.depth)
+    except ValueError as e:
+        print(f"navren depth flight-data: {e}", file=sys.stderr)
+        return 2
+    n = sum(a["kept"] for a in s["arenas"])
+    print(f"{n} views in {len(s['arenas'])} arenas, near share {s['near_share']:.2f} -> {args.out}")
     return 0
 
 

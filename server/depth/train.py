@@ -3,6 +3,8 @@
 Loss (per mini-batch, over the valid pixels min_depth < gt < max_depth):
     SILog = 10 * sqrt(mean(d^2) - lambda * mean(d)^2),  d = log(pred) - log(gt),  lambda = 0.5
     loss  = SILog + 0.1 * mean(|pred - gt|)   (metres)
+Beside it, optionally, the losses on what the reward reads (server/depth/decision_loss.py):
+    loss += window_weight * window loss + crash_weight * crash loss   (navren's reward settings)
 SILog is BTS's scale-invariant log loss. With lambda = 1 it is blind to a global scale (a
 constant offset in log depth costs nothing), which would lose the metric scale the reward needs;
 with lambda = 0.5 a scale error s = mean(d) still costs (1 - lambda) * s^2 (Eigen et al.'s choice),
@@ -37,6 +39,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from server.depth.decision_loss import decision_losses
 from server.depth.metrics import MetricAccumulator
 from server.depth.model import (
     DepthNet,
@@ -46,6 +49,7 @@ from server.depth.model import (
     predict,
     save_checkpoint,
 )
+from server.rl.method import reward_settings
 
 SILOG_LAMBDA = 0.5
 SILOG_SCALE = 10.0
@@ -64,6 +68,11 @@ def depth_loss(pred: torch.Tensor, gt: torch.Tensor, valid: torch.Tensor,
     d = torch.log(p.clamp_min(1e-4)) - torch.log(g)
     silog = SILOG_SCALE * torch.sqrt((d * d).mean() - lam * d.mean() ** 2 + 1e-8)
     return silog + l1_weight * (p - g).abs().mean()
+
+
+def loss_doc(window_weight: float = 0.0, crash_weight: float = 0.0) -> str:
+    extra = "".join(f" + {w:g}*{name}" for w, name in ((window_weight, "window(navren)"), (crash_weight, "crash(navren)")) if w)
+    return LOSS_DOC + extra
 
 
 def _augment(x: torch.Tensor, d: torch.Tensor, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
@@ -145,7 +154,8 @@ def train_depth(rgb: np.ndarray, depth_m: np.ndarray, *, epochs: int, batch: int
                 log: Callable[[str], None] | None = None, command: str = "", dataset: dict | None = None,
                 cfg: DepthNetConfig | None = None, threads: int | None = None, weight_decay: float = 1e-4,
                 min_depth: float = MIN_DEPTH, augment: bool = True, init: str | Path | None = None,
-                device: str = "cpu", amp: bool = False, max_seconds: float | None = None) -> dict:
+                device: str = "cpu", amp: bool = False, max_seconds: float | None = None,
+                window_weight: float = 0.0, crash_weight: float = 0.0) -> dict:
     """Train a DepthNet on rgb uint8 [N,H,W,3] and depth_m float metres [N,H,W]: a fresh one, or
     the checkpoint `init` further (its config wins over `cfg`).
 
@@ -166,6 +176,9 @@ def train_depth(rgb: np.ndarray, depth_m: np.ndarray, *, epochs: int, batch: int
         raise ValueError(f"depth_m {depth_m.shape} does not match rgb {rgb.shape[:3]}")
     if epochs < 1 or batch < 1 or not lr > 0 or not 0 <= val_fraction < 1:
         raise ValueError("need epochs >= 1, batch >= 1, lr > 0 and 0 <= val_fraction < 1")
+    if not (window_weight >= 0 and crash_weight >= 0):
+        raise ValueError(f"loss weights must be >= 0, got window {window_weight}, crash {crash_weight}")
+    rs = reward_settings("navren")  # the reward the flights read the windows and the crash call with
     n = len(rgb)
     n_val = min(n - 2, math.ceil(val_fraction * n)) if val_fraction > 0 else 0
     n_train = n - n_val
@@ -203,7 +216,7 @@ def train_depth(rgb: np.ndarray, depth_m: np.ndarray, *, epochs: int, batch: int
             params = n_params(net)
             meta_train = {"epochs": epochs, "batch": eff_batch, "lr": lr, "seed": seed, "val_fraction": val_fraction,
                           "weight_decay": weight_decay, "threads": threads, "optimizer": "AdamW",
-                          "schedule": "OneCycleLR(cos, pct_start=0.1)", "loss": LOSS_DOC, "min_depth": min_depth,
+                          "schedule": "OneCycleLR(cos, pct_start=0.1)", "loss": loss_doc(window_weight, crash_weight), "min_depth": min_depth,
                           "augment": "hflip(rgb+depth), colour jitter 0.2 (rgb)" if augment else "none",
                           "init": str(init) if init is not None else None, "n_train": n_train, "n_val": n_val,
                           "frame_hw": list(rgb.shape[1:3]),
@@ -247,6 +260,9 @@ def train_depth(rgb: np.ndarray, depth_m: np.ndarray, *, epochs: int, batch: int
                     with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=amp):
                         pred = net(x)[:, 0]
                     loss = depth_loss(pred.float(), d, valid)
+                    if window_weight or crash_weight:
+                        win, crash = decision_losses(pred.float(), d, rs)
+                        loss = loss + window_weight * win + crash_weight * crash
                     if not torch.isfinite(loss):
                         raise FloatingPointError(f"depth loss is {loss.item()} at epoch {epoch} step {s}")
                     opt.zero_grad(set_to_none=True)

@@ -27,14 +27,19 @@ def _xyyaw(obs: Observation) -> tuple[float, float, float]:
     return round(obs.pose.x, 4), round(obs.pose.y, 4), round(obs.pose.yaw_deg, 3)
 
 
-def fly_pairs(arena: str, make_policy, source: str, flights: int, steps: int, seed: int) -> list[PosePair]:
-    """Flights from every start as training flies them (virtual crash → recovery), on oracle depth.
-    A flight ends at a contact, after 10 moves without a forward one, or after `steps` moves."""
+def fly_pairs(arena: str, make_policy, source: str, flights: int, steps: int, seed: int,
+              depth: str = "oracle", depth_model: str | None = None, free_poses: int = 0) -> list[PosePair]:
+    """Flights from every start (and from `free_poses` random free poses per round) as training flies
+    them (virtual crash → recovery), with `depth` the estimator the stepper's reward reads (the
+    flight-pose set: oracle; depth training data: the estimator a policy flies on, so that its
+    misses lead where they lead). A flight ends at a contact, after 10 moves without a forward one,
+    or after `steps` moves. `near` is the stepper's clearance within 2 d_thresh."""
     from server.depth.estimator import make_estimator
 
     link = SimLink(arena, frame_encoding="rgb8", stay_on_collision=True)
     pairs: list[PosePair] = []
     rs = reward_settings("navren")
+    shared = None if depth in ("oracle", "motion") else make_estimator(depth, depth_model)
 
     def keep(st) -> None:
         if not st.collided:
@@ -43,10 +48,16 @@ def fly_pairs(arena: str, make_policy, source: str, flights: int, steps: int, se
 
     try:
         for k in range(flights):
-            for start in range(link.info.starts):
+            origins = [(start, None) for start in range(link.info.starts)]
+            origins += [(None, seed + 1000 * k + j) for j in range(free_poses)]
+            for i, (start, pose_seed) in enumerate(origins):
                 policy = make_policy(link)
-                sp = Stepper(link, make_estimator("oracle"), rs)
-                sp.reset(start, seed + 1000 * k + start)
+                sp = Stepper(link, shared or make_estimator(depth, depth_model), rs)
+                if pose_seed is None:
+                    sp.reset(start, seed + 1000 * k + i)
+                else:  # the sim draws the pose: it knows the arena's geometry
+                    link.reset(seed=seed + 1000 * k + i, free_pose_seed=pose_seed)
+                    sp.observe()
                 idle = 0
                 for _ in range(steps):
                     st = sp.step(policy.act(sp.obs.frame, sp.obs.depth, sp.mask))

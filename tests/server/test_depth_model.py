@@ -241,6 +241,18 @@ def test_training_lowers_loss_and_is_deterministic(tmp_path):
         train_depth(rgb, depth, **kw, init=tmp_path / "missing")
 
 
+def test_decision_losses_join_the_map_loss_and_are_recorded(tmp_path):
+    rgb, depth = ramp_data(n=16)
+    depth[:8, :, :6] = 0.25  # near views: a wall at the left edge, within d_thresh
+    kw = {"epochs": 1, "batch": 8, "lr": 3e-3, "seed": 7, "val_fraction": 0.0, "progress": False}
+    plain = train_depth(rgb, depth, **kw)
+    both = train_depth(rgb, depth, window_weight=2.0, crash_weight=1.0, out=tmp_path / "w", **kw)
+    assert all(b > p for b, p in zip(both["step_losses"], plain["step_losses"]))  # the same steps, more loss
+    assert load_checkpoint(tmp_path / "w")[2]["train"]["loss"].endswith("+ 2*window(navren) + 1*crash(navren)")
+    with pytest.raises(ValueError, match="loss weights"):
+        train_depth(rgb, depth, window_weight=-1.0, **kw)
+
+
 def test_training_input_checks():
     rgb, depth = ramp_data(n=8)
     with pytest.raises(ValueError, match="float metres"):
