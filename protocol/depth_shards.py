@@ -85,3 +85,21 @@ def read_shards(directory) -> tuple[np.ndarray, np.ndarray]:
     if sum(len(r) for r in rgbs) != n:
         raise ValueError(f"{d}: shards hold {sum(len(r) for r in rgbs)} samples, manifest says {n}")
     return np.concatenate(rgbs), (np.concatenate(depths).astype(np.float32) / 1000.0)
+
+
+def read_previous(directory) -> tuple[np.ndarray, np.ndarray] | None:
+    """(prev_rgb [n,H,W,3] uint8, step_m [n] float32) where every shard holds the view before each
+    sample's move and its step (flight data: server/evaluation/flight_data.py), else None."""
+    d = Path(directory)
+    prevs, steps = [], []
+    for s in read_manifest(d)["shards"]:
+        path = d / str(s.get("file", "") if isinstance(s, dict) else "")
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                if "prev_rgb" not in z.files or "step_m" not in z.files:
+                    return None
+                prevs.append(z["prev_rgb"]), steps.append(z["step_m"].astype(np.float32))
+        except (OSError, zipfile.BadZipFile) as e:
+            raise ValueError(f"{path}: cannot read shard ({e})") from None
+    return np.concatenate(prevs), np.concatenate(steps)
+

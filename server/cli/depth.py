@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from protocol.depth_shards import read_manifest, read_shards
+from protocol.depth_shards import read_manifest, read_previous, read_shards
 from server.cli.depth_onnx import add_onnx_parsers
 from server.depth.flight_set import SET_DIR
 from server.evaluation.benchio import write_json
@@ -59,6 +59,8 @@ def add_depth_parser(sub, bsub) -> None:
     t.add_argument("--window-loss", type=float, default=0.0,
                    help="weight of the window-distance loss (server/depth/decision_loss.py; default 0: off)")
     t.add_argument("--crash-loss", type=float, default=0.0, help="weight of the crash-call loss (default 0: off)")
+    t.add_argument("--two-frame", action="store_true",
+                   help="the previous frame and the commanded step as more input (DepthNetConfig.prev)")
     t.add_argument("--no-coords", dest="coords", action="store_false",
                    help="leave out the row/column input channels (DepthNetConfig.coords)")
     t.set_defaults(func=cmd_train)
@@ -114,6 +116,18 @@ def cmd_dataset(args) -> int:
                    "--width", str(args.width), "--height", str(args.height), *extra)
 
 
+def _load_previous(dirs, rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The views before each frame's move and the steps, set by set; a set without them (random
+    views) gives each frame itself and step 0, as the two-frame estimator reads a frame after a turn."""
+    prev, step, at = rgb.copy(), np.zeros(len(rgb), np.float32), 0
+    for d in dirs:
+        n, got = int(read_manifest(d)["n"]), read_previous(d)
+        if got is not None:
+            prev[at:at + n], step[at:at + n] = got
+        at += n
+    return prev, step
+
+
 def _load_sets(dirs) -> tuple[np.ndarray, np.ndarray]:
     """All sets in one pair of arrays, filled set by set: peak memory is the total plus one set."""
     sizes = [read_manifest(d) for d in dirs]
@@ -135,6 +149,7 @@ def cmd_train(args) -> int:
 
     try:
         rgb, depth = _load_sets(args.data)
+        prev, step = _load_previous(args.data, rgb) if args.two_frame else (None, None)
     except ValueError as e:
         print(f"navren depth train: {e}", file=sys.stderr)
         return 2
@@ -145,7 +160,8 @@ def cmd_train(args) -> int:
     try:
         result = train_depth(rgb, depth, epochs=args.epochs, batch=args.batch, lr=args.lr, seed=args.seed, out=out,
                              curve_png=out.with_name(out.name + "-loss.png"), command=command, init=args.init,
-                             cfg=DepthNetConfig(coords=args.coords), device=args.device, amp=args.amp,
+                             cfg=DepthNetConfig(coords=args.coords, prev=args.two_frame), device=args.device,
+                             amp=args.amp, prev_rgb=prev, step_m=step,
                              max_seconds=args.max_minutes * 60 if args.max_minutes else None,
                              window_weight=args.window_loss, crash_weight=args.crash_loss,
                              dataset={"datasets": datasets, "reproduce": REPRODUCE})

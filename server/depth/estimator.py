@@ -2,7 +2,8 @@
 
 - `oracle`: the sim's evaluation-only depth part; refuses frames that come without one.
 - `learned`: our own monocular network (server/depth/model.py), trained on sim renders; 160×90 frames
-  run on its shipped ONNX twin (ONNX Runtime, the same metres in less time), others on torch.
+  run on its shipped ONNX twin (ONNX Runtime, the same metres in less time), others on torch. A
+  two-frame network (TwoFrameDepth) also reads the previous frame and the step it was told.
 - `motion`: `learned`, its scale fixed by the image expansion of a known forward step
   (server/depth/motion.py); it keeps the previous frame, and the stepper tells it each move.
 - `file`: a user-supplied TorchScript model, e.g. for a real drone.
@@ -12,19 +13,19 @@ Only an estimator with `camera_only = True` lets a session call itself camera-on
 """
 
 from server.defaults import ESTIMATORS
-from server.depth.frame_depth import WEIGHTS, FileDepth, LearnedDepth, OracleDepth, check_frame
+from server.depth.frame_depth import WEIGHTS, FileDepth, LearnedDepth, OracleDepth, TwoFrameDepth, check_frame, learned
 from server.depth.motion import MotionDepth
 
 NAMES = ESTIMATORS
-__all__ = ["NAMES", "WEIGHTS", "FileDepth", "LearnedDepth", "MotionDepth", "OracleDepth", "check_frame",
-           "make_estimator"]
+__all__ = ["NAMES", "WEIGHTS", "FileDepth", "LearnedDepth", "MotionDepth", "OracleDepth", "TwoFrameDepth",
+           "check_frame", "make_estimator"]
 
 
 def make_estimator(name: str, model: str | None = None):
     if name == "oracle":
         return OracleDepth()
     if name == "learned":
-        return LearnedDepth(model or WEIGHTS)
+        return learned(model or WEIGHTS)  # a two-frame network keeps its last frame
     if name == "motion":
         return MotionDepth(model or WEIGHTS)
     if name == "file":

@@ -85,6 +85,53 @@ class LearnedDepth:
         return h, w
 
 
+class TwoFrameDepth(LearnedDepth):
+    """`learned` with a two-frame network (DepthNetConfig.prev): it keeps the frame it last read
+    and, told the camera's commanded step along its axis (`moved`, as the stepper tells the motion
+    cue), shows the network both frames and the step, so that the network reads the expansion of a
+    known move itself. After a turn, a reset or an unknown move it shows the frame twice with step 0,
+    as it was trained. It runs on torch."""
+
+    def __init__(self, checkpoint: str | Path = WEIGHTS, runtime: str = "auto"):
+        super().__init__(checkpoint, runtime="torch")
+        if not self.cfg.prev:
+            raise ValueError(f"{checkpoint} is a one-frame network: LearnedDepth reads it")
+        self._prev: np.ndarray | None = None
+        self._step: float | None = None
+
+    def moved(self, step_m: float | None) -> None:
+        """The camera moved `step_m` metres along its axis since the last frame (None: a turn or none)."""
+        self._step = step_m
+
+    def estimate(self, frame, oracle_depth=None) -> np.ndarray:
+        import cv2
+
+        from server.depth.model import predict
+
+        f = check_frame(frame)
+        hw = f.shape[:2]
+        size = self.resolution(hw)
+        x = f if size == hw else cv2.resize(f, size[::-1], interpolation=cv2.INTER_AREA)
+        prev, step, self._prev, self._step = self._prev, self._step, x, None
+        if prev is None or step is None or prev.shape != x.shape:
+            prev, step = x, 0.0
+        d = predict(self.net, x[None], prev=prev[None], step_m=float(step))[0]
+        return d if size == hw else cv2.resize(d, hw[::-1], interpolation=cv2.INTER_LINEAR)
+
+
+def learned(checkpoint: str | Path = WEIGHTS, runtime: str = "auto") -> LearnedDepth:
+    """The `learned` estimator for a checkpoint: TwoFrameDepth for a two-frame network."""
+    import json
+
+    from server.depth.model import _paths
+
+    try:
+        two = bool(json.loads(_paths(checkpoint)[1].read_text()).get("config", {}).get("prev"))
+    except (OSError, ValueError, AttributeError):
+        two = False  # LearnedDepth says what is wrong with the checkpoint
+    return (TwoFrameDepth if two else LearnedDepth)(checkpoint, runtime)
+
+
 RUNTIMES = ("auto", "torch")  # auto: ONNX Runtime where a fresh twin fits the frame, torch otherwise
 
 

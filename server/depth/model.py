@@ -36,6 +36,7 @@ from torch import nn
 
 FORMAT = "navren-depthnet/1"
 MULTIPLE = 16  # the encoder downsamples 4 times
+STEP_SCALE = 4.0  # the step plane: metres x 4, so the commanded 0.25 m reads 1
 
 
 class DepthNetConfig(BaseModel):
@@ -53,6 +54,11 @@ class DepthNetConfig(BaseModel):
     # convolutional net cannot otherwise tell where in the frame a pixel is, and a floor pixel's
     # distance is set by its row (camera height / tan of the angle below the horizon).
     coords: bool = False
+    # Four more input channels: the previous frame (normalised RGB) and the commanded step along
+    # the camera axis since it (a plane of step_m / 0.25 m), so that the network can learn the
+    # expansion cue of a known move (server/depth/frame_depth.py TwoFrameDepth). With no axial
+    # move (a turn, a reset) the previous frame is the frame itself and the step 0.
+    prev: bool = False
     # Input normalisation, applied to RGB scaled to [0, 1] (ImageNet statistics).
     mean: tuple[float, float, float] = (0.485, 0.456, 0.406)
     std: tuple[float, float, float] = (0.229, 0.224, 0.225)
@@ -147,7 +153,7 @@ class DepthNet(nn.Module):
         super().__init__()
         self.cfg = cfg = cfg or DepthNetConfig()
         c, e = cfg.channels, cfg.expand
-        self.stem = conv_bn(3 + 2 * cfg.coords, c[0], 3, 2)  # /2
+        self.stem = conv_bn(3 + 4 * cfg.prev + 2 * cfg.coords, c[0], 3, 2)  # /2
 
         def stage(cin: int, cout: int, n: int, stride: int) -> nn.Sequential:
             return nn.Sequential(*[InvertedResidual(cin if i == 0 else cout, cout, stride if i == 0 else 1, e)
@@ -183,7 +189,8 @@ class DepthNet(nn.Module):
         return F.interpolate(x, size=like.shape[-2:], mode="bilinear", align_corners=False)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """x: normalised RGB [B, 3, H, W] (any H, W) -> metric depth [B, 1, H, W] in (0, max_depth)."""
+        """x: normalised RGB [B, 3, H, W] (any H, W; with `prev`, [B, 7, H, W]: RGB, the previous
+        frame's RGB, the step plane, as to_input builds it) -> metric depth [B, 1, H, W] in (0, max_depth)."""
         h, w = x.shape[-2:]
         if self.cfg.coords:  # channels-last, as frames arrive: NCHW convs run ~1.6x slower on CPU
             x = torch.cat([x, coord_channels(x)], 1).contiguous(memory_format=torch.channels_last)
@@ -226,18 +233,51 @@ def normalise(x: torch.Tensor, cfg: DepthNetConfig) -> torch.Tensor:
     return (x - mean) / std
 
 
-def to_input(frames, cfg: DepthNetConfig | None = None) -> torch.Tensor:
-    """RGB uint8 [B, H, W, 3] or [H, W, 3] (numpy or torch) -> float [B, 3, H, W], normalised."""
+def _frames(frames) -> torch.Tensor:
     f = frames if isinstance(frames, torch.Tensor) else torch.from_numpy(np.ascontiguousarray(frames))
     if f.dtype != torch.uint8 or f.ndim not in (3, 4) or f.shape[-1] != 3:
         raise ValueError(f"frames must be RGB uint8 [B,H,W,3] or [H,W,3], got {f.dtype} {tuple(f.shape)}")
-    if f.ndim == 3:
-        f = f[None]
-    return normalise(f, cfg or DepthNetConfig())
+    return f[None] if f.ndim == 3 else f
 
 
-def predict(net: DepthNet, frames, batch_size: int = 64) -> np.ndarray:
+def step_plane(step_m, like: torch.Tensor) -> torch.Tensor:
+    """[B, 1, H, W] of each sample's step_m * STEP_SCALE (None or a scalar: the same for all)."""
+    b, _, h, w = like.shape
+    s = torch.as_tensor(0.0 if step_m is None else step_m, dtype=like.dtype, device=like.device).reshape(-1)
+    return (s.expand(b) * STEP_SCALE).view(b, 1, 1, 1).expand(b, 1, h, w)
+
+
+def to_input(frames, cfg: DepthNetConfig | None = None, prev=None, step_m=None) -> torch.Tensor:
+    """RGB uint8 [B, H, W, 3] or [H, W, 3] (numpy or torch) -> float [B, 3, H, W], normalised. A
+    two-frame config (`prev`) adds the previous frames (default: the frames themselves) and the step
+    plane (default 0): [B, 7, H, W]."""
+    cfg = cfg or DepthNetConfig()
+    x = normalise(_frames(frames), cfg)
+    if not cfg.prev:
+        return x
+    p = x if prev is None else normalise(_frames(prev), cfg)
+    if p.shape != x.shape:
+        raise ValueError(f"the previous frames {tuple(p.shape)} differ from the frames {tuple(x.shape)}")
+    return torch.cat([x, p, step_plane(step_m, x)], 1)
+
+
+def with_prev_input(net: DepthNet) -> DepthNet:
+    """A two-frame copy of a one-frame net that computes the same map: the stem's weights for the
+    previous frame and the step start at 0 (training then learns what the second frame adds)."""
+    if net.cfg.prev:
+        return net
+    wide = DepthNet(net.cfg.model_copy(update={"prev": True}))
+    state = net.state_dict()
+    w = state["stem.conv.weight"]
+    new = torch.zeros(w.shape[0], w.shape[1] + 4, *w.shape[2:], dtype=w.dtype)
+    new[:, :3], new[:, 7:] = w[:, :3], w[:, 3:]  # RGB first, the coordinates last (forward's order)
+    wide.load_state_dict({**state, "stem.conv.weight": new})
+    return wide.eval()
+
+
+def predict(net: DepthNet, frames, batch_size: int = 64, prev=None, step_m=None) -> np.ndarray:
     """RGB uint8 [B, H, W, 3] or [H, W, 3] -> float32 [B, H, W] metres at the frames' own size.
+    A two-frame net also reads `prev` (frames like `frames`) and `step_m` ([B] or a scalar, metres).
 
     Runs in eval mode without gradients and restores the net's previous train/eval mode.
     """
@@ -251,7 +291,10 @@ def predict(net: DepthNet, frames, batch_size: int = 64) -> np.ndarray:
     try:
         with torch.inference_mode():
             for i in range(0, len(x), batch_size):
-                out.append(net(to_input(x[i:i + batch_size], net.cfg).to(dev))[:, 0].float().cpu().numpy())
+                sl = slice(i, i + batch_size)
+                pv = None if prev is None else (prev[None] if np.ndim(prev) == 3 else prev)[sl]
+                st = step_m if step_m is None or np.ndim(step_m) == 0 else np.asarray(step_m, np.float32)[sl]
+                out.append(net(to_input(x[sl], net.cfg, pv, st).to(dev))[:, 0].float().cpu().numpy())
     finally:
         if was_training:
             net.train()

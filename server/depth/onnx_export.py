@@ -29,6 +29,8 @@ def export_depthnet(checkpoint, out: str | Path, size: tuple[int, int] = FRAME) 
     except ImportError:
         raise ValueError("exporting needs the onnx package: pip install -e '.[export]'") from None
     net, cfg, _ = load_checkpoint(checkpoint)
+    if cfg.prev:
+        raise ValueError(f"{checkpoint} is a two-frame network, which runs on torch: the export takes one frame")
     out = Path(out)
     if out.suffix != ".onnx":
         raise ValueError(f"{out}: an ONNX file's name ends in .onnx")

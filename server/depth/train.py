@@ -48,6 +48,8 @@ from server.depth.model import (
     n_params,
     predict,
     save_checkpoint,
+    step_plane,
+    with_prev_input,
 )
 from server.rl.method import reward_settings
 
@@ -76,41 +78,57 @@ def loss_doc(window_weight: float = 0.0, crash_weight: float = 0.0) -> str:
 
 
 def _augment(x: torch.Tensor, d: torch.Tensor, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
-    """x: RGB [B, 3, H, W] in [0, 1], d: [B, H, W]. Joint h-flip, colour jitter on x only."""
-    b = x.shape[0]
+    """x: RGB [B, 3k, H, W] in [0, 1] (k frames of one camera), d: [B, H, W]. Joint h-flip, colour
+    jitter on x only, the same for the k frames of a sample."""
+    b, c, h, w = x.shape
     flip = torch.rand(b, generator=gen, device=gen.device) < 0.5
     x = torch.where(flip.view(b, 1, 1, 1), x.flip(-1), x)
     d = torch.where(flip.view(b, 1, 1), d.flip(-1), d)
     f = 1.0 + JITTER * (2.0 * torch.rand(3, b, generator=gen, device=gen.device) - 1.0)
-    x = x * f[0].view(b, 1, 1, 1)  # brightness
+    x = x.reshape(b * c // 3, 3, h, w)
+    f = f.repeat_interleave(c // 3, dim=1)
+    n = x.shape[0]
+    x = x * f[0].view(n, 1, 1, 1)  # brightness
     m = x.mean(dim=(1, 2, 3), keepdim=True)
-    x = (x - m) * f[1].view(b, 1, 1, 1) + m  # contrast
+    x = (x - m) * f[1].view(n, 1, 1, 1) + m  # contrast
     gray = (0.299 * x[:, 0:1] + 0.587 * x[:, 1:2] + 0.114 * x[:, 2:3])
-    x = (x - gray) * f[2].view(b, 1, 1, 1) + gray  # saturation
-    return x.clamp_(0.0, 1.0), d
+    x = (x - gray) * f[2].view(n, 1, 1, 1) + gray  # saturation
+    return x.clamp_(0.0, 1.0).reshape(b, c, h, w), d
 
 
-def _batch(rgb, depth, idx: np.ndarray, cfg: DepthNetConfig, gen: torch.Generator | None):
-    """A normalised, augmented batch; from numpy arrays (CPU) or from tensors already on the device."""
+def _batch(rgb, depth, idx: np.ndarray, cfg: DepthNetConfig, gen: torch.Generator | None, prev=None, step=None):
+    """A normalised, augmented batch; from numpy arrays (CPU) or from tensors already on the device.
+    A two-frame config reads `prev` (frames like `rgb`) and `step` (metres, [N]) too."""
+    frames = [rgb] + ([prev] if cfg.prev else [])
     if isinstance(rgb, torch.Tensor):
         i = torch.from_numpy(idx).to(rgb.device)
-        x, d = rgb[i].permute(0, 3, 1, 2).float().div_(255.0), depth[i]
+        x = torch.cat([f[i].permute(0, 3, 1, 2).float().div_(255.0) for f in frames], 1)
+        d = depth[i]
     else:
-        x = torch.from_numpy(rgb[idx]).permute(0, 3, 1, 2).float().div_(255.0)
+        x = torch.cat([torch.from_numpy(f[idx]).permute(0, 3, 1, 2).float().div_(255.0) for f in frames], 1)
         d = torch.from_numpy(np.asarray(depth[idx], dtype=np.float32))
     if gen is not None:
         x, d = _augment(x, d, gen)
-    mean = torch.tensor(cfg.mean, device=x.device).view(1, 3, 1, 1)
-    std = torch.tensor(cfg.std, device=x.device).view(1, 3, 1, 1)
-    return (x - mean) / std, d
+    k = x.shape[1] // 3
+    mean = torch.tensor(cfg.mean, device=x.device).view(1, 3, 1, 1).repeat(1, k, 1, 1)
+    std = torch.tensor(cfg.std, device=x.device).view(1, 3, 1, 1).repeat(1, k, 1, 1)
+    x = (x - mean) / std
+    if cfg.prev:
+        s = step[torch.from_numpy(idx).to(step.device)] if isinstance(step, torch.Tensor) else torch.from_numpy(
+            np.asarray(step[idx], np.float32))
+        x = torch.cat([x, step_plane(s.to(x.device), x)], 1)
+    return x, d
 
 
 def evaluate(net: DepthNet, rgb: np.ndarray, depth_m: np.ndarray, min_depth: float = MIN_DEPTH,
-             max_depth: float | None = None, chunk: int = 64) -> dict:
+             max_depth: float | None = None, chunk: int = 64, prev=None, step=None) -> dict:
     """Pooled AbsRel / RMSE / delta1 of `net` on frames rgb [N,H,W,3] uint8 vs depth_m [N,H,W]."""
     acc = MetricAccumulator(min_depth, max_depth or net.cfg.max_depth)
+    two = net.cfg.prev and prev is not None
     for i in range(0, len(rgb), chunk):
-        acc.update(predict(net, rgb[i:i + chunk], batch_size=chunk), depth_m[i:i + chunk])
+        sl = slice(i, i + chunk)
+        acc.update(predict(net, rgb[sl], batch_size=chunk, prev=prev[sl] if two else None,
+                           step_m=step[sl] if two else None), depth_m[sl])
     return acc.result()
 
 
@@ -155,9 +173,12 @@ def train_depth(rgb: np.ndarray, depth_m: np.ndarray, *, epochs: int, batch: int
                 cfg: DepthNetConfig | None = None, threads: int | None = None, weight_decay: float = 1e-4,
                 min_depth: float = MIN_DEPTH, augment: bool = True, init: str | Path | None = None,
                 device: str = "cpu", amp: bool = False, max_seconds: float | None = None,
-                window_weight: float = 0.0, crash_weight: float = 0.0) -> dict:
+                window_weight: float = 0.0, crash_weight: float = 0.0, prev_rgb: np.ndarray | None = None,
+                step_m: np.ndarray | None = None) -> dict:
     """Train a DepthNet on rgb uint8 [N,H,W,3] and depth_m float metres [N,H,W]: a fresh one, or
-    the checkpoint `init` further (its config wins over `cfg`).
+    the checkpoint `init` further (its config wins over `cfg`; a one-frame `init` with a two-frame
+    `cfg` is widened by with_prev_input). A two-frame net (cfg.prev) trains on `prev_rgb` (like rgb)
+    and `step_m` ([N] metres along the axis, 0 where the move was none).
 
     Keeps the epoch with the lowest validation AbsRel (the last epoch when there is no val split)
     and saves it with save_checkpoint at `out` (path without suffix) whenever it improves, then
@@ -185,7 +206,17 @@ def train_depth(rgb: np.ndarray, depth_m: np.ndarray, *, epochs: int, batch: int
     if n_train < 2:
         raise ValueError(f"need at least 2 training frames, got {n} frames with val_fraction {val_fraction}")
     start = load_checkpoint(init) if init is not None else None
+    if start and cfg is not None and cfg.prev and not start[1].prev:
+        wide = with_prev_input(start[0])
+        start = (wide, wide.cfg, start[2])
     cfg = start[1] if start else (cfg or DepthNetConfig())
+    if cfg.prev:
+        if prev_rgb is None or step_m is None:
+            raise ValueError("a two-frame net trains on prev_rgb and step_m beside rgb")
+        prev_rgb, step_m = np.asarray(prev_rgb), np.asarray(step_m, np.float32)
+        if prev_rgb.shape != rgb.shape or prev_rgb.dtype != np.uint8 or step_m.shape != (len(rgb),):
+            raise ValueError(f"prev_rgb {prev_rgb.dtype}{prev_rgb.shape} / step_m {step_m.shape} do not match "
+                             f"rgb {rgb.shape}")
     steps_per_epoch = n_train // batch if n_train >= batch else 1  # drop the ragged last batch (BN)
     eff_batch = min(batch, n_train)
     emit = log or (lambda s: None)
@@ -233,9 +264,15 @@ def train_depth(rgb: np.ndarray, depth_m: np.ndarray, *, epochs: int, batch: int
             ckpt = None
             rgb_tr, d_tr = rgb[:n_train], depth_m[:n_train]
             rgb_val, d_val = rgb[n_train:], depth_m[n_train:]
+            two = cfg.prev
+            prev_tr, step_tr = (prev_rgb[:n_train], step_m[:n_train]) if two else (None, None)
+            prev_val, step_val = (prev_rgb[n_train:], step_m[n_train:]) if two else (None, None)
             if dev.type != "cpu":  # the whole training split on the device, once
                 rgb_tr = torch.from_numpy(np.ascontiguousarray(rgb_tr)).to(dev)
                 d_tr = torch.from_numpy(np.ascontiguousarray(d_tr, dtype=np.float32)).to(dev)
+                if two:
+                    prev_tr = torch.from_numpy(np.ascontiguousarray(prev_tr)).to(dev)
+                    step_tr = torch.from_numpy(np.ascontiguousarray(step_tr)).to(dev)
                 torch.backends.cudnn.benchmark = True
             timed_out = False
 
@@ -255,7 +292,7 @@ def train_depth(rgb: np.ndarray, depth_m: np.ndarray, *, epochs: int, batch: int
                            leave=False, unit="step")
                 for s in bar:
                     idx = np.sort(perm[s * eff_batch:(s + 1) * eff_batch])
-                    x, d = _batch(rgb_tr, d_tr, idx, cfg, aug_gen)
+                    x, d = _batch(rgb_tr, d_tr, idx, cfg, aug_gen, prev_tr, step_tr)
                     valid = torch.isfinite(d) & (d > min_depth) & (d < cfg.max_depth)
                     with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=amp):
                         pred = net(x)[:, 0]
@@ -279,7 +316,7 @@ def train_depth(rgb: np.ndarray, depth_m: np.ndarray, *, epochs: int, batch: int
                 step_losses += losses
                 rec = {"epoch": epoch, "train_loss": float(np.mean(losses)), "lr_end": sched.get_last_lr()[0]}
                 if n_val:
-                    rec["val"] = evaluate(net, rgb_val, d_val, min_depth, cfg.max_depth)
+                    rec["val"] = evaluate(net, rgb_val, d_val, min_depth, cfg.max_depth, prev=prev_val, step=step_val)
                 history.append(rec)
                 v = rec.get("val")
                 score = v["abs_rel"] if v and v["n"] > 0 else -epoch  # no val: keep the last epoch

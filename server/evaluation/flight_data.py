@@ -6,7 +6,10 @@ visit: the scripted expert's and trained NAVREN-RL policies', with virtual crash
 turns beside obstacles, flown on the estimator a deployed policy reads (so that its misses lead
 where they lead), in procedural arenas drawn from a seed the flight-pose set does not use. Each
 view is labelled with the sim's true depth and written as a depth dataset (protocol/depth_shards.py),
-near views (true clearance within 2 d_thresh) at least `near_share` of it.
+near views (true clearance within 2 d_thresh) at least `near_share` of it. Beside each view the
+shards hold the view before its move (`prev_rgb`) and the move's commanded step along the camera
+axis (`step_m`, ±0.25 m); after a turn there is no axial step, and both are the view itself and 0,
+as the two-frame estimator reads them (server/depth/frame_depth.py).
 
     navren depth flight-data --out data/flight-1 --arenas 12 --seed 101 [--navren CKPT ...]
 
@@ -23,6 +26,7 @@ import numpy as np
 
 from protocol.codec import WIRE_JPEG_QUALITY
 from protocol.depth_shards import write_manifest, write_shard
+from protocol.messages import axis_step_m
 from server.depth.flight_set import UNSEEN_SEED
 from server.evaluation.flight_poses import fly_pairs
 from server.rl.method import reward_settings
@@ -64,13 +68,15 @@ def record_flight_data(out: Path, arenas: int, seed: int, navren: list[str], fli
     files = _arenas(out / "arenas", arenas, seed)
     rs, rng = reward_settings("navren"), np.random.default_rng(seed)
     policies = [("expert", policy_factory("expert"))] + [(f"navren:{c}", policy_factory("navren", c)) for c in navren]
-    shards, buf, per_arena, index, hw = [], {"rgb": [], "depth": [], "pose": []}, [], 0, None
+    shards, per_arena, index, hw = [], [], 0, None
+    buf = {"rgb": [], "depth": [], "pose": [], "prev_rgb": [], "step_m": []}
 
     def flush() -> None:
         nonlocal index
         if buf["rgb"]:
             shards.append(write_shard(out, index, np.stack(buf["rgb"]), np.stack(buf["depth"]),
-                                      pose=np.asarray(buf["pose"], np.float32)))
+                                      pose=np.asarray(buf["pose"], np.float32), prev_rgb=np.stack(buf["prev_rgb"]),
+                                      step_m=np.asarray(buf["step_m"], np.float32)))
             index += 1
             for v in buf.values():
                 v.clear()
@@ -79,10 +85,15 @@ def record_flight_data(out: Path, arenas: int, seed: int, navren: list[str], fli
         pairs = []
         for source, make in policies:
             pairs += fly_pairs(f, make, source, flights, steps, seed, depth=depth, free_poses=free_poses)
-        poses = sorted({p.pose for p in pairs})  # a recovery revisits poses: each view once
+        first = {}
+        for p in pairs:  # a recovery revisits poses: each view once, with the move that first reached it
+            first.setdefault(p.pose, p)
+        poses = sorted(first)
         link = SimLink(f, frame_encoding="jpeg", jpeg_quality=WIRE_JPEG_QUALITY)
         try:
             views = [link.at(*pose) for pose in poses]
+            steps_m = [axis_step_m(first[pose].action) or 0.0 for pose in poses]
+            prevs = [link.at(*first[pose].prev).frame if st else None for pose, st in zip(poses, steps_m)]
         finally:
             link.close()
         near = np.array([clearance(depth_values(v.depth, rs), rs) < 2 * rs.d_thresh for v in views], bool)
@@ -92,6 +103,8 @@ def record_flight_data(out: Path, arenas: int, seed: int, navren: list[str], fli
             buf["rgb"].append(views[i].frame)
             buf["depth"].append(np.asarray(views[i].depth, np.float32))
             buf["pose"].append(poses[i])
+            buf["prev_rgb"].append(views[i].frame if prevs[i] is None else prevs[i])
+            buf["step_m"].append(steps_m[i])
             if len(buf["rgb"]) == SHARD:
                 flush()
         per_arena.append({"arena": Path(f).name, "views": len(views), "near": int(near.sum()), "kept": len(keep),

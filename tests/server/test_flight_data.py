@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from protocol.depth_shards import read_manifest, read_shards
+from protocol.depth_shards import read_manifest, read_previous, read_shards
 from server.cli.main import main
 from server.evaluation.flight_data import pick_near_share, record_flight_data
 from server.rl.method import reward_settings
@@ -44,6 +44,11 @@ def test_flight_data_is_the_views_flown_labelled_with_true_depth(tmp_path):
     finally:
         link.close()
     assert np.array_equal(v.frame, rgb[0]) and np.abs(v.depth - depth[0]).max() <= 6e-4  # depth_mm rounds
+    # The view before each move: another view after an axial step of ±0.25 m, the view itself after a turn.
+    prev, step = read_previous(tmp_path)
+    assert set(np.round(np.abs(step), 4).tolist()) <= {0.0, 0.25} and (step != 0).any()
+    same = np.array([np.array_equal(p, r) for p, r in zip(prev, rgb)])
+    assert np.array_equal(same, step == 0)
 
 
 def test_the_flight_pose_sets_seed_is_refused(tmp_path, capsys):
