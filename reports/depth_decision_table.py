@@ -1,4 +1,8 @@
-"""Camera-only NAVREN-RL on a depth network against the main report's runs (reports/depth-decision.md).
+"""The depth variants of reports/depth-decision.md: their flight-pose bench side by side, with 95 %
+Wilson intervals on the crash call, and camera-only NAVREN-RL on one of them against the main
+report's runs.
+
+    .venv/bin/python reports/depth_decision_table.py --bench reports/depth-decision
 
 The new runs are a report's `navren` runs made with another shipped depth network (its own
 work/done folder); the main report's SS, navren (the shipped network) and navren-oracle runs are
@@ -8,6 +12,7 @@ on the same seeds and the same 20 flights each.
 """
 
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -36,6 +41,48 @@ def ratio(x: list[float], y: list[float]) -> str:
     return f"{iqm_ratio([x], [y]):.2f} [{lo:.2f}, {hi:.2f}], P {p_improvement([x], [y]):.2f} [{plo:.2f}, {phi:.2f}]"
 
 
+VARIANTS = {  # bench file stem: what the network is
+    "A": "shipped network (random views only)",
+    "B": "+ flight data, map loss",
+    "D": "+ flight data, map + window + crash losses",
+    "E": "D with two frames and the step",
+    "Dm": "D with the motion cue",
+}
+
+
+def wilson(k: int, n: int) -> tuple[float, float]:
+    if n == 0:
+        return float("nan"), float("nan")
+    p, z = k / n, 1.96
+    c = (p + z * z / (2 * n)) / (1 + z * z / n)
+    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return c - h, c + h
+
+
+def call(m: dict) -> tuple[str, str]:
+    pos = m["crash_states"]
+    tp = round((m["crash_recall"] or 0) * pos)
+    called = round(tp / m["crash_precision"]) if m["crash_precision"] else 0
+    (rl, rh), (pl, ph) = wilson(tp, pos), wilson(tp, called)
+    return (f"{tp / pos:.2f} [{rl:.2f}, {rh:.2f}]" if pos else "–",
+            f"{tp / called:.2f} [{pl:.2f}, {ph:.2f}]" if called else "–")
+
+
+def bench_table(folder: Path) -> None:
+    print("| variant | unseen: recall | unseen: precision | unseen: centre AbsRel | unseen: AbsRel | unseen: δ1 | "
+          "shipped arenas: recall | shipped arenas: precision | shipped arenas: centre AbsRel |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for stem, what in VARIANTS.items():
+        p = folder / f"bench-{stem}.json"
+        if not p.is_file():
+            continue
+        d = json.loads(p.read_text())
+        u, s = d, d["shipped"]
+        (ur, up), (sr, sp) = call(u), call(s)
+        print(f"| {stem}: {what} | {ur} | {up} | {u['centre_abs_rel']:.3f} | {u['abs_rel']:.3f} | {u['delta1']:.3f} | "
+              f"{sr} | {sp} | {s['centre_abs_rel']:.3f} |")
+
+
 def main(new: Path, main_done: Path) -> None:
     print("| arena | navren, new depth | navren, shipped depth | SS | navren-oracle | new / SS | new / oracle | new / shipped |")
     print("|---|---|---|---|---|---|---|---|")
@@ -49,4 +96,7 @@ def main(new: Path, main_done: Path) -> None:
 
 
 if __name__ == "__main__":
-    main(Path(sys.argv[1]), Path(sys.argv[2] if len(sys.argv) > 2 else "reports/work/done"))
+    if sys.argv[1] == "--bench":
+        bench_table(Path(sys.argv[2]))
+    else:
+        main(Path(sys.argv[1]), Path(sys.argv[2] if len(sys.argv) > 2 else "reports/work/done"))
