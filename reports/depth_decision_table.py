@@ -84,7 +84,8 @@ def bench_table(folder: Path) -> None:
 
 
 def main(new: Path, main_done: Path) -> None:
-    print("| arena | navren, new depth | navren, shipped depth | SS | navren-oracle | new / SS | new / oracle | new / shipped |")
+    print("| arena | navren, new depth | navren, shipped depth | SS | navren-oracle | new / SS | new / oracle | "
+          "new / shipped |")
     print("|---|---|---|---|---|---|---|---|")
     for a in ARENAS:
         x = runs(new, a, "navren")

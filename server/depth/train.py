@@ -73,7 +73,8 @@ def depth_loss(pred: torch.Tensor, gt: torch.Tensor, valid: torch.Tensor,
 
 
 def loss_doc(window_weight: float = 0.0, crash_weight: float = 0.0) -> str:
-    extra = "".join(f" + {w:g}*{name}" for w, name in ((window_weight, "window(navren)"), (crash_weight, "crash(navren)")) if w)
+    terms = ((window_weight, "window(navren)"), (crash_weight, "crash(navren)"))
+    extra = "".join(f" + {w:g}*{name}" for w, name in terms if w)
     return LOSS_DOC + extra
 
 
@@ -247,7 +248,8 @@ def train_depth(rgb: np.ndarray, depth_m: np.ndarray, *, epochs: int, batch: int
             params = n_params(net)
             meta_train = {"epochs": epochs, "batch": eff_batch, "lr": lr, "seed": seed, "val_fraction": val_fraction,
                           "weight_decay": weight_decay, "threads": threads, "optimizer": "AdamW",
-                          "schedule": "OneCycleLR(cos, pct_start=0.1)", "loss": loss_doc(window_weight, crash_weight), "min_depth": min_depth,
+                          "schedule": "OneCycleLR(cos, pct_start=0.1)", "loss": loss_doc(window_weight, crash_weight),
+                          "min_depth": min_depth,
                           "augment": "hflip(rgb+depth), colour jitter 0.2 (rgb)" if augment else "none",
                           "init": str(init) if init is not None else None, "n_train": n_train, "n_val": n_val,
                           "frame_hw": list(rgb.shape[1:3]),
