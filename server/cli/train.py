@@ -31,6 +31,7 @@ METHOD_FLAGS = [("method", "method"), ("gamma", "gamma"), ("recover_forward", "r
                 ("expert_margin", "expert_margin"), ("no_reversal", "no_reversal")]
 TRUNK_FLAGS = [("trunk", "trunk"), ("freeze_trunk", "freeze_trunk"), ("frozen_convs", "frozen_convs")]
 ABLATION_FIELDS = ("double", "clip", "target_net")
+ALIASES = {"utd": ("--replay-ratio",)}  # the name fleets know it by (Ape-X, SB3's gradient_steps/train_freq)
 DEFAULT_ARENA = "hallway"  # the report's Fig. 4 variants: set by code, not flags
 
 
@@ -50,7 +51,7 @@ def config_option(p, field: str, flag: str, model=SessionConfig, help: str | Non
         kw = {"type": t}
     default = f.get_default(call_default_factory=True)
     shown = "" if help or default in (None, [], False) else f" (default {default})"
-    p.add_argument(f"--{flag.replace('_', '-')}", dest=flag, default=None,
+    p.add_argument(f"--{flag.replace('_', '-')}", *ALIASES.get(flag, ()), dest=flag, default=None,
                    help=(help or f.description or field) + shown, **kw)
 
 
@@ -60,7 +61,12 @@ def add_train_parser(sub) -> argparse.ArgumentParser:
     shipped = ", ".join(sorted(f.stem for f in SHIPPED_ARENAS.glob("*.json")))
     p = sub.add_parser("train", help="train NAVREN-RL on a sim vehicle (expert, pretrain, online)")
     p.add_argument("--arena", help=f"a shipped arena ({shipped}) or an arena JSON file (default {DEFAULT_ARENA}; "
-                                   "a resume: the session's); its budgets are the defaults")
+                                   "a resume: the session's); its budgets are the defaults. A fleet: A,B,... "
+                                   "(vehicle i flies the i-th, round the list; the budgets are the first's)")
+    p.add_argument("--vehicles", type=int, default=1,
+                   help="sims to fly, each at its own start and seed, all feeding the one replay (default 1)")
+    p.add_argument("--vehicle-ids", type=lambda v: [x for x in v.split(",") if x], metavar="A,B",
+                   help="the vehicles on the bus to fly as one fleet (with --attach)")
     for field, flag in FLAGS:
         config_option(p, field, flag)
     add_method_options(p)
@@ -123,7 +129,10 @@ def run_train(args) -> int:
             print(f"navren train: {e}", file=sys.stderr)
             return 2
     args.arena = args.arena or DEFAULT_ARENA
-    if not args.attach and (bad := _arena_problem(args.arena)):
+    if bad := _fleet_problem(args):
+        print(f"navren train: {bad}", file=sys.stderr)
+        return 2
+    if not args.attach and (bad := next(filter(None, map(_arena_problem, _arenas(args))), None)):
         print(f"navren train: {bad}", file=sys.stderr)
         return 2
     if not args.attach and not getattr(args, "inprocess", False) and (taken := port_taken(bus.router)):
@@ -133,10 +142,12 @@ def run_train(args) -> int:
 
     inprocess = getattr(args, "inprocess", False)
     if inprocess and (clash := [f for f, v in (("--attach", args.attach), ("--router", args.router),
-                                               ("--prefix", args.prefix), ("--vehicle", args.vehicle)) if v]):
+                                               ("--prefix", args.prefix), ("--vehicle", args.vehicle),
+                                               ("--vehicle-ids", args.vehicle_ids)) if v]):
         print(f"navren train: --inprocess flies no bus: drop {', '.join(clash)}", file=sys.stderr)
         return 2
-    print(plan(cfg, args.arena, data_dir, getattr(args, "resume", False)), file=sys.stderr, flush=True)
+    print(plan(cfg, args.arena, data_dir, getattr(args, "resume", False), _fleet_size(args)), file=sys.stderr,
+          flush=True)
     interrupt_on_sigterm()  # until the session takes SIGTERM as its stop
     if inprocess:
         return _train_inprocess(cfg, args, data_dir)
@@ -151,11 +162,56 @@ def run_train(args) -> int:
                 print(f"navren train: {_child_failure(procs[0]) if procs[0].poll() is not None else e}",
                       file=sys.stderr)
                 return 2
-            procs.append(spawn("sim_client", "--arena", str(args.arena), "--router", bus.router, "--prefix", bus.prefix,
-                               "--seed", str(cfg.seed), log_path=data_dir / "logs" / "sim.log"))
+            for i, (vid, arena, start) in enumerate(_sims(args)):  # one sim: as it always was (sim0, seed, start 0)
+                procs.append(spawn("sim_client", "--arena", arena, "--router", bus.router, "--prefix", bus.prefix,
+                                   "--vehicle", vid, "--seed", str(cfg.seed + i), "--start", str(start),
+                                   log_path=data_dir / "logs" / ("sim.log" if i == 0 else f"{vid}.log")))
         return _train(bus, cfg, args, data_dir, procs)
     finally:
         stop_all(procs)
+
+
+def _arenas(args) -> list[str]:
+    return [a for a in str(args.arena).split(",") if a]
+
+
+def _fleet_size(args) -> int:
+    return len(args.vehicle_ids) if getattr(args, "vehicle_ids", None) else getattr(args, "vehicles", 1)
+
+
+def _sims(args) -> list[tuple[str, str, int]]:
+    """(vehicle id, arena, start) of each sim this command flies: vehicle i in the i-th arena (round the
+    list), at its i-th start (round the arena's starts)."""
+    arenas = _arenas(args)
+    sims = [(f"sim{i}", arenas[i % len(arenas)]) for i in range(_fleet_size(args))]
+    return [(vid, arena, i % _starts(arena) if i else 0) for i, (vid, arena) in enumerate(sims)]
+
+
+def _starts(arena: str) -> int:
+    from server.panel.settings import SHIPPED_ARENAS  # the sim's files, read as data
+
+    p = Path(arena) if Path(arena).suffix == ".json" or Path(arena).exists() else SHIPPED_ARENAS / f"{arena}.json"
+    try:
+        return max(1, len(json.loads(p.read_text())["starts"]))
+    except (OSError, ValueError, KeyError, TypeError):
+        return 1  # the sim names what is wrong with the file when it loads it
+
+
+def _fleet_problem(args) -> str | None:
+    n, ids = getattr(args, "vehicles", 1), getattr(args, "vehicle_ids", None)
+    if n < 1:
+        return f"--vehicles must be at least 1, got {n}"
+    if ids and n != 1:
+        return "--vehicles starts sims, --vehicle-ids names vehicles on the bus: give one of them"
+    if ids and not args.attach:
+        return "--vehicle-ids flies vehicles already on the bus: add --attach"
+    if ids and args.vehicle:
+        return "--vehicle names one vehicle, --vehicle-ids a fleet: give one of them"
+    if ids and len(set(ids)) != len(ids):
+        return f"--vehicle-ids names a vehicle twice: {ids}"
+    if len(_arenas(args)) > 1 and args.attach:
+        return "--arena A,B sets the arenas of the sims this command starts; with --attach they are the vehicles'"
+    return None
 
 
 def _arena_problem(arena: str) -> str | None:
@@ -246,16 +302,14 @@ def train_session(arena: str, data_dir: str | Path, session: str, seed: int = 0,
 
 
 def _train(bus: BusSettings, cfg, args, data_dir: Path, procs=()) -> int:
-    from server.runtime.link import FlightError, query_info, wait_for_vehicle
-    from server.runtime.session import TrainingSession, bus_link
+    from server.runtime.link import FlightError
+    from server.runtime.session import TrainingSession
 
     with open_session(bus) as zs:
         stop = threading.Event()
         dead = _watch_children(procs, stop)
         try:
-            vid = wait_for_vehicle(zs, bus, args.vehicle, 60.0, stop)
-            info = query_info(zs, bus, vid)
-            ts = TrainingSession(bus_link(zs, bus, cfg, vid, info), cfg, data_dir, resume=args.resume)
+            ts = TrainingSession(_bus_links(zs, bus, cfg, args, stop), cfg, data_dir, resume=args.resume)
         except (FlightError, ValueError) as e:
             print(f"navren train: {_child_failure(dead[0]) if dead else e}", file=sys.stderr)
             return 2
@@ -263,14 +317,33 @@ def _train(bus: BusSettings, cfg, args, data_dir: Path, procs=()) -> int:
         return _run_session(ts, cfg, args, data_dir)
 
 
+def _bus_links(zs, bus: BusSettings, cfg, args, stop: threading.Event) -> list:
+    """A link to each vehicle the session flies, once it is alive (the ones made are closed if one is not)."""
+    from server.runtime.link import query_info, wait_for_vehicle
+    from server.runtime.session import bus_link
+
+    wanted = args.vehicle_ids or ([vid for vid, _, _ in _sims(args)] if not args.attach else [args.vehicle])
+    links = []
+    try:
+        for want in wanted:
+            vid = wait_for_vehicle(zs, bus, want, 60.0, stop)
+            links.append(bus_link(zs, bus, cfg, vid, query_info(zs, bus, vid)))
+    except BaseException:
+        for link in links:
+            link.close()
+        raise
+    return links
+
+
 def _train_inprocess(cfg, args, data_dir: Path) -> int:
     """The sim in this process (server/runtime/sim_link.py), seeded as `navren sim --seed` would be."""
     from server.runtime.session import TrainingSession
     from server.runtime.sim_link import SimLink
 
-    link = SimLink(str(args.arena), seed=cfg.seed)
+    links = [SimLink(arena, seed=cfg.seed + i, start=start, vehicle=vid)
+             for i, (vid, arena, start) in enumerate(_sims(args))]
     try:
-        ts = TrainingSession(link, cfg, data_dir, resume=args.resume)
+        ts = TrainingSession(links, cfg, data_dir, resume=args.resume)
     except ValueError as e:
         print(f"navren train: {e}", file=sys.stderr)
         return 2
@@ -297,14 +370,14 @@ def _run_session(ts, cfg, args, data_dir: Path) -> int:
                "curves": str(png)}
     eval_steps = 0 if args.attach else getattr(args, "eval_steps", 0)  # attached: not our sim's arena to fly
     if eval_steps and ended == "finished":
-        summary["quick_eval"] = _quick_eval(args.arena, ts.ckpt, eval_steps, not args.no_progress)
+        summary["quick_eval"] = _quick_eval(_arenas(args)[0], ts.ckpt, eval_steps, not args.no_progress)
     print(f"navren train: {ended}: {st.n_expert_done} expert + {st.n_online_done} online steps, "
           f"{ts.learner.updates} updates, {st.crashes} virtual crashes, {st.collisions} collisions", file=sys.stderr)
     if q := summary.get("quick_eval"):
         print(f"  greedy safe flight {q['safe_flight_mean']:.1f} ± {q['safe_flight_std']:.1f} m from the arena's "
               f"{q['flights']} starts ({eval_steps}-step cap)", file=sys.stderr)
     print(f"  checkpoint {ts.ckpt}.*, curves {png}", file=sys.stderr)
-    print("  next:\n    " + "\n    ".join(next_steps(arena if args.attach else args.arena, ts.ckpt)),
+    print("  next:\n    " + "\n    ".join(next_steps(arena if args.attach else _arenas(args)[0], ts.ckpt)),
           file=sys.stderr)
     print(json.dumps(summary))
     return 0

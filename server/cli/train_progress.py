@@ -14,11 +14,12 @@ def estimate_s(n_expert: int, m_pretrain: int, n_online: int) -> float:
     return n_expert * EXPERT_S + m_pretrain * UPDATE_S + n_online * ONLINE_S
 
 
-def plan(cfg, arena: str, data_dir, resume: bool) -> str:
+def plan(cfg, arena: str, data_dir, resume: bool, vehicles: int = 1) -> str:
     """The lines printed before anything starts: what will run, where results go, how long."""
     sid = cfg.session
+    fleet = f", {vehicles} vehicles feeding one learner (replay ratio {cfg.utd:g})" if vehicles > 1 else ""
     lines = [f"navren train: {'resuming' if resume else 'session'} {sid!r}: NAVREN-RL ({cfg.method} method, "
-             f"{cfg.preset} preset, {cfg.depth_estimator} depth) in {arena}",
+             f"{cfg.preset} preset, {cfg.depth_estimator} depth) in {arena}{fleet}",
              f"  expert {cfg.n_expert} steps -> pretrain {cfg.m_pretrain} updates -> online {cfg.n_online} steps"
              + (" (lock-step)" if cfg.lockstep else ""),
              f"  results: {data_dir}/checkpoints/{sid}/learner.*, {data_dir}/sessions/{sid}/ (metrics.jsonl, "

@@ -29,6 +29,9 @@ class OracleDepth:
             raise ValueError(f"oracle depth is {d.shape}, the frame is {f.shape[:2]}")
         return d
 
+    def estimate_many(self, frames, oracle_depths) -> list[np.ndarray]:
+        return [self.estimate(f, d) for f, d in zip(frames, oracle_depths, strict=True)]
+
     def resolution(self, frame_shape) -> tuple[int, int]:
         return tuple(frame_shape[:2])
 
@@ -76,6 +79,23 @@ class LearnedDepth:
         d = self.twin.run(x) if self.twin is not None and size == self.twin.size else predict(self.net, x[None])[0]
         return d if size == hw else cv2.resize(d, hw[::-1], interpolation=cv2.INTER_LINEAR)
 
+    def estimate_many(self, frames, oracle_depths=None) -> list[np.ndarray]:
+        """Each frame's `estimate`, frames of one shape in one torch batch (a fleet's waiting vehicles,
+        server/runtime/fleet.py). Where the ONNX twin serves the size it reads them one by one: on a CPU
+        that is cheaper per frame than a torch batch (`navren bench fleet`)."""
+        import cv2
+
+        from server.depth.model import predict
+
+        fs = [check_frame(f) for f in frames]
+        hw = fs[0].shape[:2] if fs else None
+        size = self.resolution(hw) if hw else None
+        if len(fs) < 2 or any(f.shape[:2] != hw for f in fs) or (self.twin is not None and size == self.twin.size):
+            return [self.estimate(f) for f in fs]
+        xs = np.stack([f if size == hw else cv2.resize(f, size[::-1], interpolation=cv2.INTER_AREA) for f in fs])
+        return [d if size == hw else cv2.resize(d, hw[::-1], interpolation=cv2.INTER_LINEAR)
+                for d in predict(self.net, xs)]
+
     def resolution(self, frame_shape) -> tuple[int, int]:
         """The size a frame is read at: the trained size for a frame of its shape (within 1 %)."""
         h, w = frame_shape[:2]
@@ -98,6 +118,8 @@ class TwoFrameDepth(LearnedDepth):
             raise ValueError(f"{checkpoint} is a one-frame network: LearnedDepth reads it")
         self._prev: np.ndarray | None = None
         self._step: float | None = None
+
+    estimate_many = None  # it keeps one camera's last frame: a fleet gives each vehicle its own, unbatched
 
     def moved(self, step_m: float | None) -> None:
         """The camera moved `step_m` metres along its axis since the last frame (None: a turn or none)."""

@@ -295,11 +295,15 @@ class Learner:
         numpy Generator (or random.Random). Returns (action, greedy, q): ``greedy`` says which branch
         was taken (a random draw that happens to hit the argmax still reports False).
         """
+        return self.act_on(self.q_values(frame)[0], p_greedy, rng, mask)
+
+    @classmethod
+    def act_on(cls, q: np.ndarray, p_greedy: float, rng, mask: Iterable[int] = ()):
+        """`act` on Q-values computed already (a fleet computes its vehicles' in one batch)."""
         mask = tuple(mask)
-        q = self.q_values(frame)[0]
         if rng.random() < p_greedy:
-            return self._argmax(q, mask), True, q
-        allowed = self._allowed(len(q), mask)
+            return cls._argmax(q, mask), True, q
+        allowed = cls._allowed(len(q), mask)
         k = int(rng.integers(len(allowed))) if hasattr(rng, "integers") else rng.randrange(len(allowed))
         return allowed[k], False, q
 

@@ -15,16 +15,17 @@ every transition committed since is still in the replay store.
 
 The loop itself (act, reward, virtual crash, recovery, mask) is the stepper's (server/runtime/stepper.py);
 this module decides what is flown and what is stored. A session flies any Link: the bus's
-(`bus_link`) or the in-process sim (server/runtime/sim_link.py); the store, learner and estimator can be
-given too, and `snapshot()` is what a live view reads.
+(`bus_link`) or the in-process sim (server/runtime/sim_link.py), or a fleet of them (server/runtime/fleet.py):
+each vehicle flies its own episodes into the one replay, and the learner holds the replay ratio over
+all of them. The store, learner and estimator can be given too, and `snapshot()` is what a live view reads.
 """
 
 import json
 import logging
 import os
-import queue
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -41,6 +42,8 @@ from server.rl.schedule import greedy_probability
 from server.rl.worker import LearnerWorker
 from server.rl.checkpoint_files import keep_previous
 from server.runtime.commands import CommandQueue
+from server.runtime.fleet import VehicleRun, estimators
+from server.runtime.session_acting import Acting
 from server.depth.estimator import make_estimator
 from server.runtime.link import Link, VehicleLink, VehicleLost
 from server.runtime.policies import ScriptedExpert
@@ -72,23 +75,40 @@ class Snapshot:
     recording: bool
     obs: Observation | None  # the newest observation, its depth the estimator's
     rejects_by_reason: dict[str, int] = field(default_factory=dict)
+    vehicles: dict[str, Observation | None] = field(default_factory=dict)  # each vehicle's newest
 
 
-class TrainingSession:
-    """`link`: the vehicle (closed at the end). `store`, `learner`, `depth`: made from `cfg` unless
-    given (a given store stays open: its owner closes it)."""
+class TrainingSession(Acting):
+    """`link`: the vehicle, or a list of them (a fleet, flown in that order), closed at the end. `store`,
+    `learner`, `depth`: made from `cfg` unless given (a given store stays open: its owner closes it)."""
 
-    def __init__(self, link: Link, cfg: SessionConfig, data_dir: str | Path, resume: bool = False, on_step=None,
-                 *, store: ReplayStore | None = None, learner: Learner | None = None, depth=None):
-        self.cfg, self.link, self.vid, self.info, self.on_step = cfg, link, link.vid, link.info, on_step
+    def __init__(self, link: Link | Sequence[Link], cfg: SessionConfig, data_dir: str | Path, resume: bool = False,
+                 on_step=None, *, store: ReplayStore | None = None, learner: Learner | None = None, depth=None):
+        self.links = list(link) if isinstance(link, Sequence) else [link]
+        self.cfg, self.on_step = cfg, on_step
+        self.link = self.links[0] if self.links else None
         self._own_store, self.store = store is None, store
         try:
+            self._check_fleet()
+            self.vid, self.info = self.link.vid, self.link.info
             self._setup(data_dir, resume, learner, depth)
         except BaseException:  # a session that cannot start leaves no link or store of its own open
-            link.close()
+            for each in self.links:
+                each.close()
             if self._own_store and self.store is not None:
                 self.store.close()
             raise
+
+    def _check_fleet(self) -> None:
+        if not self.links:
+            raise ValueError("a session needs a vehicle")
+        if len(ids := [x.vid for x in self.links]) != len(set(ids)):
+            raise ValueError(f"a fleet's vehicle ids must differ: {ids}")
+        if len(self.links) > 1 and self.cfg.expert_source == "teleop":
+            raise ValueError(f"teleop flies one vehicle, and this session has {len(ids)}: {ids}")
+        fov = {x.vid: (x.info.hfov_deg, x.info.vfov_deg) for x in self.links}
+        if len(set(fov.values())) > 1:  # the expert and the reward's windows read one camera geometry
+            raise ValueError(f"a fleet's cameras must share their field of view (hfov, vfov): {fov}")
 
     def _setup(self, data_dir, resume: bool, learner: Learner | None, depth) -> None:
         cfg = self.cfg
@@ -124,13 +144,15 @@ class TrainingSession:
         self.recording = True  # teleop: learned moves are stored as D_E only while on
         self._new_episode = threading.Event()
         self.depth = depth or make_estimator(cfg.depth_estimator, cfg.depth_model)
-        self.stepper = Stepper(self.link, self.depth, cfg.reward, cfg.d_recover, cfg.max_recover_steps)
-        self._s_id: int | None = None  # the store's id of the stepper's current observation
+        depths = estimators(len(self.links), self.depth, lambda: make_estimator(cfg.depth_estimator, cfg.depth_model))
+        # Each vehicle its own episode: the first continues the state's, the others start new ones.
+        self.runs = [VehicleRun(x, Stepper(x, d, cfg.reward, cfg.d_recover, cfg.max_recover_steps), self.state.episode + i)
+                     for i, (x, d) in enumerate(zip(self.links, depths))]
+        self.state.episode += len(self.runs) - 1  # the newest episode begun
+        self.stepper = self.runs[0].stepper
         self.metrics = open(self.dir / "sessions" / self.sid / "metrics.jsonl", "a", buffering=1)
         self.tensorboard = TensorBoardLog(self.dir / "sessions" / self.sid)  # event files beside it
         self.stop_event = threading.Event()
-        self._episode_return, self._episode_len, self._episode_dist = 0.0, 0, 0.0
-        self._last: int | None = None  # the previous learned action (no_reversal masks its opposite turn)
 
     def submit_expert(self, action: Action | str) -> None:
         """An expert command from the session API (teleop).
@@ -160,13 +182,17 @@ class TrainingSession:
                              "camera_only": self.depth.camera_only, "resume_at": st.n_online_done}))
         self._save_state()  # resumable (with its config) even if killed before the first checkpoint
         try:
-            try:
-                obs = self.stepper.observe()
-            except VehicleLost as e:
-                obs = self._wait_for_vehicle(e)
-                if obs is None:
-                    return st
-            self._s_id = self._store_obs(obs)
+            for run in self.runs:
+                try:
+                    obs = run.stepper.observe()
+                except VehicleLost as e:
+                    if len(self.runs) > 1:  # the others fly; it joins when it answers
+                        run.left(e)
+                        continue
+                    obs = self._wait_for_vehicle(run, e)
+                    if obs is None:
+                        return st
+                run.s_id = self._store_obs(run, obs)
             while not self.stop_event.is_set():
                 if st.phase in ("expert", "pretrain") and st.n_expert_done >= cfg.n_expert:
                     self._pretrain()
@@ -175,23 +201,15 @@ class TrainingSession:
                     break
                 if st.phase == "stopped":
                     break
-                try:
-                    if not self._step():
-                        break
-                except VehicleLost as e:
-                    # Everything committed stays; the pending move is dropped and a new episode
-                    # starts where the vehicle is when it answers again.
-                    obs = self._wait_for_vehicle(e)
-                    if obs is None:
-                        break
-                    self._end_episode(obs)
-                    self._s_id = self._store_obs(obs)
+                if not self._tick():
+                    break
         finally:
             self.worker.stop()
             st.resume_phase = "online" if st.phase == "recover" else st.phase
             st.phase = "stopped"
             self.checkpoint(final=True)
-            self.link.close()
+            for link in self.links:
+                link.close()
             self.metrics.close()
             self.tensorboard.close()
             if self._own_store:
@@ -204,16 +222,13 @@ class TrainingSession:
     def snapshot(self) -> Snapshot:
         rejected = getattr(self.link, "rejected", None)
         return Snapshot(self.state.model_copy(), self.learner.updates, self.worker.last.get("loss"), self.depth.name,
-                        self.recording, self.stepper.obs, dict(rejected.by_reason) if rejected else {})
+                        self.recording, self.stepper.obs, dict(rejected.by_reason) if rejected else {},
+                        {run.vid: run.stepper.obs for run in self.runs})
 
-    def _step(self) -> bool:
-        """One command of Algorithm 2: act, observe, reward, store; a virtual crash recovers.
-        False when the session ends (a teleop land outside the expert phase)."""
+    def _step(self, run: VehicleRun, action: Action, q, greedy, step: Step) -> bool:
+        """What one command stores: the transition; a virtual crash recovers."""
         st, cfg = self.state, self.cfg
-        s_id = self._s_id
-        action, q, greedy = self._choose(self.stepper.obs, self.stepper.mask)
-        self._last = LEARNED_ACTIONS.index(action) if action in LEARNED_ACTIONS else None
-        step = self.stepper.step(action)
+        s_id = run.s_id
         nxt, r = step.obs, step.reward
         st.steps += 1
         expert = st.phase == "expert"
@@ -225,69 +240,31 @@ class TrainingSession:
             if cfg.learn_collisions and action in LEARNED_ACTIONS and not (expert and not self.recording):
                 self.store.add_transitions(self.sid, [TransitionRow(
                     s_id, LEARNED_ACTIONS.index(action), cfg.reward.r_crash, s_id, terminal=True, expert=expert,
-                    aggregated=False, episode=st.episode, step=st.steps)])
+                    aggregated=False, episode=run.episode, step=st.steps)])
                 self._count_data_point(expert)
-            self._end_episode(nxt)
-            self._s_id = self._store_obs(nxt)
+            self._end_episode(run, nxt)
+            run.s_id = self._store_obs(run, nxt)
             return True
         if action not in LEARNED_ACTIONS or (expert and not self.recording):
             # A teleop control, or teleop with recording off: the vehicle acted, nothing is stored.
-            self._publish_status(action, r)
+            self._publish_status(run, action, r)
             if action in (Action.land, Action.emergency) and not self._teleop_expert():
                 return False
-            self._s_id = self._store_obs(nxt)
+            run.s_id = self._store_obs(run, nxt)
             return True
-        self._s_id = self._store_obs(nxt)
+        run.s_id = self._store_obs(run, nxt)
         self.store.add_transitions(self.sid, [TransitionRow(
-            s_id, LEARNED_ACTIONS.index(action), r.value, self._s_id, terminal=r.crashed, expert=expert,
-            aggregated=False, episode=st.episode, step=st.steps)])
+            s_id, LEARNED_ACTIONS.index(action), r.value, run.s_id, terminal=r.crashed, expert=expert,
+            aggregated=False, episode=run.episode, step=st.steps)])
         self._count_data_point(expert)
-        self._log_step(action, r, q, greedy, step)
-        self._episode_return += r.value
+        self._log_step(run, action, r, q, greedy, step)
+        run.ret += r.value
         if r.crashed:
             st.crashes += 1
-            self._recover(action, expert)
+            self._recover(run, action, expert)
         if (st.n_expert_done + st.n_online_done) % cfg.checkpoint_every == 0:
             self.checkpoint()
         return True
-
-    def _wait_for_vehicle(self, why: VehicleLost) -> Observation | None:
-        """Pauses (status `waiting`) until the vehicle answers again; None if stopped meanwhile."""
-        tick = lambda: self._publish_status(None, None, phase="waiting")  # noqa: E731
-        return self.stepper.wait_back(why, self.stop_event, tick, f"session {self.sid} ({self.state.phase})")
-
-    def _teleop_expert(self) -> bool:
-        return self.state.phase == "expert" and self.cfg.expert_source == "teleop"
-
-    def _choose(self, obs: Observation, mask: frozenset):
-        st = self.state
-        while not self.stop_event.is_set():
-            if self._new_episode.is_set():
-                self._new_episode.clear()
-                self._end_episode(obs)
-            teleop = self._teleop_expert()
-            try:  # the teleop expert is waited for; in other phases a pending control goes first
-                a = self.expert_commands.get(timeout=0.2) if teleop else self.expert_commands.get_nowait()
-            except queue.Empty:
-                if teleop:
-                    continue
-                break
-            if a not in LEARNED_ACTIONS or teleop:
-                return a, None, None
-            log.info("session %s: teleop %s ignored in the %s phase", self.sid, a.value, st.phase)
-        if self.stop_event.is_set():
-            return Action.hover, None, None
-        if st.phase == "expert":
-            return self.expert.act(obs.frame, obs.depth, mask), None, None
-        # Acting waits only while the learner is behind the update-to-data ratio (one
-        # update of slack, so the last update overlaps this step's acting; none in lock-step).
-        self.worker.wait_until(self._update_target() - (0 if self.cfg.lockstep else 1), self.stop_event,
-                               watch=self.link.watch)
-        p = greedy_probability(st.n_online_done + 1, self.cfg.b_eps or max(1, self.cfg.n_online))
-        masked = {LEARNED_ACTIONS.index(a) for a in mask if a in LEARNED_ACTIONS} | self.learner.reversal(self._last)
-        with self.worker.lock:
-            a, greedy, q = self.learner.act(obs.frame, p, self.rng, masked)
-        return LEARNED_ACTIONS[a], q, greedy
 
     def _update_target(self) -> int:
         return self.cfg.m_pretrain + int(round(self.cfg.utd * self.state.n_online_done))
@@ -300,12 +277,14 @@ class TrainingSession:
             st.n_online_done += 1
             self.worker.allow(self._update_target())
             if self.cfg.lockstep:  # the updates sample the store as it is now, whatever the timing
-                self.worker.wait_until(self._update_target(), self.stop_event, watch=self.link.watch)
+                self.worker.wait_until(self._update_target(), self.stop_event,
+                                       watch=self.link.watch if len(self.runs) == 1 else None)
 
     def _pretrain(self) -> None:
         st = self.state
         st.phase = "pretrain"
-        self._publish_status(None, None)
+        for run in self.runs:
+            self._publish_status(run, None, None)
         log.info(json.dumps({"event": "pretrain", "session": self.sid, "updates": self.cfg.m_pretrain,
                              "expert": st.n_expert_done}))
         if st.n_expert_done:
@@ -316,22 +295,22 @@ class TrainingSession:
         st.phase = "online"
         self.checkpoint()
 
-    def _recover(self, crash_action: Action, expert: bool) -> None:
+    def _recover(self, run: VehicleRun, crash_action: Action, expert: bool) -> None:
         """The stepper recovers; this stores the §IV-D.b aggregated data points of its states.
         The episode ends at the recovered state (or where a contact restarted the vehicle)."""
         st, cfg = self.state, self.cfg
-        crash_id = self._s_id
+        crash_id = run.s_id
         before, st.phase = st.phase, "recover"
         states, crashing = [], []
 
         def stored(step: Step) -> None:
             st.steps += 1
-            states.append(self._store_obs(step.obs))
+            states.append(self._store_obs(run, step.obs))
             crashing.append(step.reward.clearance < cfg.reward.d_thresh)
-            self._publish_status(step.action, None)
+            self._publish_status(run, step.action, None)
 
         try:  # a vehicle lost meanwhile: the crash is stored; a recovery cut short stores nothing more
-            rec = self.stepper.recover(crash_action, stored, self.stop_event)
+            rec = run.stepper.recover(crash_action, stored, self.stop_event)
         finally:
             st.phase = before
         if rec.gave_up:
@@ -340,34 +319,38 @@ class TrainingSession:
                                       cfg.reward.r_crash, cfg.turn_label,
                                       crashing if cfg.resolved("recover_forward") == "crashing" else None)
         self.store.add_transitions(self.sid, [TransitionRow(s, a, r, s2, terminal=True, expert=expert, aggregated=True,
-                                                            episode=st.episode, step=st.steps)
+                                                            episode=run.episode, step=st.steps)
                                               for s, a, s2, r in rows])
-        self._end_episode(self.stepper.obs)
+        self._end_episode(run, run.stepper.obs)
         if rec.collision is not None:  # nothing of the restart pose is a recovery state
             st.steps += 1
             st.collisions += 1
-            self._s_id = self._store_obs(self.stepper.obs)
+            run.s_id = self._store_obs(run, run.stepper.obs)
         else:
-            self._s_id = states[-1] if states else crash_id
+            run.s_id = states[-1] if states else crash_id
 
-    def _end_episode(self, start: Observation) -> None:
-        """Closes the episode; the next one starts at `start` (a recovered or restarted pose)."""
+    def _end_episode(self, run: VehicleRun, start: Observation) -> None:
+        """Closes the vehicle's episode; its next one starts at `start` (a recovered or restarted pose)."""
         st = self.state
-        self._write({"event": "episode", "episode": st.episode, "return": round(self._episode_return, 4),
-                     "length": self._episode_len, "distance_m": round(self._episode_dist, 3), "phase": st.phase})
+        self._write(self._tagged(run, {"event": "episode", "episode": run.episode, "return": round(run.ret, 4),
+                                       "length": run.length, "distance_m": round(run.dist, 3), "phase": st.phase}))
         st.episode += 1
-        self._last = None
-        self._episode_return, self._episode_len, self._episode_dist = 0.0, 0, 0.0
+        run.episode, run.last = st.episode, None
+        run.ret, run.length, run.dist = 0.0, 0, 0.0
+
+    def _tagged(self, run: VehicleRun, record: dict) -> dict:
+        """A fleet's records say which vehicle (one vehicle's are as they always were)."""
+        return {**record, "vehicle": run.vid} if len(self.runs) > 1 else record
 
     # -- persistence and reporting -----------------------------------------------------------
-    def _store_obs(self, obs: Observation) -> int:
+    def _store_obs(self, run: VehicleRun, obs: Observation) -> int:
         """The frame's wire bytes as they arrived: learning reads what acting decoded (docs/architecture.md,
         "One world")."""
         if obs.wire_frame is None:  # every link decodes its frames from the wire; a frame made here has none
             raise ValueError(f"observation {obs.seq} of {obs.vehicle} has no wire frame to store")
         w = depth_values(obs.depth, self.cfg.reward).scaled
         enc = frame_encoding(obs.wire_encoding, obs.width, obs.height)
-        return self.store.add_observation(self.sid, obs.wire_frame, w, self.state.episode, self.state.steps, enc)
+        return self.store.add_observation(self.sid, obs.wire_frame, w, run.episode, self.state.steps, enc)
 
     def checkpoint(self, final: bool = False) -> None:
         st = self.state
@@ -382,7 +365,8 @@ class TrainingSession:
     def _save_state(self) -> None:
         st = self.state
         self.store.save_state(self.sid, {"state": st.model_dump(), "config": self.cfg.model_dump(mode="json"),
-                                         "vehicle": self.vid, "arena": self.info.arena, "t": time.time()})
+                                         "vehicle": self.vid, "vehicles": [run.vid for run in self.runs],
+                                         "arena": self.info.arena, "t": time.time()})
 
     def _write(self, record: dict) -> None:
         self.metrics.write(json.dumps({"t": round(time.time(), 3), **record}) + "\n")
@@ -390,32 +374,32 @@ class TrainingSession:
         if self.on_record:
             self.on_record(self, record)
 
-    def _log_step(self, action: Action, r, q, greedy, step: Step) -> None:
+    def _log_step(self, run: VehicleRun, action: Action, r, q, greedy, step: Step) -> None:
         st = self.state
-        self._episode_len += 1
-        self._episode_dist += step.forward_m
+        run.length += 1
+        run.dist += step.forward_m
         last = self.worker.last
-        rec = {"event": "step", "phase": st.phase, "step": st.steps, "episode": st.episode,
+        rec = {"event": "step", "phase": st.phase, "step": st.steps, "episode": run.episode,
                "expert_points": st.n_expert_done, "online_points": st.n_online_done, "action": action.value,
                "greedy": greedy, "reward": round(r.value, 4), "d_c": round(r.d_c, 4), "crash": r.crashed,
                "updates": self.learner.updates, "loss": last.get("loss"), "mean_max_q": last.get("mean_max_q")}
         if st.phase == "online":
             rec["p_greedy"] = greedy_probability(st.n_online_done, self.cfg.b_eps or max(1, self.cfg.n_online))
-        self._write(rec)
-        self._publish_status(action, r, q, rec.get("p_greedy"))
+        self._write(self._tagged(run, rec))
+        self._publish_status(run, action, r, q, rec.get("p_greedy"))
         if self.on_step:
             self.on_step(self)
 
-    def _publish_status(self, action, r, q=None, p_greedy=None, phase: str | None = None) -> None:
+    def _publish_status(self, run: VehicleRun, action, r, q=None, p_greedy=None, phase: str | None = None) -> None:
         st = self.state
         status = SessionStatus(
-            session=self.sid, vehicle=self.vid, phase=phase or st.phase, step=st.steps, episode=st.episode,
+            session=self.sid, vehicle=run.vid, phase=phase or st.phase, step=st.steps, episode=run.episode,
             p_greedy=p_greedy, loss=self.worker.last.get("loss"), action=action,
             reward=None if r is None else r.value, q_values=[] if q is None else [float(x) for x in q],
             d_l=None if r is None else r.d_l, d_c=None if r is None else r.d_c, d_r=None if r is None else r.d_r,
             crashed=bool(r and r.crashed), virtual_crashes=st.crashes, collisions=st.collisions,
-            distance_m=self._episode_dist,
-            rejects=self.link.rejects, depth_estimator=self.depth.name)
-        self.link.publish_status(status)
+            distance_m=run.dist,
+            rejects=run.link.rejects, depth_estimator=self.depth.name)
+        run.link.publish_status(status)
         if self.on_status:
             self.on_status(self, status)

@@ -39,7 +39,8 @@ class SessionConfig(BaseModel):
     # D_E of other sessions in the same store that this one learns from too (never their online data).
     expert_from: list[str] = Field(default_factory=list, description="sessions whose D_E this session adds")
     b_eps: int | None = Field(default=None, ge=1, description="ε annealing length b_ε; default n_online")
-    utd: float = Field(default=1.0, gt=0.0, description="updates per online data point (the paper: 1)")
+    utd: float = Field(default=1.0, gt=0.0, description="updates per online data point, over all vehicles: the "
+                                                  "replay ratio (the paper: 1)")
     # The learner thread overlaps acting, so which updates are done when an action is chosen
     # depends on machine load. Lock-step waits for them: the same seed gives the same session.
     lockstep: bool = Field(default=False, description="wait for each data point's updates before acting "

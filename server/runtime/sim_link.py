@@ -56,6 +56,13 @@ class SimLink:
             self._flying = action == Action.takeoff
         return self._observation(bool(collided))
 
+    def publish(self, action: Action, last: Observation | None = None) -> None:
+        """As the bus link's: the move is executed on `reply` (this process is the vehicle)."""
+        self._pending = (action, last)
+
+    def reply(self) -> Observation:
+        return self.request(*self._pending)
+
     def reset(self, start: int | None = None, seed: int | None = None,
               free_pose_seed: int | None = None) -> Observation:
         self._frame, self._info = self.env.reset(seed=seed, options={"start": start, "free_pose_seed": free_pose_seed})

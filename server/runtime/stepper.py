@@ -84,8 +84,28 @@ class Stepper:
         return obs
 
     def step(self, action: Action) -> Step:
-        s = self.obs
-        nxt = self._request(action, s)
+        self.send(action)
+        return self.complete(self.receive())
+
+    # A step in three parts, so that a fleet (server/runtime/fleet.py) can send every vehicle its move
+    # before waiting for any answer, and estimate the depth of all the answers in one batch.
+    def send(self, action: Action) -> None:
+        """Sends the move and returns while the vehicle executes it (a link without `publish` moves on
+        `receive`)."""
+        publish = getattr(self.link, "publish", None)
+        self._sent = (self.obs, action, publish is not None)
+        if publish is not None:
+            publish(action, self.obs)
+
+    def receive(self) -> Observation:
+        """The vehicle's answer to the move sent, its depth not yet estimated."""
+        s, action, published = self._sent
+        return self.link.reply() if published else self.link.request(action, s)
+
+    def complete(self, raw: Observation, depth=None) -> Step:
+        """The step the answer makes: its depth (`depth` if estimated already, in a batch), the reward."""
+        s, action, _ = self._sent
+        nxt = self._estimated(raw, action, depth)
         if self.rs is None:
             step = Step(s, action, nxt, None, None)
         else:
@@ -138,10 +158,10 @@ class Stepper:
     def _request(self, action: Action, last: Observation | None = None) -> Observation:
         return self._estimated(self.link.request(action, last), action)
 
-    def _estimated(self, obs: Observation, action: Action | None = None) -> Observation:
+    def _estimated(self, obs: Observation, action: Action | None = None, depth=None) -> Observation:
         moved = getattr(self.depth, "moved", None)
         if moved is not None:  # a motion-cue estimator: the camera's known step since its last frame
             moved(axis_step_m(action))
         # From here on `obs.depth` is the selected estimator's output (for oracle, the sim's).
-        obs.depth = self.depth.estimate(obs.frame, obs.depth)
+        obs.depth = self.depth.estimate(obs.frame, obs.depth) if depth is None else depth
         return obs

@@ -1,0 +1,108 @@
+"""A fleet: many vehicles, one session, one replay, one learner (server/runtime/fleet.py), in process.
+One vehicle is today's session byte for byte; N vehicles in lock-step are one session for a seed."""
+
+import hashlib
+import json
+import sqlite3
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from navren_testing import arena_file
+from server.runtime.session import TrainingSession
+from server.runtime.sim_link import SimLink
+from test_session import N_EXPERT, N_ONLINE, M_PRETRAIN, config, rows, tiny_learner
+
+GOLDEN = json.loads((Path(__file__).parent / "golden_fleet_one.json").read_text())
+
+
+def flown(data: Path) -> dict:
+    """A session's store and weights as the golden file records them."""
+    with sqlite3.connect(data / "replay.sqlite") as db:
+        obs = db.execute("SELECT id, episode, step, jpeg FROM observations ORDER BY id").fetchall()
+    return {"transitions": [[a, round(r, 6), bool(t), bool(e), bool(g), ep, s, s1, s2]
+                            for a, r, t, e, g, ep, s, s1, s2 in rows(data)],
+            "observations": [[i, ep, s, hashlib.sha1(f).hexdigest()] for i, ep, s, f in obs]}
+
+
+@pytest.mark.parametrize("method", ["paper", "navren"])
+def test_a_fleet_of_one_is_the_single_vehicle_session_byte_for_byte(tmp_path, method):
+    """The golden file is what the session stored before it flew fleets (commit 9eafcf9): every
+    transition, every frame's bytes, and the final weights."""
+    golden = GOLDEN[method]
+    cfg = config(method=method)
+    ts = TrainingSession([SimLink(arena_file(tmp_path), seed=2)], cfg, tmp_path / "d", learner=tiny_learner(cfg))
+    st = ts.run()
+    got = flown(tmp_path / "d")
+    assert got["transitions"] == golden["transitions"]
+    assert got["observations"] == golden["observations"]
+    assert st.model_dump(exclude={"rng"}) == golden["state"]
+    for k, v in ts.learner.online.state_dict().items():
+        np.testing.assert_allclose(v.flatten().numpy(), golden["online_weights"][k], atol=2e-6, err_msg=k)
+
+
+def fleet(arena, data, n: int = 2, cfg=None, **kw) -> TrainingSession:
+    cfg = cfg or config()
+    links = [SimLink(arena, seed=2 + i, start=i, vehicle=f"sim{i}") for i in range(n)]
+    return TrainingSession(links, cfg, data, learner=tiny_learner(cfg), **kw)
+
+
+def records(data: Path, event: str) -> list[dict]:
+    lines = (data / "sessions" / "unit" / "metrics.jsonl").read_text().splitlines()
+    return [r for r in map(json.loads, lines) if r["event"] == event]
+
+
+@pytest.fixture(scope="module")
+def two(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("fleet")
+    ts = fleet(arena_file(tmp), tmp / "data")
+    return tmp / "data", ts, ts.run()
+
+
+def test_two_vehicles_spend_one_budget_and_the_learner_holds_the_replay_ratio(two):
+    data, ts, st = two
+    assert (st.n_expert_done, st.n_online_done) == (N_EXPERT, N_ONLINE)
+    assert ts.learner.updates == M_PRETRAIN + N_ONLINE  # utd 1 over all vehicles' data points
+    steps = records(data, "step")
+    assert [r["vehicle"] for r in steps[:4]] == ["sim0", "sim1", "sim0", "sim1"]  # a fixed round-robin
+    per = {v: sum(r["vehicle"] == v for r in steps) for v in ("sim0", "sim1")}
+    assert per["sim0"] + per["sim1"] == N_EXPERT + N_ONLINE and min(per.values()) >= 10
+
+
+def test_each_vehicle_flies_its_own_episodes_and_crash_masks(two):
+    data, ts, st = two
+    steps = records(data, "step")
+    owner: dict[int, set] = {}
+    for r in steps:
+        owner.setdefault(r["episode"], set()).add(r["vehicle"])
+    assert all(len(v) == 1 for v in owner.values())  # an episode is one vehicle's
+    assert {next(iter(v)) for v in owner.values()} == {"sim0", "sim1"}
+    # Within an episode each transition starts where the one before it ended: no vehicle's s' is
+    # another's s.
+    by_episode: dict[int, list] = {}
+    for r in rows(data):
+        if not r[4]:
+            by_episode.setdefault(r[5], []).append(r)
+    chained = [(a, b) for ts_ in by_episode.values() for a, b in zip(ts_, ts_[1:])]
+    assert chained and all(a[8] == b[7] for a, b in chained if not a[2])
+    for v in ("sim0", "sim1"):  # after a crash, the vehicle's next action is not the crash action
+        mine = [r for r in steps if r["vehicle"] == v]
+        after = [(a, b) for a, b in zip(mine, mine[1:]) if a["crash"]]
+        assert all(b["action"] != a["action"] and b["episode"] > a["episode"] for a, b in after)
+    assert st.crashes == sum(r["crash"] for r in steps) >= 2
+
+
+def test_a_lock_step_fleet_is_one_session_for_a_seed(two, tmp_path):
+    data, _, _ = two
+    again = fleet(arena_file(tmp_path), tmp_path / "again")
+    again.run()
+    assert flown(tmp_path / "again") == flown(data)
+
+
+def test_a_fleet_refuses_what_it_cannot_fly(tmp_path):
+    arena = arena_file(tmp_path)
+    with pytest.raises(ValueError, match="ids must differ"):
+        TrainingSession([SimLink(arena, seed=0), SimLink(arena, seed=1)], config(), tmp_path / "a")
+    with pytest.raises(ValueError, match="teleop flies one vehicle"):
+        fleet(arena, tmp_path / "b", cfg=config(expert_source="teleop"))
