@@ -111,6 +111,7 @@ def cmd_bench(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     """Every verb, in `navren --help` order; each verb's module adds its own parser."""
     from server.cli.autotrain import add_autotrain_parser
+    from server.cli.bench_fleet import add_bench_fleet_parser
     from server.cli.bench_learner import add_bench_learner_parser
     from server.cli.bench_train import add_bench_train_parser
     from server.cli.data import add_data_parser
@@ -131,6 +132,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_panel_parsers(sub, bench)  # panel, teleop; bench panel
     add_bench_learner_parser(bench)
     add_bench_train_parser(bench)
+    add_bench_fleet_parser(bench)
     add_depth_parser(sub, bench)  # depth; bench depth
     add_data_parser(sub)
     add_eval_parser(sub)  # eval, baseline
