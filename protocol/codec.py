@@ -14,9 +14,11 @@ import numpy as np
 from pydantic import BaseModel, ValidationError
 
 from protocol.errors import ProtocolError
+from protocol.fleet import FLEET_TYPES, BlobMessage
 from protocol.messages import MESSAGE_TYPES, PROTOCOL_VERSION, Observation
 
 DEFAULT_MAX_BYTES = 8 * 1024 * 1024
+TYPES = {**MESSAGE_TYPES, **FLEET_TYPES}
 # The JPEG quality vehicles send frames at: what acting, the replay store and evaluation all see.
 WIRE_JPEG_QUALITY = 90
 MAX_HEADER_BYTES = 64 * 1024  # a real header is under 1 KB; a big one is an attack on the JSON parser
@@ -37,6 +39,10 @@ def encode(msg: BaseModel, *, frame_encoding: str = "jpeg", jpeg_quality: int = 
         parts.append(_encode_frame(msg, frame_encoding, jpeg_quality))
         if msg.depth is not None:
             parts.append(_encode_depth(msg))
+    elif isinstance(msg, BlobMessage):
+        if missing := [n for n in msg.BLOBS if n not in msg.blobs]:
+            raise ValueError(f"a {type(msg).__name__} needs its {missing} part")
+        parts += [({"name": n, "encoding": "raw", "length": len(msg.blobs[n])}, bytes(msg.blobs[n])) for n in msg.BLOBS]
     header = {
         "v": PROTOCOL_VERSION,
         "type": type(msg).__name__,
@@ -61,7 +67,7 @@ def decode(payload: bytes, attachment: bytes | None, expect: type[M] | None = No
     if header.get("v") != PROTOCOL_VERSION:
         raise ProtocolError("version", f"unknown protocol version {header.get('v')!r} (this side speaks {PROTOCOL_VERSION})")
     name = header.get("type")
-    cls = MESSAGE_TYPES.get(name) if isinstance(name, str) else None
+    cls = TYPES.get(name) if isinstance(name, str) else None
     if cls is None:
         raise ProtocolError("type", f"unknown message type {name!r}")
     if expect is not None and cls is not expect:
@@ -71,7 +77,8 @@ def decode(payload: bytes, attachment: bytes | None, expect: type[M] | None = No
         raise ProtocolError("header", "header has no 'body' object")
     if "v" in cls.model_fields and body.get("v", PROTOCOL_VERSION) != PROTOCOL_VERSION:
         raise ProtocolError("version", f"unknown {name} version {body.get('v')!r}")
-    parts = _split_parts(header.get("parts", []), payload)
+    parts = _split_parts(header.get("parts", []), payload, cls.BLOBS if issubclass(cls, BlobMessage) else
+                         ("frame", "depth"))
     try:
         msg = cls.model_validate(body)
     except ValidationError as e:
@@ -81,6 +88,12 @@ def decode(payload: bytes, attachment: bytes | None, expect: type[M] | None = No
             raise ProtocolError("image", f"observation is {msg.width}x{msg.height}, this vehicle's camera is "
                                          f"{camera[0]}x{camera[1]}")
         _attach_images(msg, parts)
+    elif issubclass(cls, BlobMessage):
+        if missing := [n for n in cls.BLOBS if n not in parts]:
+            raise ProtocolError("parts", f"{name} has no {missing} part")
+        if bad := [n for n, (enc, _) in parts.items() if enc != "raw"]:
+            raise ProtocolError("parts", f"{name} part(s) {bad} are not raw bytes")
+        msg.blobs = {n: bytes(data) for n, (_, data) in parts.items()}
     elif parts:
         raise ProtocolError("parts", f"{name} carries no binary parts, got {sorted(parts)}")
     return msg
@@ -104,7 +117,7 @@ def _header(attachment: bytes | None) -> dict:
     return header
 
 
-def _split_parts(metas, payload: bytes) -> dict[str, tuple[str, memoryview]]:
+def _split_parts(metas, payload: bytes, names=("frame", "depth")) -> dict[str, tuple[str, memoryview]]:
     if not isinstance(metas, list):
         raise ProtocolError("parts", "'parts' is not a list")
     out: dict[str, tuple[str, memoryview]] = {}
@@ -113,7 +126,7 @@ def _split_parts(metas, payload: bytes) -> dict[str, tuple[str, memoryview]]:
         if not isinstance(meta, dict):
             raise ProtocolError("parts", f"part {i} is not an object")
         name, enc, length = meta.get("name"), meta.get("encoding"), meta.get("length")
-        if name not in ("frame", "depth"):
+        if name not in names:
             raise ProtocolError("parts", f"part {i} has unknown name {name!r}")
         if name in out:
             raise ProtocolError("parts", f"part {name!r} appears twice")

@@ -44,6 +44,19 @@ class Keys:
     def session_status(self, sid: str = "*") -> str:
         return f"{self.prefix}/session/{sid}/status"
 
+    # A fleet across machines (protocol/fleet.py): actors' batches, the learner's progress and weights.
+    def fleet_transitions(self, sid: str, actor: str = "*") -> str:
+        return f"{self.prefix}/session/{sid}/fleet/transitions/{actor}"
+
+    def fleet_progress(self, sid: str) -> str:
+        return f"{self.prefix}/session/{sid}/fleet/progress"
+
+    def fleet_weights(self, sid: str) -> str:
+        return f"{self.prefix}/session/{sid}/fleet/weights"
+
+    def alive_actor(self, sid: str, actor: str = "*") -> str:
+        return f"{self.prefix}/alive/actor/{sid}/{actor}"
+
     def vehicle_of(self, key: str) -> str:
         """The vehicle id in a vehicle or liveliness key."""
         parts = str(key).split("/")

@@ -26,7 +26,8 @@ def cmd_router(args) -> int:
     vehicles = [v for v in (args.vehicles or "").split(",") if v]
     try:
         run_router([args.listen or bus.router], _stop_event(), Path(args.access) if args.access else None, bus.prefix,
-                   vehicles, Path(args.config) if args.config else None)
+                   vehicles, Path(args.config) if args.config else None,
+                   [c for c in (args.connect or "").split(",") if c])
     except ValueError as e:
         print(f"navren router: {e}", file=sys.stderr)
         return 2
@@ -110,6 +111,7 @@ def cmd_bench(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """Every verb, in `navren --help` order; each verb's module adds its own parser."""
+    from server.cli.actor import add_actor_parser
     from server.cli.autotrain import add_autotrain_parser
     from server.cli.bench_fleet import add_bench_fleet_parser
     from server.cli.bench_learner import add_bench_learner_parser
@@ -128,6 +130,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True)
     add_bus_verbs(sub)  # router, access, server, sim, drone, drone-emulator, up
     add_train_parser(sub)
+    add_actor_parser(sub)
     bench = add_bench_parser(sub)
     add_panel_parsers(sub, bench)  # panel, teleop; bench panel
     add_bench_learner_parser(bench)
@@ -157,6 +160,8 @@ def add_bus_verbs(sub) -> None:
     p.add_argument("--vehicles", help="named vehicles with their own credentials, comma-separated (e.g. drone0)")
     p.add_argument("--prefix", help="key prefix the access rules cover (default NAVREN_PREFIX or navren)")
     p.add_argument("--config", help="a router.json5 from `navren access`: its authentication and access control")
+    p.add_argument("--connect", metavar="ENDPOINTS", help="other routers to mesh with, comma-separated (a fleet "
+                   "across machines: tcp/learner-host:7447)")
     p.set_defaults(func=cmd_router)
 
     p = sub.add_parser("access", help="write credentials and a zenohd configuration with access control")

@@ -67,6 +67,11 @@ def add_train_parser(sub) -> argparse.ArgumentParser:
                    help="sims to fly, each at its own start and seed, all feeding the one replay (default 1)")
     p.add_argument("--vehicle-ids", type=lambda v: [x for x in v.split(",") if x], metavar="A,B",
                    help="the vehicles on the bus to fly as one fleet (with --attach)")
+    p.add_argument("--actor-ids", type=lambda v: [x for x in v.split(",") if x], metavar="A,B",
+                   help="learn from these actors (`navren actor`, on this bus or a meshed router) instead of "
+                        "flying vehicles here")
+    p.add_argument("--weights-every", type=int, default=50,
+                   help="with --actor-ids: publish the weights every K updates (default 50)")
     for field, flag in FLAGS:
         config_option(p, field, flag)
     add_method_options(p)
@@ -153,6 +158,12 @@ def run_train(args) -> int:
         return _train_inprocess(cfg, args, data_dir)
     procs = []
     try:
+        if getattr(args, "actor_ids", None):
+            if not args.attach:  # the actors' routers mesh with this one
+                host, port = endpoint_port(bus.router)
+                procs.append(spawn("server", "router", "--listen", bus.router, log_path=data_dir / "logs" / "router.log"))
+                wait_port(host, port, proc=procs[0])
+            return _train(bus, cfg, args, data_dir, procs)
         if not args.attach:
             host, port = endpoint_port(bus.router)
             procs.append(spawn("server", "router", "--listen", bus.router, log_path=data_dir / "logs" / "router.log"))
@@ -209,6 +220,8 @@ def _fleet_problem(args) -> str | None:
         return "--vehicle names one vehicle, --vehicle-ids a fleet: give one of them"
     if ids and len(set(ids)) != len(ids):
         return f"--vehicle-ids names a vehicle twice: {ids}"
+    if getattr(args, "actor_ids", None) and (ids or n != 1 or args.vehicle or getattr(args, "inprocess", False)):
+        return "--actor-ids learns from actors' vehicles: drop --vehicles, --vehicle-ids, --vehicle and --inprocess"
     if len(_arenas(args)) > 1 and args.attach:
         return "--arena A,B sets the arenas of the sims this command starts; with --attach they are the vehicles'"
     return None
@@ -309,7 +322,13 @@ def _train(bus: BusSettings, cfg, args, data_dir: Path, procs=()) -> int:
         stop = threading.Event()
         dead = _watch_children(procs, stop)
         try:
-            ts = TrainingSession(_bus_links(zs, bus, cfg, args, stop), cfg, data_dir, resume=args.resume)
+            if getattr(args, "actor_ids", None):
+                from server.runtime.fleet_hub import FleetHub
+
+                hub = FleetHub(zs, bus, cfg.session, args.actor_ids, args.weights_every)
+                ts = TrainingSession([], cfg, data_dir, resume=args.resume, hub=hub)
+            else:
+                ts = TrainingSession(_bus_links(zs, bus, cfg, args, stop), cfg, data_dir, resume=args.resume)
         except (FlightError, ValueError) as e:
             print(f"navren train: {_child_failure(dead[0]) if dead else e}", file=sys.stderr)
             return 2
@@ -360,7 +379,7 @@ def _run_session(ts, cfg, args, data_dir: Path) -> int:
         st = ts.run()
     finally:
         bars.close()
-    arena = ts.info.arena
+    arena = ts.info.arena if ts.info else "the actors' arenas"
     sdir = data_dir / "sessions" / cfg.session
     png = plot_curves(sdir / "metrics.jsonl", sdir / "curves.png", f"{cfg.session} ({arena})")
     ended = outcome(st, cfg, ts.stop_event.is_set())
@@ -368,7 +387,8 @@ def _run_session(ts, cfg, args, data_dir: Path) -> int:
                "expert": st.n_expert_done, "online": st.n_online_done, "episodes": st.episode, "crashes": st.crashes,
                "collisions": st.collisions, "updates": ts.learner.updates, "checkpoint": str(ts.ckpt),
                "curves": str(png)}
-    eval_steps = 0 if args.attach else getattr(args, "eval_steps", 0)  # attached: not our sim's arena to fly
+    # Attached, or learning from actors: not this command's sim to fly.
+    eval_steps = 0 if args.attach or getattr(args, "actor_ids", None) else getattr(args, "eval_steps", 0)
     if eval_steps and ended == "finished":
         summary["quick_eval"] = _quick_eval(_arenas(args)[0], ts.ckpt, eval_steps, not args.no_progress)
     print(f"navren train: {ended}: {st.n_expert_done} expert + {st.n_online_done} online steps, "

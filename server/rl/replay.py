@@ -145,25 +145,58 @@ class ReplayStore:
                               "VALUES (?,?,?,?,?,?,?,?)",
                               (session, int(episode), int(step), bytes(frame), *w, encoding)).lastrowid
 
+    def add_batch(self, session: str, observations: list[tuple], rows: list[TransitionRow]) -> list[int]:
+        """Observations (add_observation's arguments after the session) and the transitions among them in
+        one transaction: all of it is committed, or none (a fleet actor's tick, server/runtime/fleet_hub.py).
+        A row's s_id or s2_id below 0 names this batch's observation -1 - id; others are stored ids.
+        Returns the observations' ids."""
+        for i, (frame, windows, _, _, enc) in enumerate(observations):
+            if not isinstance(frame, (bytes, bytearray)) or not frame:
+                raise ValueError(f"observation {i}: frame must be non-empty bytes")
+            if enc != "jpeg" and not enc.startswith("rgb8:"):
+                raise ValueError(f"observation {i}: unknown frame encoding {enc!r} (jpeg or rgb8:WxH)")
+            if len(windows) != 3 or not all(math.isfinite(float(x)) for x in windows):
+                raise ValueError(f"observation {i}: windows must be 3 finite floats, got {windows!r}")
+        with self._lock:
+            with self._tx() as db:
+                ids = [db.execute("INSERT INTO observations (session, episode, step, jpeg, d_l, d_c, d_r, encoding) "
+                                  "VALUES (?,?,?,?,?,?,?,?)", (session, int(ep), int(step), bytes(frame),
+                                                               *map(float, w), enc)).lastrowid
+                       for frame, w, ep, step, enc in observations]
+
+                def stored(x: int) -> int:
+                    if x < 0 and -1 - x >= len(ids):
+                        raise ValueError(f"row names batch observation {-1 - x}, the batch has {len(ids)}")
+                    return ids[-1 - x] if x < 0 else x
+                resolved = [r._replace(s_id=stored(r.s_id), s2_id=stored(r.s2_id)) for r in rows]
+                self._insert_transitions(db, session, [check_row(i, r) for i, r in enumerate(resolved)])
+            self.evict(session)
+            return ids
+
     def add_transitions(self, session: str, rows: list[TransitionRow | tuple]) -> list[int]:
         clean = [check_row(i, r) for i, r in enumerate(rows)]
         with self._lock:
             with self._tx() as db:
-                want = sorted({x for r in clean for x in (r[0], r[3])})
-                found = {x for (x,) in _in(db, "SELECT id FROM observations WHERE id IN ({})", want)}
-                if missing := [x for x in want if x not in found]:
-                    raise ValueError(f"unknown observation id(s): {missing[:10]}")
-                ids = [db.execute("INSERT INTO transitions (session, origin, s_id, action, reward, s2_id, "
-                                  "terminal, expert, aggregated, episode, step) VALUES (?,?,?,?,?,?,?,?,?,?,?)",
-                                  (session, session, *r)).lastrowid for r in clean]
-            for (own, expert_from), (expert, online) in self._index.items():
-                for r, i in zip(clean, ids):
-                    if r[5] and (session == own or session in expert_from):
-                        expert.append(i)
-                    elif not r[5] and session == own:
-                        online.append(i)
+                ids = self._insert_transitions(db, session, clean)
             self.evict(session)
             return ids
+
+    def _insert_transitions(self, db, session: str, clean: list[tuple]) -> list[int]:
+        """Inside a transaction: the rows, once every observation they name exists; the sample indexes."""
+        want = sorted({x for r in clean for x in (r[0], r[3])})
+        found = {x for (x,) in _in(db, "SELECT id FROM observations WHERE id IN ({})", want)}
+        if missing := [x for x in want if x not in found]:
+            raise ValueError(f"unknown observation id(s): {missing[:10]}")
+        ids = [db.execute("INSERT INTO transitions (session, origin, s_id, action, reward, s2_id, "
+                          "terminal, expert, aggregated, episode, step) VALUES (?,?,?,?,?,?,?,?,?,?,?)",
+                          (session, session, *r)).lastrowid for r in clean]
+        for (own, expert_from), (expert, online) in self._index.items():
+            for r, i in zip(clean, ids):
+                if r[5] and (session == own or session in expert_from):
+                    expert.append(i)
+                elif not r[5] and session == own:
+                    online.append(i)
+        return ids
 
     def sample(self, n: int, rng: np.random.Generator, *, session: str, expert_only: bool = False,
                expert_from: tuple[str, ...] = ()) -> list[Transition]:

@@ -15,12 +15,15 @@ log = logging.getLogger("navren.router")
 
 
 def run_router(listen: list[str], stop: threading.Event, access: Path | None = None, prefix: str = "navren",
-               vehicles: list[str] = (), config: Path | None = None) -> None:
+               vehicles: list[str] = (), config: Path | None = None, connect: list[str] = ()) -> None:
     """`access`: a folder of credentials (made there on first use); then only known users connect,
     each limited to its role's keys (server/access.py). `config`: a zenohd configuration written by
     `navren access` (the compose router's), for its authentication and access control. Without
-    either the router is open (the loopback default)."""
-    conf = zenoh_config("router", listen=listen)
+    either the router is open (the loopback default). `connect`: other routers to mesh with (another
+    machine's: a fleet's actors and learner, docs/architecture.md), retried until they answer."""
+    conf = zenoh_config("router", listen=listen, connect=connect)
+    if connect:
+        conf.insert_json5("connect/exit_on_failure", "false")
     rc = router_config(access, prefix, list(vehicles), listen) if access is not None else None
     if config is not None:
         try:

@@ -83,23 +83,32 @@ class TrainingSession(Acting):
     `learner`, `depth`: made from `cfg` unless given (a given store stays open: its owner closes it)."""
 
     def __init__(self, link: Link | Sequence[Link], cfg: SessionConfig, data_dir: str | Path, resume: bool = False,
-                 on_step=None, *, store: ReplayStore | None = None, learner: Learner | None = None, depth=None):
+                 on_step=None, *, store: ReplayStore | None = None, learner: Learner | None = None, depth=None,
+                 hub=None):
         self.links = list(link) if isinstance(link, Sequence) else [link]
-        self.cfg, self.on_step = cfg, on_step
+        self.cfg, self.on_step, self.hub = cfg, on_step, hub
         self.link = self.links[0] if self.links else None
         self._own_store, self.store = store is None, store
         try:
             self._check_fleet()
-            self.vid, self.info = self.link.vid, self.link.info
+            self.vid, self.info = (self.link.vid, self.link.info) if self.link else (f"actors:{hub.ids}", None)
             self._setup(data_dir, resume, learner, depth)
         except BaseException:  # a session that cannot start leaves no link or store of its own open
             for each in self.links:
                 each.close()
+            if hub is not None:
+                hub.close()
             if self._own_store and self.store is not None:
                 self.store.close()
             raise
 
     def _check_fleet(self) -> None:
+        if self.hub is not None:  # the actors fly: the learner's own vehicles would need grants of their own
+            if self.links:
+                raise ValueError("a session's vehicles are either its own or its actors', not both")
+            if self.cfg.lockstep or self.cfg.expert_source == "teleop":
+                raise ValueError("actors fly free-running with the scripted expert: no --lockstep, no teleop")
+            return
         if not self.links:
             raise ValueError("a session needs a vehicle")
         if len(ids := [x.vid for x in self.links]) != len(set(ids)):
@@ -136,7 +145,15 @@ class TrainingSession(Acting):
         self.rng = np.random.default_rng(cfg.seed)
         if self.state.rng:
             self.rng.bit_generator.state = self.state.rng
-        self.expert = ScriptedExpert(self.info.hfov_deg, self.info.vfov_deg, cap_m=cfg.reward.depth_cap_m)
+        self._setup_acting(depth)
+        self.metrics = open(self.dir / "sessions" / self.sid / "metrics.jsonl", "a", buffering=1)
+        self.tensorboard = TensorBoardLog(self.dir / "sessions" / self.sid)  # event files beside it
+
+    def _setup_acting(self, depth) -> None:
+        """What flies the vehicles: the expert, teleop's queue, the estimators and each vehicle's stepper."""
+        cfg = self.cfg
+        self.expert = ScriptedExpert(self.info.hfov_deg, self.info.vfov_deg, cap_m=cfg.reward.depth_cap_m) \
+            if self.info is not None else None  # a learner whose vehicles are actors' (server/runtime/fleet_hub.py)
         self.expert_commands = CommandQueue()  # bounded; land and emergency go first
         # Hooks for a live view (the panel): each SessionStatus and metrics record as it happens.
         self.on_status = None  # callable(session, SessionStatus)
@@ -149,9 +166,7 @@ class TrainingSession(Acting):
         self.runs = [VehicleRun(x, Stepper(x, d, cfg.reward, cfg.d_recover, cfg.max_recover_steps), self.state.episode + i)
                      for i, (x, d) in enumerate(zip(self.links, depths))]
         self.state.episode += len(self.runs) - 1  # the newest episode begun
-        self.stepper = self.runs[0].stepper
-        self.metrics = open(self.dir / "sessions" / self.sid / "metrics.jsonl", "a", buffering=1)
-        self.tensorboard = TensorBoardLog(self.dir / "sessions" / self.sid)  # event files beside it
+        self.stepper = self.runs[0].stepper if self.runs else None
         self.stop_event = threading.Event()
 
     def submit_expert(self, action: Action | str) -> None:
@@ -181,6 +196,8 @@ class TrainingSession(Acting):
                              "preset": cfg.preset, "depth_estimator": self.depth.name,
                              "camera_only": self.depth.camera_only, "resume_at": st.n_online_done}))
         self._save_state()  # resumable (with its config) even if killed before the first checkpoint
+        if self.hub is not None:
+            self.hub.start(self)
         try:
             for run in self.runs:
                 try:
@@ -208,6 +225,8 @@ class TrainingSession(Acting):
             st.resume_phase = "online" if st.phase == "recover" else st.phase
             st.phase = "stopped"
             self.checkpoint(final=True)
+            if self.hub is not None:
+                self.hub.finish(self)
             for link in self.links:
                 link.close()
             self.metrics.close()
@@ -222,7 +241,8 @@ class TrainingSession(Acting):
     def snapshot(self) -> Snapshot:
         rejected = getattr(self.link, "rejected", None)
         return Snapshot(self.state.model_copy(), self.learner.updates, self.worker.last.get("loss"), self.depth.name,
-                        self.recording, self.stepper.obs, dict(rejected.by_reason) if rejected else {},
+                        self.recording, self.stepper.obs if self.stepper else None,
+                        dict(rejected.by_reason) if rejected else {},
                         {run.vid: run.stepper.obs for run in self.runs})
 
     def _step(self, run: VehicleRun, action: Action, q, greedy, step: Step) -> bool:
@@ -287,6 +307,8 @@ class TrainingSession(Acting):
             self._publish_status(run, None, None)
         log.info(json.dumps({"event": "pretrain", "session": self.sid, "updates": self.cfg.m_pretrain,
                              "expert": st.n_expert_done}))
+        if self.hub is not None:
+            self.hub.publish(self)  # the actors hover meanwhile
         if st.n_expert_done:
             self.worker.expert_only = True
             self.worker.allow(self.cfg.m_pretrain)
@@ -294,6 +316,8 @@ class TrainingSession(Acting):
             self.worker.expert_only = False
         st.phase = "online"
         self.checkpoint()
+        if self.hub is not None:  # the actors fly on, on the pre-trained weights
+            self.hub.publish(self, weights=True)
 
     def _recover(self, run: VehicleRun, crash_action: Action, expert: bool) -> None:
         """The stepper recovers; this stores the §IV-D.b aggregated data points of its states.
@@ -366,7 +390,7 @@ class TrainingSession(Acting):
         st = self.state
         self.store.save_state(self.sid, {"state": st.model_dump(), "config": self.cfg.model_dump(mode="json"),
                                          "vehicle": self.vid, "vehicles": [run.vid for run in self.runs],
-                                         "arena": self.info.arena, "t": time.time()})
+                                         "arena": self.info.arena if self.info else None, "t": time.time()})
 
     def _write(self, record: dict) -> None:
         self.metrics.write(json.dumps({"t": round(time.time(), 3), **record}) + "\n")

@@ -26,6 +26,8 @@ class Acting:
         """One command of Algorithm 2 for each vehicle flying: every move is sent before any answer is
         awaited, and the answers are taken in the vehicles' order (one vehicle: one command). A vehicle
         lost costs its pending move, nothing committed. False when the session ends (a teleop land)."""
+        if self.hub is not None:  # the actors fly: this session stores what they send
+            return self.hub.tick(self)
         self._rejoin()
         flying = [run for run in self.runs if run.away is None]
         if not flying:  # every vehicle away: wait for one
@@ -83,6 +85,10 @@ class Acting:
                 self._end_episode(run, obs)
                 run.s_id = self._store_obs(run, obs)
 
+    def _p_greedy(self, i: int) -> float:
+        """The paper's ε (the greedy action's probability) of the i-th data point from now."""
+        return greedy_probability(self.state.n_online_done + 1 + i, self.cfg.b_eps or max(1, self.cfg.n_online))
+
     def _wait_for_vehicle(self, run: VehicleRun, why: VehicleLost) -> Observation | None:
         """Pauses (status `waiting`) until the vehicle answers again; None if stopped meanwhile."""
         tick = lambda: self._publish_status(run, None, None, phase="waiting")  # noqa: E731
@@ -132,8 +138,8 @@ class Acting:
         with self.worker.lock:
             q = self.learner.q_values(np.stack([run.stepper.obs.frame for run in runs]))
         out = []
-        for i, run in enumerate(runs):  # the i-th data point from now: its ε
-            p = greedy_probability(st.n_online_done + 1 + i, self.cfg.b_eps or max(1, self.cfg.n_online))
+        for i, run in enumerate(runs):
+            p = self._p_greedy(i)
             masked = {LEARNED_ACTIONS.index(a) for a in run.stepper.mask if a in LEARNED_ACTIONS} \
                 | self.learner.reversal(run.last)
             a, greedy, qa = self.learner.act_on(q[i], p, self.rng, masked)
