@@ -6,12 +6,14 @@ data points/s, learner updates/s, the replay ratio reached (updates per data poi
 step period (one command to the next) at p50 and p99, and where the acting thread's time goes
 (choosing the action, depth, waiting on the vehicles, waiting on the learner to keep the replay
 ratio, the rest: storing and bookkeeping) beside the
-learner thread's ms per update. `learner_bound_ratio` is the wall time of a paper-budget run (3000 data
+learner thread's ms per update. Each N is measured again with its vehicles behind a second router, meshed with the learner's,
+flown by an actor process (`via`). `learner_bound_ratio` is the wall time of a paper-budget run (3000 data
 points) at this rate over 3000 × the learner's ms per update: near 1 the learner is the bound, above 1
 acting is. A second table gives the per-frame cost of batched inference (depth, Q) against N on real
 renders (server/runtime/fleet.py).
 """
 
+import argparse
 import logging
 import statistics
 import sys
@@ -93,6 +95,66 @@ def run_fleet(n: int, online_per_vehicle: int, expert: int, depth: str, seed: in
             return _measure(ts, n)
     finally:
         stop_all(procs)
+
+
+def run_actor_fleet(n: int, online_per_vehicle: int, expert: int, depth: str, seed: int, work: Path) -> dict:
+    """The same session with its vehicles behind a second router: an actor process flies them and the
+    learner (here) stores its batches (docs/architecture.md, "A fleet across machines")."""
+    import json
+
+    from server.runtime.fleet_hub import FleetHub
+    from server.runtime.session import TrainingSession
+    from server.runtime.session_config import SessionConfig
+
+    (pa, pb), sid = (free_port(), free_port()), f"actor{n}"
+    a, b = f"tcp/127.0.0.1:{pa}", f"tcp/127.0.0.1:{pb}"
+    logs = work / f"logs-actor-{n}"
+    logs.mkdir(parents=True, exist_ok=True)
+    procs = [spawn("server", "router", "--listen", a, log_path=logs / "routerA.log")]
+    try:
+        wait_port("127.0.0.1", pa, proc=procs[0])
+        procs.append(spawn("server", "router", "--listen", b, "--connect", a, log_path=logs / "routerB.log"))
+        wait_port("127.0.0.1", pb, proc=procs[1])
+        for i in range(n):
+            procs.append(spawn("sim_client", "--arena", "hallway", "--router", b, "--prefix", "fleetA",
+                               "--vehicle", f"sim{i}", "--seed", str(seed + i), "--start", str(i % 2),
+                               log_path=logs / f"sim{i}.log"))
+        cfg = SessionConfig(session=sid, arena="hallway", n_expert=expert, m_pretrain=expert,
+                            n_online=online_per_vehicle * n, depth_estimator=depth, device="cpu",
+                            checkpoint_every=10**6, seed=seed)
+        bus = BusSettings(router=a, prefix="fleetA")
+        with open_session(bus) as zs:
+            ts = TrainingSession([], cfg, work / f"data-actor-{n}", hub=FleetHub(zs, bus, sid, ["a1"]))
+            procs.append(spawn("server", "actor", "--session", sid, "--actor", "a1", "--vehicle-ids",
+                               ",".join(f"sim{i}" for i in range(n)), "--router", b, "--prefix", "fleetA",
+                               "--data-dir", str(work / f"act-{n}"), log_path=logs / "actor.log"))
+            timers, mark = Timers(), {}
+            timers.wrap(ts.learner, "update", "learner")
+
+            def on_record(s, rec):
+                if rec.get("event") == "batch" and rec.get("phase") == "online" and "t0" not in mark:
+                    timers.reset()
+                    mark.update(t0=time.perf_counter(), points=s.state.n_online_done, updates=s.learner.updates)
+            ts.on_record = on_record
+            st = ts.run()
+        wall = time.perf_counter() - mark["t0"]
+    finally:
+        stop_all(procs)
+    points, updates = st.n_online_done - mark["points"], ts.learner.updates - mark["updates"]
+    ms_update = 1e3 * timers.total["learner"] / max(1, timers.count["learner"])
+    steps = [json.loads(x) for x in (work / f"act-{n}" / "actors" / "a1" / "metrics.jsonl").read_text().splitlines()]
+    periods = defaultdict(list)
+    for v in {r["vehicle"] for r in steps if r.get("event") == "step"}:
+        ts_ = [r["t"] for r in steps if r.get("event") == "step" and r.get("vehicle") == v and r["phase"] == "online"]
+        periods[v] = [1e3 * (y - x) for x, y in zip(ts_, ts_[1:])]
+    all_periods = [p for ps in periods.values() for p in ps]
+    return {"vehicles": n, "via": "an actor behind a second router", "data_points_per_s": round(points / wall, 3),
+            "updates_per_s": round(updates / wall, 3), "replay_ratio": round(updates / max(1, points), 3),
+            "learner_bound_ratio": round((wall / max(1, points)) / (ms_update / 1e3), 2) if ms_update else None,
+            "ms_per_update": round(ms_update, 1), "online_points": points, "wall_s": round(wall, 1),
+            "step_period_ms": {"p50": _pct(all_periods, 50), "p99": _pct(all_periods, 99),
+                               "per_vehicle_p50": {v: _pct(ps, 50) for v, ps in sorted(periods.items())}},
+            "depth_estimator": depth, "crashes": st.crashes, "collisions": st.collisions}
 
 
 def _measure(ts, n: int) -> dict:
@@ -189,15 +251,19 @@ def bench_fleet(args) -> int:
         for n in sizes:
             print(f"bench fleet: {n} vehicle(s) ...", file=sys.stderr, flush=True)
             rows.append(run_fleet(n, args.online, args.expert, args.depth, args.seed, Path(tmp)))
+        actor_rows = [run_actor_fleet(n, args.online, args.expert, args.depth, args.seed, Path(tmp))
+                      for n in (sizes if args.actor else [])]
     inference = inference_costs(sizes)
     for r, inf in zip(rows, inference):
-        r.update(inference_ms_per_frame=inf, machine=machine())
-    _print(rows)
-    write_json(args.json, rows)
+        r.update(via="this process", inference_ms_per_frame=inf, machine=machine())
+    for r in actor_rows:
+        r["machine"] = machine()
+    _print(rows, actor_rows)
+    write_json(args.json, rows + actor_rows)
     return 0
 
 
-def _print(rows: list[dict]) -> None:
+def _print(rows: list[dict], actor_rows: list[dict]) -> None:
     print(f"fleet: one session, N sims over a loopback router, {rows[0]['depth_estimator']} depth; {machine()}")
     print(f"{'N':>3}{'points/s':>10}{'updates/s':>11}{'ratio':>7}{'period p50/p99 ms':>19}{'learner-bound':>15}"
           f"{'ms/update':>11}  acting s (choose/depth/vehicles/learner wait/other)")
@@ -212,6 +278,11 @@ def _print(rows: list[dict]) -> None:
         i = r["inference_ms_per_frame"]
         print(f"{r['vehicles']:>3}  {i['depth_onnx_each_ms']} / {i['depth_torch_batch_ms']} / {i['q_batch_ms']} / "
               f"{i['q_each_ms']}")
+    for r in actor_rows:
+        p = r["step_period_ms"]
+        print(f"{r['vehicles']:>3} via {r['via']}: {r['data_points_per_s']:.2f} points/s, {r['updates_per_s']:.2f} "
+              f"updates/s, ratio {r['replay_ratio']:.2f}, period p50/p99 {p['p50']}/{p['p99']} ms, learner-bound "
+              f"{r['learner_bound_ratio']}, {r['ms_per_update']} ms/update")
     print(f"\nmedian points/s per vehicle: {statistics.median(r['data_points_per_s'] / r['vehicles'] for r in rows):.2f}")
 
 
@@ -223,6 +294,8 @@ def add_bench_fleet_parser(bench_subparsers):
     b.add_argument("--expert", type=int, default=10, help="expert data points (and pre-training updates) first")
     b.add_argument("--depth", default="learned", choices=["learned", "oracle"], help="the session's depth")
     b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--actor", action=argparse.BooleanOptionalAction, default=True,
+                   help="also each N behind a second router, flown by `navren actor` (default on)")
     b.add_argument("--json", required=True, help="write the rows here (a list, one per N)")
     b.set_defaults(func=bench_fleet)
     return b

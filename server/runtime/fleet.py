@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from protocol import Observation
-from server.runtime.link import Link, VehicleLost, VehicleNotExecuting
+from server.runtime.link import Link, VehicleLost
 from server.runtime.stepper import Stepper
 
 
@@ -30,26 +30,32 @@ class VehicleRun:
     length: int = 0
     dist: float = 0.0
     away: VehicleLost | None = None  # why it stopped answering (None: flying)
-    away_arrivals: int = -1  # its arrivals then: it is back once they grow (or, -1, once present)
+    seen: int = 0  # the link's arrivals when it last answered: it is back once they grow past them
 
     @property
     def vid(self) -> str:
         return self.link.vid
 
     def left(self, why: VehicleLost) -> None:
-        """It stopped answering: skipped until it comes back (a vehicle that does not execute must arrive anew)."""
+        """It stopped answering: skipped until it arrives anew (its liveliness token declared again), so
+        that the others never wait on a vehicle that is still gone."""
         self.away = why
-        self.away_arrivals = self.link.arrivals if isinstance(why, VehicleNotExecuting) else -1
 
     def back(self) -> Observation | None:
         """Its view if it has come back (a new episode starts there), else None."""
-        if self.link.arrivals <= self.away_arrivals or not self.link.present.is_set():
+        if self.link.arrivals <= self.seen or not self.link.present.is_set():
             return None
         try:
             obs = self.stepper.observe()
         except VehicleLost:
             return None
-        self.away = None
+        self.away, self.seen = None, self.link.arrivals
+        return obs
+
+    def receive(self) -> Observation:
+        """The answer to the move sent (the stepper's), noting that the vehicle answered."""
+        obs = self.stepper.receive()
+        self.seen = self.link.arrivals
         return obs
 
 

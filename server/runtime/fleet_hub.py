@@ -211,29 +211,16 @@ class FleetHub:
             s.checkpoint()
 
     def _grant(self, s) -> dict[str, Grant]:
-        """Each live actor may fly one tick of its vehicles ahead, within the phase's budget and, online,
-        as far as the learner has kept up with the replay ratio."""
         st, cfg = s.state, s.cfg
         with self._lock:
             alive = set(self.alive)
-        live = [a for a in self.ids if a in alive and a in self.books]
-        for a, book in self.books.items():
-            if a not in live:  # gone: what it was granted and did not send is free again
+        live = [self.books[a] for a in self.ids if a in alive and a in self.books]
+        for book in self.books.values():
+            if book not in live:  # gone: what it was granted and did not send is free again
                 book.allowed = book.ingested
-        if st.phase == "expert":
-            room = cfg.n_expert - st.n_expert_done
-        elif st.phase == "online":
-            slack = sum(self.books[a].vehicles for a in live)
-            kept_up = int((s.learner.updates - cfg.m_pretrain) / cfg.utd) + slack  # data points the learner allows
-            room = min(cfg.n_online - st.n_online_done, kept_up - st.n_online_done)
-        else:
-            room = 0
-        room -= sum(self.books[a].allowed - self.books[a].ingested for a in live)
-        for a in live:
-            book = self.books[a]
-            more = max(0, min(room, book.vehicles - (book.allowed - book.ingested)))
-            book.allowed += more
-            room -= more
+        room = grantable(st.phase, cfg.n_expert - st.n_expert_done, cfg.n_online - st.n_online_done,
+                         st.n_online_done, s.learner.updates - cfg.m_pretrain, cfg.utd, sum(b.vehicles for b in live))
+        share(room, live)
         return {a: Grant(run=b.run, allowed=b.allowed, ingested=b.ingested) for a, b in self.books.items()}
 
     def publish(self, s, weights: bool = False, phase: str | None = None) -> None:
@@ -268,6 +255,28 @@ class FleetHub:
     def close(self) -> None:
         for x in (self._alive, self._sub, self._queryable, self._weights_pub, self._progress):
             x.undeclare()
+
+
+def grantable(phase: str, expert_left: int, online_left: int, online_done: int, online_updates: int, utd: float,
+              slack: int) -> int:
+    """Data points the live actors may hold granted at once: what is left of the phase's budget and,
+    online, no more than the learner has kept up with (`online_updates` / utd), plus `slack` (one tick
+    of every live actor's vehicles, so that acting overlaps the last updates)."""
+    if phase == "expert":
+        return max(0, expert_left)
+    if phase == "online":
+        return max(0, min(online_left, int(online_updates / utd) + slack - online_done))
+    return 0
+
+
+def share(room: int, books: list[ActorBook]) -> None:
+    """Grants `room` data points among `books` in their order, each up to one tick of its vehicles held;
+    what they hold already (granted, not yet stored) counts against the room."""
+    room -= sum(b.allowed - b.ingested for b in books)
+    for b in books:
+        more = max(0, min(room, b.vehicles - (b.allowed - b.ingested)))
+        b.allowed += more
+        room -= more
 
 
 def latest_weights(zsession: zenoh.Session, bus: BusSettings, sid: str, timeout_s: float = 5.0) -> Weights | None:

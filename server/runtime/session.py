@@ -200,6 +200,7 @@ class TrainingSession(Acting):
             self.hub.start(self)
         try:
             for run in self.runs:
+                run.seen = run.link.arrivals
                 try:
                     obs = run.stepper.observe()
                 except VehicleLost as e:

@@ -43,7 +43,7 @@ class Acting:
         answers: list = []
         for run in flying:
             try:
-                answers.append(run.stepper.receive())
+                answers.append(run.receive())
             except VehicleLost as e:
                 answers.append(e)
         got = [(run, a) for run, a in zip(flying, answers) if not isinstance(a, VehicleLost)]
