@@ -2,7 +2,8 @@
 #   router   the official Zenoh router (zenohd), the only link between server and vehicles
 #   server   the control panel: training sessions, learner, replay store, checkpoints (/data)
 #   sim      one pybullet vehicle in the hallway; `--scale sim=4` gives four, each its own id
-#   trainer  starts a training session on every vehicle once all of the above are healthy
+#   trainer  starts a training session once all of the above are healthy: the sims together as one
+#            fleet (one replay, one learner; NAVREN_TRAIN_FLEET=false: one session per vehicle)
 #   drone    (profile drone) a real AR.Drone 2.0 instead of the sim, see the README
 # GPU: add `-f compose.gpu.yaml`. Settings are NAVREN_* variables (the shell or .env);
 # the ones left empty below pass through only when set.
@@ -140,6 +141,7 @@ services:
       NAVREN_TRAIN_EXPERT_SOURCE:
       NAVREN_TRAIN_KINDS:
       NAVREN_TRAIN_MAX_SESSIONS:
+      NAVREN_TRAIN_FLEET: ${NAVREN_TRAIN_FLEET:-true}
     volumes:
       - navren-data:/data:ro
     depends_on:

@@ -1,16 +1,21 @@
-"""`navren autotrain`: give every vehicle on the bus a training session, one per vehicle.
+"""`navren autotrain`: give every vehicle on the bus a training session.
 
 It drives the panel's REST API (the server that owns sessions, replay and checkpoints),
-so it is the compose stack's "a session starts as soon as everything is healthy" and
-still right after `--scale sim=4`: each vehicle that appears gets its own session.
-A session that failed (a vehicle restarted, say) is started again and resumes from its
-checkpoint; one that finished or that someone stopped is left alone.
+so it is the compose stack's "a session starts as soon as everything is healthy". By default
+each vehicle that appears gets its own session; with `fleet` (NAVREN_TRAIN_FLEET, compose's
+default) the sims alive together become one session, one replay and one learner, once no new
+one has appeared for `settle_s` (so that `--scale sim=4` trains one session with all four).
+A real drone keeps a session of its own (its expert is teleop). A session that failed (a vehicle
+restarted, say) is started again and resumes from its checkpoint; one that finished or that
+someone stopped is left alone.
 """
 
+import argparse
 import itertools
 import json
 import logging
 import threading
+import time
 import urllib.error
 import urllib.request
 from pathlib import Path
@@ -48,6 +53,8 @@ class AutoTrainSettings(BaseSettings):
     depth_model: str | None = None
     checkpoint_every: int | None = Field(default=None, ge=1)
     poll_s: float = Field(default=2.0, gt=0.0)
+    fleet: bool = Field(default=False, description="the sims alive together fly one session (a fleet)")
+    settle_s: float = Field(default=10.0, ge=0.0, description="fleet: no new sim for this long before it starts")
     heartbeat: Path | None = Field(default=None, description="touched after each poll that reached the panel")
 
 
@@ -81,6 +88,7 @@ class AutoTrainer:
         self.s, self.api = s, PanelClient(s.panel, s.token)
         self.seeds = itertools.count()
         self._said: dict[str, str] = {}  # vehicle -> the last thing logged about it (no repeats every poll)
+        self._waiting: tuple[tuple[str, ...], float] | None = None  # fleet: the sims seen, since when
 
     def say(self, key: str, msg: str, level=logging.INFO) -> None:
         if self._said.get(key) != msg:
@@ -93,8 +101,10 @@ class AutoTrainer:
             self.api.token = read_token(self.s.token_file)  # the panel writes it on its first start
         _, vehicles = self._get("/api/v1/vehicles")
         _, sessions = self._get("/api/v1/sessions")
-        latest = {ps["vehicle"]: ps for ps in sorted(sessions, key=lambda ps: ps["created"])}
+        latest = {vid: ps for ps in sorted(sessions, key=lambda ps: ps["created"])
+                  for vid in ps.get("vehicles") or [ps["vehicle"]]}
         running = sum(ps["running"] for ps in sessions)
+        fleet: list[str] = []  # fleet mode: the sims with no session yet
         for v in vehicles:
             vid, kind = v["id"], (v.get("info") or {}).get("kind")
             if kind is None:
@@ -107,12 +117,33 @@ class AutoTrainer:
             if ps is not None and ps["state"] in ("starting", "running", "stopping", "finished", "stopped"):
                 self.say(vid, f"{vid}: session {ps['id']} {ps['state']}")
                 continue
+            if self.s.fleet and kind == "sim" and ps is None:
+                fleet.append(vid)
+                continue
             if self.s.max_sessions and running >= self.s.max_sessions:
                 self.say(vid, f"{vid}: not trained, {running} sessions run already "
                               f"(NAVREN_TRAIN_MAX_SESSIONS={self.s.max_sessions})", logging.WARNING)
                 continue
             if self._start(vid, kind, ps):
                 running += 1
+        if fleet:
+            self._start_fleet(sorted(fleet), running)
+
+    def _start_fleet(self, sims: list[str], running: int) -> None:
+        """One session for the sims, once the set has held still for settle_s (a scale-up is still arriving)."""
+        seen, now = tuple(sims), time.monotonic()
+        if self._waiting is None or self._waiting[0] != seen:
+            self._waiting = (seen, now)
+        key = "fleet:" + ",".join(sims)
+        if now - self._waiting[1] < self.s.settle_s:
+            self.say(key, f"fleet of {len(sims)} ({', '.join(sims)}): starting once no new sim appears for "
+                          f"{self.s.settle_s:.0f} s")
+            return
+        if self.s.max_sessions and running >= self.s.max_sessions:
+            self.say(key, f"fleet {sims}: not trained, {running} sessions run already", logging.WARNING)
+            return
+        if self._start(sims[0], "sim", None, more=sims[1:]):
+            self._waiting = None
 
     def _get(self, path: str):
         status, body = self.api.call("GET", path)
@@ -120,9 +151,10 @@ class AutoTrainer:
             raise OSError(f"GET {path}: {status} {body}")
         return status, body
 
-    def _start(self, vid: str, kind: str, ps: dict | None) -> bool:
-        if ps is None:  # a new vehicle: its own session; a failed one is started again and resumes
-            status, body = self.api.call("POST", "/api/v1/sessions", self._body(vid, kind))
+    def _start(self, vid: str, kind: str, ps: dict | None, more: list[str] = ()) -> bool:
+        if ps is None:  # a new vehicle: its own session (with `more`: a fleet's); a failed one resumes
+            status, body = self.api.call("POST", "/api/v1/sessions", {**self._body(vid, kind),
+                                                                       **({"vehicles": list(more)} if more else {})})
             if status == 401:
                 raise TokenRefused(body["detail"])
             if status != 201:
@@ -136,7 +168,8 @@ class AutoTrainer:
             self.say(vid, f"{vid}: session {ps['id']} did not start ({status}): {body['detail']}", logging.WARNING)
             return False
         cfg = body["config"]
-        self.say(vid, f"{vid}: session {ps['id']} started ({kind}, expert {cfg['expert_source']} "
+        fleet = f" with {', '.join(more)}" if more else ""
+        self.say(vid, f"{vid}: session {ps['id']} started{fleet} ({kind}, expert {cfg['expert_source']} "
                       f"{cfg['n_expert']}, online {cfg['n_online']}, depth {cfg['depth_estimator']})")
         return True
 
@@ -177,12 +210,15 @@ def add_autotrain_parser(sub) -> None:
     p.add_argument("--preset", choices=PRESETS, help="learner preset (default NAVREN_TRAIN_PRESET or cpu)")
     p.add_argument("--max-sessions", type=int, help="running sessions at most (default 0: one per vehicle)")
     p.add_argument("--heartbeat", help="file touched after each poll that reached the panel (a healthcheck reads it)")
+    p.add_argument("--fleet", action=argparse.BooleanOptionalAction, default=None,
+                   help="the sims alive together fly one session (default NAVREN_TRAIN_FLEET or off)")
+    p.add_argument("--settle-s", type=float, help="fleet: start once no new sim appeared for this long (default 10)")
     p.set_defaults(func=cmd_autotrain)
 
 
 def cmd_autotrain(args) -> int:
-    over = {k: getattr(args, k) for k in ("panel", "expert", "online", "pretrain", "preset", "max_sessions", "heartbeat")
-            if getattr(args, k) is not None}
+    over = {k: getattr(args, k) for k in ("panel", "expert", "online", "pretrain", "preset", "max_sessions", "heartbeat",
+                                          "fleet", "settle_s") if getattr(args, k) is not None}
     try:
         trainer = AutoTrainer(AutoTrainSettings(**over))
     except ValueError as e:

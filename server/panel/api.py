@@ -138,15 +138,16 @@ async def session_events(ps: Session, request: Request):
 
 @router.get("/sessions/{sid}/frame.jpg", response_class=Response,
             responses={200: {"content": {"image/jpeg": {}}}, 404: {"description": "no frame yet"}})
-def session_frame(ps: Session) -> Response:
-    return Response(ps.frame(), media_type="image/jpeg", headers=NO_CACHE)
+def session_frame(ps: Session, vehicle: Annotated[str | None, Query(pattern=ID)] = None) -> Response:
+    """The newest camera frame of the session's vehicle (a fleet's: `?vehicle=`, default its first)."""
+    return Response(ps.frame(vehicle), media_type="image/jpeg", headers=NO_CACHE)
 
 
 @router.get("/sessions/{sid}/depth.png", response_class=Response,
             responses={200: {"content": {"image/png": {}}}, 404: {"description": "no depth map yet"}})
-def session_depth(ps: Session) -> Response:
+def session_depth(ps: Session, vehicle: Annotated[str | None, Query(pattern=ID)] = None) -> Response:
     """The depth map the reward used, with its left, centre and right windows (the paper's Fig. 2)."""
-    return Response(ps.depth(), media_type="image/png", headers=NO_CACHE)
+    return Response(ps.depth(vehicle), media_type="image/png", headers=NO_CACHE)
 
 
 @router.get("/sessions/{sid}/episodes")

@@ -35,9 +35,11 @@ class PanelError(Exception):
 
 
 class PanelSession:
-    def __init__(self, cfg: SessionConfig, vehicle: str, arena: str | None, data_dir: Path,
+    def __init__(self, cfg: SessionConfig, vehicles: list[str], arena: str | None, data_dir: Path,
                  hub: EventHub, directory: VehicleDirectory):
-        self.cfg, self.id, self.vehicle, self.arena = cfg, cfg.session, vehicle, arena
+        # A fleet's first vehicle is the one its trajectory, arena and evaluation are of.
+        self.cfg, self.id, self.vehicles, self.arena = cfg, cfg.session, list(vehicles), arena
+        self.vehicle = self.vehicles[0]
         self.hub, self.directory = hub, directory
         self.state, self.error, self.created = "created", None, time.time()
         self.ts: TrainingSession | None = None
@@ -50,26 +52,26 @@ class PanelSession:
         self._losses: list[float] = []
         self._collisions = 0
         self._episode = 0
-        self._frame: tuple[int, bytes] | None = None
-        self._depth: tuple[int, bytes] | None = None
+        self._frame: tuple[str, int, bytes] | None = None  # (vehicle, seq, image): the last one drawn
+        self._depth: tuple[str, int, bytes] | None = None
         self.outputs = SessionOutputs(data_dir, self.id)
 
     # -- hooks, on the session's thread -----------------------------------------------
     def on_status(self, ts: TrainingSession, status) -> None:
         snap = ts.snapshot()
-        obs = snap.obs
+        obs = snap.vehicles.get(status.vehicle, snap.obs)
         pose = obs.pose if obs is not None else None
         boxes = None
         if obs is not None and obs.depth is not None:
             w = depth_values(obs.depth, self.cfg.reward)
             boxes = window_boxes((w.left, w.centre, w.right), obs.depth.shape)
         restarted = status.collisions > self._collisions
-        if pose is not None:
+        if pose is not None and status.vehicle == self.vehicle:
             if self.trajectory and (restarted or status.episode != self._episode):  # no line across the room
                 self.trajectory.append(None)
             self._episode = status.episode
             self.trajectory.append([round(pose.x, 3), round(pose.y, 3)])
-        tel = self.directory.telemetry(self.vehicle)
+        tel = self.directory.telemetry(status.vehicle)
         st = snap.state
         ev = status_event(status, pose, boxes, {
             "state": self.state, "recording": snap.recording, "expert_source": self.cfg.expert_source,
@@ -95,30 +97,34 @@ class PanelSession:
             self.hub.publish(self.id, ev)
 
     # -- views --------------------------------------------------------------------------
-    def _obs(self):
-        obs = self.ts.snapshot().obs if self.ts is not None else None
+    def _obs(self, vehicle: str | None):
+        vid = vehicle or self.vehicle
+        if vid not in self.vehicles:
+            raise PanelError(404, f"session {self.id} flies {self.vehicles}, not {vid!r}")
+        obs = self.ts.snapshot().vehicles.get(vid) if self.ts is not None else None
         if obs is None:
-            raise PanelError(404, f"session {self.id} has no frame yet: start it and let it fly a step")
-        return obs
+            raise PanelError(404, f"session {self.id} has no frame of {vid} yet: start it and let it fly a step")
+        return vid, obs
 
-    def frame(self) -> bytes:
-        obs = self._obs()
-        if self._frame is None or self._frame[0] != obs.seq:
-            self._frame = (obs.seq, frame_jpeg(obs.frame))
-        return self._frame[1]
+    def frame(self, vehicle: str | None = None) -> bytes:
+        vid, obs = self._obs(vehicle)
+        if self._frame is None or self._frame[:2] != (vid, obs.seq):
+            self._frame = (vid, obs.seq, frame_jpeg(obs.frame))
+        return self._frame[2]
 
-    def depth(self) -> bytes:
-        obs = self._obs()
+    def depth(self, vehicle: str | None = None) -> bytes:
+        vid, obs = self._obs(vehicle)
         if obs.depth is None:
-            raise PanelError(404, f"session {self.id}: the last observation has no depth map")
-        if self._depth is None or self._depth[0] != obs.seq:
-            self._depth = (obs.seq, depth_png(obs.depth, self.cfg.reward))
-        return self._depth[1]
+            raise PanelError(404, f"session {self.id}: the last observation of {vid} has no depth map")
+        if self._depth is None or self._depth[:2] != (vid, obs.seq):
+            self._depth = (vid, obs.seq, depth_png(obs.depth, self.cfg.reward))
+        return self._depth[2]
 
     def summary(self) -> dict:
         snap = self.ts.snapshot() if self.ts is not None else None
         st = snap.state if snap else None
-        return {"id": self.id, "vehicle": self.vehicle, "arena": self.arena, "state": self.state,
+        return {"id": self.id, "vehicle": self.vehicle, "vehicles": self.vehicles, "arena": self.arena,
+                "state": self.state,
                 "running": self.state in ACTIVE, "error": self.error, "created": self.created,
                 "phase": st.phase if st else None, "step": st.steps if st else 0, "episode": st.episode if st else 0,
                 "expert_points": st.n_expert_done if st else 0, "online_points": st.n_online_done if st else 0,
@@ -152,11 +158,14 @@ class SessionManager:
 
     def create(self, body: CreateSession) -> PanelSession:
         vid = body.vehicle
-        if not self.directory.is_alive(vid):
-            raise PanelError(404, f"no vehicle {vid!r} alive on {self.bus.router} "
-                                  f"(alive: {self.directory.alive() or 'none'})")
+        for v in body.fleet:
+            if not self.directory.is_alive(v):
+                raise PanelError(404, f"no vehicle {v!r} alive on {self.bus.router} "
+                                      f"(alive: {self.directory.alive() or 'none'})")
         try:
             info = self.directory.info(vid)
+            for v in body.vehicles:
+                self.directory.info(v)
         except FlightError as e:
             raise PanelError(409, str(e)) from None
         if body.arena is not None and info.kind == "sim" and body.arena != info.arena:
@@ -176,12 +185,12 @@ class SessionManager:
             try:  # unset fields: the session config's defaults (the arena's budgets among them)
                 cfg = SessionConfig(session=sid, arena=info.arena,
                                     **body.model_dump(include=set(SessionConfig.model_fields), exclude_none=True,
-                                                      exclude={"session", "arena"}))
+                                                      exclude={"session", "arena", "vehicles"}))
             except ValueError as e:
                 raise PanelError(422, str(e)) from None
             if missing := [s for s in cfg.expert_from if not self.store.data_points(s, expert=True)]:
                 raise PanelError(404, f"expert_from: no expert data of session(s) {missing} in {self.data_dir}")
-            ps = PanelSession(cfg, vid, info.arena, self.data_dir, self.hub, self.directory)
+            ps = PanelSession(cfg, body.fleet, info.arena, self.data_dir, self.hub, self.directory)
             self.sessions[sid] = ps
             self.ours.add(sid)
         return ps
@@ -193,18 +202,25 @@ class SessionManager:
                 raise PanelError(409, f"session {sid} is {ps.state} already")
             if ps.state == "finished":
                 raise PanelError(409, f"session {sid} has finished its budgets; create a new session")
-            busy = [s.id for s in self.sessions.values() if s.vehicle == ps.vehicle and s.state in ACTIVE]
-            other = busy[0] if busy else self.directory.flown_by(ps.vehicle, self.ours)
-            if other:
-                raise PanelError(409, f"vehicle {ps.vehicle} is flown by session {other}")
-            if not self.directory.is_alive(ps.vehicle):
-                raise PanelError(409, f"vehicle {ps.vehicle} is not alive on the bus")
+            for vid in ps.vehicles:
+                busy = [s.id for s in self.sessions.values() if vid in s.vehicles and s.state in ACTIVE]
+                other = busy[0] if busy else self.directory.flown_by(vid, self.ours)
+                if other:
+                    raise PanelError(409, f"vehicle {vid} is flown by session {other}")
+                if not self.directory.is_alive(vid):
+                    raise PanelError(409, f"vehicle {vid} is not alive on the bus")
             before, ps.state, ps.error, ps.stop_requested = ps.state, "starting", None, False
+        links = []
         try:
-            info = self.directory.info(ps.vehicle)
-            resume = self.store.load_state(sid) is not None
-            ts = TrainingSession(bus_link(self.zs, self.bus, ps.cfg, ps.vehicle, info), ps.cfg, self.data_dir,
-                                 resume=resume)
+            for vid in ps.vehicles:
+                links.append(bus_link(self.zs, self.bus, ps.cfg, vid, self.directory.info(vid)))
+        except (FlightError, ValueError, OSError) as e:
+            for link in links:
+                link.close()
+            ps.state = before
+            raise PanelError(409, f"cannot start session {sid}: {e}") from None
+        try:  # a session that cannot start closes its links itself
+            ts = TrainingSession(links, ps.cfg, self.data_dir, resume=self.store.load_state(sid) is not None)
         except (FlightError, ValueError, OSError) as e:
             ps.state = before
             raise PanelError(409, f"cannot start session {sid}: {e}") from None

@@ -13,6 +13,9 @@ ID = ID_PATTERN
 class CreateSession(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     vehicle: str = Field(pattern=ID, description="a live vehicle id (GET /vehicles)")
+    vehicles: list[str] = Field(default_factory=list, max_length=64,
+                                description="more live vehicles flown by the same session: a fleet, one replay and "
+                                            "one learner (docs/architecture.md, A fleet)")
     session: str | None = Field(default=None, pattern=ID, description="session id; default <vehicle>-<n>")
     arena: str | None = Field(default=None, description="sim only: must be the arena the vehicle flies")
     # The session settings below: unset (null) takes the session config's default
@@ -31,6 +34,20 @@ class CreateSession(BaseModel):
     checkpoint_every: int | None = Field(default=None, ge=1, le=1_000_000)
     seed: int | None = Field(default=None, ge=0, le=2**32 - 1)
     resume: bool = Field(default=False, description="adopt a session that already has data in the store")
+
+    @model_validator(mode="after")
+    def _fleet(self):
+        import re
+
+        if bad := [v for v in self.vehicles if not re.fullmatch(ID, v)]:
+            raise ValueError(f"vehicles: {bad} are not vehicle ids")
+        if len(set(self.fleet)) != len(self.fleet):
+            raise ValueError(f"vehicles: a vehicle appears twice in {self.fleet}")
+        return self
+
+    @property
+    def fleet(self) -> list[str]:
+        return [self.vehicle, *self.vehicles]
 
     @model_validator(mode="after")
     def _depth_model(self):

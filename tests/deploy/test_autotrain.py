@@ -98,3 +98,23 @@ def test_settings_from_the_environment(monkeypatch, tmp_path):
     monkeypatch.setenv("NAVREN_TRAIN_PRESET", "gpu")
     with pytest.raises(ValueError, match="preset"):
         AutoTrainSettings()
+
+
+def test_a_fleet_is_one_session_for_the_sims_once_no_new_one_appears():
+    import time
+
+    panel = FakePanel([vehicle("sim-a"), vehicle("drone0", "ardrone")])
+    t = trainer(panel, fleet=True, settle_s=0.3)
+    t.poll()  # the drone gets its own session at once; the sims wait for the scale-up to settle
+    assert [b["vehicle"] for p, b in posts(panel) if p == "/api/v1/sessions"] == ["drone0"]
+    panel.vehicles.append(vehicle("sim-b"))
+    time.sleep(0.2)
+    t.poll()  # a new sim: the wait starts again
+    assert len([p for p, _ in posts(panel) if p == "/api/v1/sessions"]) == 1
+    time.sleep(0.35)
+    t.poll()
+    created = [b for p, b in posts(panel) if p == "/api/v1/sessions"]
+    assert (created[1]["vehicle"], created[1]["vehicles"]) == ("sim-a", ["sim-b"])
+    panel.sessions[-1].update(vehicles=["sim-a", "sim-b"], state="running", running=True)
+    t.poll()  # both are flown by it now: nothing more
+    assert len([p for p, _ in posts(panel) if p == "/api/v1/sessions"]) == 2

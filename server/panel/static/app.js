@@ -3,7 +3,8 @@
 const API = "/api/v1";
 const $ = (id) => document.getElementById(id);
 const S = { vehicle: null, session: null, events: null, ws: null, arena: null, traj: [], crashes: [],
-            episodes: [], q: [], losses: [], pose: null, loadingFrame: false, recording: true, vehicles: [] };
+            episodes: [], q: [], losses: [], pose: null, loadingFrame: false, recording: true, vehicles: [],
+            fleet: [], view: null };
 window.navrenLatencies = [];  // ms from a step on the server to its event here (bench panel reads it)
 
 function token() { return localStorage.getItem("navren-token") || ""; }
@@ -80,8 +81,29 @@ function renderSessions(list) {
   if (cur) showState(cur);
 }
 
+// A fleet's session: a camera picker and one row of state per vehicle.
+function showFleet(vehicles) {
+  const list = vehicles || [];
+  if (JSON.stringify(list) === JSON.stringify(S.fleet)) return;
+  S.fleet = list;
+  if (!list.includes(S.view)) S.view = list[0] || null;
+  $("fleet").hidden = list.length < 2;
+  const sel = $("fleet-vehicle"), body = $("fleet-table").tBodies[0];
+  sel.innerHTML = ""; body.innerHTML = "";
+  for (const v of list) {
+    sel.add(new Option(v, v));
+    const tr = body.insertRow();
+    tr.id = `fleet-${v}`;
+    tr.insertCell().textContent = v;
+    for (let i = 0; i < 5; i++) tr.insertCell().textContent = "–";
+  }
+  sel.value = S.view || "";
+}
+$("fleet-vehicle").onchange = (e) => { S.view = e.target.value; S.traj = []; S.pose = null; };
+
 function showState(s) {
-  $("session-state").textContent = `${s.id}: ${s.state}${s.phase ? " · " + s.phase : ""} · ${s.vehicle} · ` +
+  showFleet(s.vehicles);
+  $("session-state").textContent = `${s.id}: ${s.state}${s.phase ? " · " + s.phase : ""} · ${(s.vehicles || [s.vehicle]).join(", ")} · ` +
     `${s.config.method} method, ${s.config.expert_source} expert${s.error ? " · " + s.error : ""}`;
   $("session-state").dataset.state = s.state;
   $("estimator").textContent = s.depth_estimator;
@@ -133,7 +155,9 @@ async function selectSession(id) {
   if (S.session === id) return;
   if (S.events) S.events.close();
   if (S.ws) { S.ws.onclose = null; S.ws.close(); }
-  Object.assign(S, { session: id, events: null, ws: null, traj: [], crashes: [], episodes: [], q: [], losses: [], pose: null });
+  Object.assign(S, { session: id, events: null, ws: null, traj: [], crashes: [], episodes: [], q: [], losses: [], pose: null,
+                     fleet: [], view: null });
+  $("fleet").hidden = true;
   $("sessions").value = id || "";
   showImages(false);
   if (!id) {
@@ -160,6 +184,7 @@ $("create-form").onsubmit = async (e) => {
   if (!S.vehicle) return say("no vehicle alive to fly");
   const body = { vehicle: S.vehicle };
   for (const [k, v] of new FormData(e.target)) if (v !== "") body[k] = $("create-form")[k].type === "number" ? Number(v) : v;
+  if (body.vehicles) body.vehicles = body.vehicles.split(",").map((x) => x.trim()).filter(Boolean);
   try {
     const s = await call("POST", "/sessions", body);
     say(`created ${s.id}`, true);
@@ -186,6 +211,12 @@ $("delete-btn").onclick = async () => {
 function onStatus(ev) {
   window.navrenLatencies.push(performance.timeOrigin + performance.now() - ev.t_ns / 1e6);
   if (window.navrenLatencies.length > 10000) window.navrenLatencies.shift();
+  const row = $(`fleet-${ev.vehicle}`);
+  if (row) [ev.phase, ev.episode, ev.action || "–", fmt(ev.reward), fmt(ev.d_c)].forEach((x, i) => { row.cells[i + 1].textContent = x; });
+  $("expert").textContent = `${ev.expert_points}/${ev.n_expert}`;  // the session's, whichever vehicle
+  $("online").textContent = `${ev.online_points}/${ev.n_online}`;
+  $("updates").textContent = ev.updates;
+  if (S.view && ev.vehicle !== S.view) return;  // the camera, windows and trajectory are the picked vehicle's
   $("phase").textContent = ev.phase;
   $("step").textContent = ev.step;
   $("episode").textContent = ev.episode;
@@ -230,15 +261,15 @@ function onCrash(ev) {
 function loadImages(ev) {
   if (S.loadingFrame) return;  // never queue frames behind a slow one: skip to the newest
   S.loadingFrame = true;
-  const base = `${API}/sessions/${S.session}`, n = ev.frame_seq;
+  const base = `${API}/sessions/${S.session}`, n = ev.frame_seq, of = S.view ? `&vehicle=${encodeURIComponent(S.view)}` : "";
   const f = new Image(), d = new Image();
   let left = 2;
   const done = () => { if (--left === 0) S.loadingFrame = false; };
   f.onload = () => { $("frame").src = f.src; showImages(true); done(); };
   d.onload = () => { $("depth").src = d.src; done(); };
   f.onerror = d.onerror = done;
-  f.src = `${base}/frame.jpg?seq=${n}`;
-  d.src = `${base}/depth.png?seq=${n}`;
+  f.src = `${base}/frame.jpg?seq=${n}${of}`;
+  d.src = `${base}/depth.png?seq=${n}${of}`;
 }
 
 function showImages(live) {
