@@ -2,11 +2,10 @@
 vehicle's frame, and the page shows a row of state per vehicle and the camera of the one picked."""
 
 import pytest
-from playwright.sync_api import sync_playwright
 
 from panel_util import PREFIX, stop_and_delete, wait_for
 from server.runtime.procs import spawn, stop_all
-from test_browser import chromium
+from test_browser import panel_page
 
 pytestmark = [pytest.mark.browser, pytest.mark.process, pytest.mark.bus]
 
@@ -28,29 +27,21 @@ def test_a_session_flies_two_vehicles_and_the_page_shows_each(stack, sim1):
         assert r.status_code == 422 and "appears twice" in r.text
         r = c.post("/sessions", json={"vehicle": "sim0", "vehicles": ["nobody"], "session": "ghost"})
         assert r.status_code == 404 and "no vehicle 'nobody' alive" in r.text
-        with sync_playwright() as p:
-            browser = p.chromium.launch(executable_path=chromium(), headless=True, args=["--no-sandbox"])
-            try:
-                page = browser.new_page(viewport={"width": 1280, "height": 800})
-                page.on("pageerror", lambda e: errors.append(str(e)))
-                page.goto(stack.url + "/")
-                page.wait_for_selector("#vehicles li[data-id=sim0]", timeout=30_000)
-                page.fill("#create-form input[name=session]", "fleet")
-                page.fill("#create-form input[name=n_expert]", "5000")
-                page.fill("#create-form input[name=vehicles]", "sim1")
-                page.click("#create-btn")
-                page.wait_for_function("document.getElementById('session-state').dataset.state === 'created'",
-                                       timeout=30_000)
-                assert c.get("/sessions/fleet").json()["vehicles"] == ["sim0", "sim1"]
-                page.click("#start-btn")
-                for v in ("sim0", "sim1"):  # each vehicle's row fills with its own state
-                    page.wait_for_function(f"document.getElementById('fleet-{v}').cells[2].textContent !== '–'",
-                                           timeout=60_000)
-                page.select_option("#fleet-vehicle", "sim1")
-                page.wait_for_function("document.getElementById('frame').src.includes('vehicle=sim1')", timeout=30_000)
-                assert not page.is_hidden("#fleet")
-            finally:
-                browser.close()
+        with panel_page(stack, errors) as page:
+            page.fill("#create-form input[name=session]", "fleet")
+            page.fill("#create-form input[name=n_expert]", "5000")
+            page.fill("#create-form input[name=vehicles]", "sim1")
+            page.click("#create-btn")
+            page.wait_for_function("document.getElementById('session-state').dataset.state === 'created'",
+                                   timeout=30_000)
+            assert c.get("/sessions/fleet").json()["vehicles"] == ["sim0", "sim1"]
+            page.click("#start-btn")
+            for v in ("sim0", "sim1"):  # each vehicle's row fills with its own state
+                page.wait_for_function(f"document.getElementById('fleet-{v}').cells[2].textContent !== '–'",
+                                       timeout=60_000)
+            page.select_option("#fleet-vehicle", "sim1")
+            page.wait_for_function("document.getElementById('frame').src.includes('vehicle=sim1')", timeout=30_000)
+            assert not page.is_hidden("#fleet")
         assert not errors, errors
         for v in ("sim0", "sim1"):
             r = c.get("/sessions/fleet/frame.jpg", params={"vehicle": v})
