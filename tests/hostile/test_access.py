@@ -91,3 +91,30 @@ def test_a_flight_runs_over_a_guarded_router(guarded, tmp_path):
         stop_all([sim])
     assert r.returncode == 0, r.stderr[-3000:]
     assert json.loads(summary.read_text())["steps"] == 30
+
+
+def test_only_the_server_role_speaks_on_a_fleets_keys(guarded):
+    """Actors run as the server role: a vehicle's credentials cannot put a batch or weights into a session."""
+    endpoint, folder = guarded
+    got = []
+    batches, weights = f"{PREFIX}/session/s/fleet/transitions/a1", f"{PREFIX}/session/s/fleet/weights"
+
+    def heard(session, key, payload):
+        session.put(key, payload)
+        return (key, payload) in got
+
+    with client(endpoint, folder, "server") as learner, client(endpoint, folder, "server") as actor, \
+            client(endpoint, folder, "sims") as sims, client(endpoint, folder, "vehicle-drone0") as drone:
+        for keys in (f"{PREFIX}/session/s/fleet/**", f"{PREFIX}/vehicle/**"):
+            learner.declare_subscriber(keys, lambda s: got.append((str(s.key_expr), s.payload.to_bytes())))
+        own = {sims: f"{PREFIX}/vehicle/sim-a/obs", drone: f"{PREFIX}/vehicle/drone0/telemetry"}
+        wait_until(lambda: heard(actor, batches, b"probe") and all(heard(v, k, b"probe") for v, k in own.items()), 10,
+                   "the learner's subscriptions to reach every sender")
+        for stranger, key in own.items():
+            stranger.put(batches, b"forged batch")
+            stranger.put(weights, b"forged weights")
+            stranger.put(key, b"last")  # a session's puts arrive in order: after this, a refused one never comes
+        actor.put(batches, b"batch")
+        wait_until(lambda: {(k, b"last") for k in own.values()} | {(batches, b"batch")} <= set(got), 10,
+                   "each sender's last put")
+    assert [(k, p) for k, p in got if p not in (b"probe", b"last")] == [(batches, b"batch")]
