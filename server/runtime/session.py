@@ -113,8 +113,6 @@ class TrainingSession(Acting):
             raise ValueError("a session needs a vehicle")
         if len(ids := [x.vid for x in self.links]) != len(set(ids)):
             raise ValueError(f"a fleet's vehicle ids must differ: {ids}")
-        if len(self.links) > 1 and self.cfg.expert_source == "teleop":
-            raise ValueError(f"teleop flies one vehicle, and this session has {len(ids)}: {ids}")
         fov = {x.vid: (x.info.hfov_deg, x.info.vfov_deg) for x in self.links}
         if len(set(fov.values())) > 1:  # the expert and the reward's windows read one camera geometry
             raise ValueError(f"a fleet's cameras must share their field of view (hfov, vfov): {fov}")

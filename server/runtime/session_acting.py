@@ -98,9 +98,10 @@ class Acting:
         return self.state.phase == "expert" and self.cfg.expert_source == "teleop"
 
     def _choose(self, flying: list[VehicleRun]) -> list[tuple]:
-        """(action, q, greedy) for each vehicle: a pending teleop command goes to the first; the Q-values
-        of all the others come from one batch."""
-        first = self._command(flying[0])
+        """(action, q, greedy) for each vehicle: a teleop command goes to the session's first vehicle (in
+        a fleet's teleop expert phase the others fly the scripted expert, a move per command); the
+        Q-values of all the others come from one batch."""
+        first = self._command(flying[0]) if flying[0] is self.runs[0] else None
         if self.stop_event.is_set():
             return [(Action.hover, None, None)] * len(flying)
         rest = flying[1:] if first else flying

@@ -104,5 +104,24 @@ def test_a_fleet_refuses_what_it_cannot_fly(tmp_path):
     arena = arena_file(tmp_path)
     with pytest.raises(ValueError, match="ids must differ"):
         TrainingSession([SimLink(arena, seed=0), SimLink(arena, seed=1)], config(), tmp_path / "a")
-    with pytest.raises(ValueError, match="teleop flies one vehicle"):
-        fleet(arena, tmp_path / "b", cfg=config(expert_source="teleop"))
+
+
+def test_teleop_flies_the_first_vehicle_while_the_others_fly_the_scripted_expert(tmp_path):
+    import threading
+
+    from protocol import Action
+
+    ts = fleet(arena_file(tmp_path), tmp_path / "d", cfg=config(expert_source="teleop", n_online=0, m_pretrain=0))
+    moves = [Action.left, Action.forward, Action.right, Action.forward, Action.left, Action.left, Action.forward,
+             Action.right, Action.forward, Action.left]
+
+    def pilot():
+        for a in moves:
+            ts.submit_expert(a)
+    threading.Thread(target=pilot, daemon=True).start()
+    st = ts.run()
+    assert st.n_expert_done == N_EXPERT
+    steps = records(tmp_path / "d", "step")
+    mine = [r["action"] for r in steps if r["vehicle"] == "sim0"]
+    assert mine == [a.value for a in moves[:len(mine)]] and len(mine) == N_EXPERT // 2  # a move per command
+    assert sum(r["vehicle"] == "sim1" for r in steps) == N_EXPERT // 2  # the scripted expert, beside it
