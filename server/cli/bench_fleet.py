@@ -255,11 +255,11 @@ def bench_fleet(args) -> int:
                       for n in (sizes if args.actor else [])]
     inference = inference_costs(sizes)
     for r, inf in zip(rows, inference):
-        r.update(via="this process", inference_ms_per_frame=inf, machine=machine())
-    for r in actor_rows:
-        r["machine"] = machine()
+        r.update(inference_ms_per_frame=inf, machine=machine())
+    for r, a in zip(rows, actor_rows):  # one row per N: the actor's measurement of the same N inside it
+        r["actor"] = a
     _print(rows, actor_rows)
-    write_json(args.json, rows + actor_rows)
+    write_json(args.json, rows)
     return 0
 
 

@@ -269,6 +269,9 @@ class Actor(TrainingSession):
     def _p_greedy(self, i: int) -> float:
         return super()._p_greedy(i) if self.epsilon is None else 1.0 - self.epsilon
 
+    def _tagged(self, run, record: dict) -> dict:
+        return {**record, "vehicle": run.vid}  # an actor's records always say which vehicle
+
     def checkpoint(self, final: bool = False) -> None:
         pass  # the learner checkpoints the session
 

@@ -8,8 +8,8 @@ each tick as one TransitionBatch (protocol/fleet.py). The hub, in the learner's 
 - counts its data points into the session's state, so that Algorithm 2's phases, budgets and the
   learner's replay ratio run as for the session's own vehicles;
 - grants each live actor the data points it may fly (FleetProgress): never past the phase's budget,
-  and online only as far as the learner has kept up (utd updates per data point, one tick of slack
-  per actor). That is how one replay ratio holds over every vehicle on every machine;
+  and online only as far as the learner has kept up (utd updates per data point, two ticks of slack
+  per actor, so that acting overlaps learning). That is how one replay ratio holds over every vehicle on every machine;
 - publishes the online weights every K updates, with blocking congestion control (a dropped weights
   message is gone for good), and answers a late actor's query with the newest at once.
 
@@ -63,6 +63,7 @@ class FleetHub:
         self._inbox: queue.Queue = queue.Queue(maxsize=256)
         self._weights: tuple[bytes, bytes] | None = None
         self._weights_at = -1
+        self._where, self._published = None, 0.0  # what progress last said, and when
         self._lock = threading.Lock()
         k = bus.keys
         self._progress = zsession.declare_publisher(k.fleet_progress(sid), congestion_control=zenoh.CongestionControl.BLOCK)
@@ -108,9 +109,10 @@ class FleetHub:
         self.publish(session, weights=True)
 
     def tick(self, session) -> bool:
-        """Stores what arrived (up to 0.2 s of waiting), then says where the session stands."""
+        """Stores what arrived (waiting up to 10 ms), then says where the session stands whenever that
+        changed (a batch stored, an update done: a grant may follow) and twice a second regardless."""
         try:
-            batches = [self._inbox.get(timeout=0.2)]
+            batches = [self._inbox.get(timeout=0.01)]
         except queue.Empty:
             batches = []
         while True:
@@ -123,7 +125,11 @@ class FleetHub:
                 self._ingest(session, b)
             except ValueError as e:
                 self.rejected.add("value", self.bus.keys.fleet_transitions(self.sid, b.actor), e)
-        self.publish(session, weights=session.learner.updates - self._weights_at >= self.weights_every)
+        st, now = session.state, time.monotonic()
+        where = (session.learner.updates, st.n_expert_done, st.n_online_done, st.phase)
+        if batches or where != self._where or now - self._published > 0.5:
+            self._where, self._published = where, now
+            self.publish(session, weights=session.learner.updates - self._weights_at >= self.weights_every)
         return True
 
     def finish(self, session) -> None:
@@ -218,8 +224,10 @@ class FleetHub:
         for book in self.books.values():
             if book not in live:  # gone: what it was granted and did not send is free again
                 book.allowed = book.ingested
+        # Two ticks of slack: an actor flies its next tick while the learner does the last one's updates.
         room = grantable(st.phase, cfg.n_expert - st.n_expert_done, cfg.n_online - st.n_online_done,
-                         st.n_online_done, s.learner.updates - cfg.m_pretrain, cfg.utd, sum(b.vehicles for b in live))
+                         st.n_online_done, s.learner.updates - cfg.m_pretrain, cfg.utd,
+                         2 * sum(b.vehicles for b in live))
         share(room, live)
         return {a: Grant(run=b.run, allowed=b.allowed, ingested=b.ingested) for a, b in self.books.items()}
 
@@ -269,12 +277,12 @@ def grantable(phase: str, expert_left: int, online_left: int, online_done: int, 
     return 0
 
 
-def share(room: int, books: list[ActorBook]) -> None:
-    """Grants `room` data points among `books` in their order, each up to one tick of its vehicles held;
-    what they hold already (granted, not yet stored) counts against the room."""
+def share(room: int, books: list[ActorBook], ticks: int = 2) -> None:
+    """Grants `room` data points among `books` in their order, each up to `ticks` ticks of its vehicles
+    held; what they hold already (granted, not yet stored) counts against the room."""
     room -= sum(b.allowed - b.ingested for b in books)
     for b in books:
-        more = max(0, min(room, b.vehicles - (b.allowed - b.ingested)))
+        more = max(0, min(room, ticks * b.vehicles - (b.allowed - b.ingested)))
         b.allowed += more
         room -= more
 

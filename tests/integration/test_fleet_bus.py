@@ -54,3 +54,24 @@ def test_a_vehicle_killed_mid_flight_leaves_the_others_flying_and_rejoins(router
     with sqlite3.connect(data / "replay.sqlite") as db:  # nothing committed lost or flown twice
         flown = db.execute("SELECT expert FROM transitions WHERE aggregated=0").fetchall()
     assert len(flown) == EXPERT + ONLINE
+
+
+def test_bench_fleet_writes_one_row_per_fleet_size_with_the_issue_keys(tmp_path):
+    import subprocess
+    import sys
+
+    out = tmp_path / "fleet.json"
+    r = subprocess.run([sys.executable, "-m", "server", "bench", "fleet", "--vehicles", "1,2", "--online", "6",
+                        "--expert", "2", "--depth", "oracle", "--json", str(out)], capture_output=True, text=True,
+                       timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    rows = json.loads(out.read_text())
+    assert [row["vehicles"] for row in rows] == [1, 2]
+    for row in rows:
+        for key in ("data_points_per_s", "updates_per_s", "replay_ratio", "learner_bound_ratio"):
+            assert row[key] > 0, (key, row)
+        assert row["step_period_ms"]["p99"] >= row["step_period_ms"]["p50"] > 0
+        assert set(row["acting_s"]) == {"choose", "depth", "vehicles", "learner_wait", "other"}
+        assert row["actor"]["vehicles"] == row["vehicles"] and row["actor"]["data_points_per_s"] > 0
+        assert set(row["inference_ms_per_frame"]) >= {"depth_onnx_each_ms", "depth_torch_batch_ms", "q_batch_ms"}
+    assert "points/s" in r.stdout and "via an actor behind a second router" in r.stdout

@@ -22,15 +22,17 @@ def test_grantable_holds_the_budget_and_the_replay_ratio(phase, expert_left, onl
     assert grantable(phase, expert_left, online_left, online_done, online_updates, utd, slack) == room
 
 
-def test_share_gives_each_actor_one_tick_in_order_and_counts_what_they_hold():
+def test_share_gives_each_actor_its_ticks_in_order_and_counts_what_they_hold():
     a, b = ActorBook("ra", 2), ActorBook("rb", 2)
-    share(3, [a, b])
+    share(3, [a, b], ticks=1)
     assert (a.allowed, b.allowed) == (2, 1)
     a.ingested = 2  # a sent its two; b still holds one
-    share(3, [a, b])  # 3 less the one b holds: a gets its two, none is left for b
+    share(3, [a, b], ticks=1)  # 3 less the one b holds: a gets its two, none is left for b
     assert (a.allowed, b.allowed) == (4, 1)
-    share(4, [a, b])  # 4 less the 2 + 1 held: one to give, and only b has room for it
+    share(4, [a, b], ticks=1)  # 4 less the 2 + 1 held: one to give, and only b has room for it
     assert (a.allowed, b.allowed) == (4, 2)
+    share(10, [a, b])  # two ticks each: a holds 2 and may hold 4, b holds 2 and may hold 4
+    assert (a.allowed, b.allowed) == (6, 4)
 
 
 def test_a_batch_is_stored_whole_or_not_at_all(tmp_path):
