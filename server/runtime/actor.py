@@ -187,7 +187,7 @@ class Actor(TrainingSession):
         self.dir.mkdir(parents=True, exist_ok=True)
         self.store = Outbox(self.zs, self.bus, self.sid, self.actor, self.run_id, len(self.links))
         self.learner = mirror_learner(self._weights0)
-        self.state = SessionState(phase="expert")
+        self.state, self._resumed = SessionState(phase="expert"), False
         self.worker = MirrorWorker()
         self.rng = np.random.default_rng(self._seed)
         self._setup_acting(depth)

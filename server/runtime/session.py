@@ -32,18 +32,18 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
-from protocol import Action, Observation, SessionStatus, VehicleInfo
+from protocol import Action, Observation, VehicleInfo
 from protocol.bus import BusSettings
 from protocol.messages import LEARNED_ACTIONS
 from server.rl.aggregation import aggregated_transitions
 from server.rl.learner import Learner
 from server.rl.replay import ReplayStore, TransitionRow, frame_encoding, open_store
-from server.rl.schedule import greedy_probability
 from server.rl.worker import LearnerWorker
 from server.rl.checkpoint_files import keep_previous
 from server.runtime.commands import CommandQueue
 from server.runtime.fleet import VehicleRun, estimators
 from server.runtime.session_acting import Acting
+from server.runtime.session_report import Reporting
 from server.depth.estimator import make_estimator
 from server.runtime.link import Link, VehicleLink, VehicleLost
 from server.runtime.policies import ScriptedExpert
@@ -78,7 +78,7 @@ class Snapshot:
     vehicles: dict[str, Observation | None] = field(default_factory=dict)  # each vehicle's newest
 
 
-class TrainingSession(Acting):
+class TrainingSession(Acting, Reporting):
     """`link`: the vehicle, or a list of them (a fleet, flown in that order), closed at the end. `store`,
     `learner`, `depth`: made from `cfg` unless given (a given store stays open: its owner closes it)."""
 
@@ -133,6 +133,7 @@ class TrainingSession(Acting):
         if not resume and self.store.load_state(self.sid) is not None:
             raise ValueError(f"session {self.sid!r} already exists in {self.dir}: use --resume or another name")
         self.learner = learner or learner_for(cfg, self.ckpt, self.dir, resume)
+        self._resumed = resume
         # An expert set imported into this session (`navren data import`) counts as D_E.
         self.state = (resumed_state(self.store, cfg, self.learner, self.dir) if resume else SessionState(
             n_expert_done=self.store.data_points(self.sid, expert=True, expert_from=tuple(cfg.expert_from))))
@@ -160,10 +161,13 @@ class TrainingSession(Acting):
         self._new_episode = threading.Event()
         self.depth = depth or make_estimator(cfg.depth_estimator, cfg.depth_model)
         depths = estimators(len(self.links), self.depth, lambda: make_estimator(cfg.depth_estimator, cfg.depth_model))
-        # Each vehicle its own episode: the first continues the state's, the others start new ones.
-        self.runs = [VehicleRun(x, Stepper(x, d, cfg.reward, cfg.d_recover, cfg.max_recover_steps), self.state.episode + i)
+        # Each vehicle its own episode: the first continues the state's, the others start new ones (a
+        # resumed fleet starts every vehicle anew: the newest episode may have been any vehicle's).
+        first = self.state.episode + (1 if self._resumed and len(self.links) > 1 else 0)
+        self.runs = [VehicleRun(x, Stepper(x, d, cfg.reward, cfg.d_recover, cfg.max_recover_steps), first + i)
                      for i, (x, d) in enumerate(zip(self.links, depths))]
-        self.state.episode += len(self.runs) - 1  # the newest episode begun
+        if self.runs:
+            self.state.episode = first + len(self.runs) - 1  # the newest episode begun
         self.stepper = self.runs[0].stepper if self.runs else None
         self.stop_event = threading.Event()
 
@@ -361,9 +365,6 @@ class TrainingSession(Acting):
         run.episode, run.last = st.episode, None
         run.ret, run.length, run.dist = 0.0, 0, 0.0
 
-    def _tagged(self, run: VehicleRun, record: dict) -> dict:
-        """A fleet's records say which vehicle (one vehicle's are as they always were)."""
-        return {**record, "vehicle": run.vid} if len(self.runs) > 1 else record
 
     # -- persistence and reporting -----------------------------------------------------------
     def _store_obs(self, run: VehicleRun, obs: Observation) -> int:
@@ -390,39 +391,3 @@ class TrainingSession(Acting):
         self.store.save_state(self.sid, {"state": st.model_dump(), "config": self.cfg.model_dump(mode="json"),
                                          "vehicle": self.vid, "vehicles": [run.vid for run in self.runs],
                                          "arena": self.info.arena if self.info else None, "t": time.time()})
-
-    def _write(self, record: dict) -> None:
-        self.metrics.write(json.dumps({"t": round(time.time(), 3), **record}) + "\n")
-        self.tensorboard.record(record, self.state)
-        if self.on_record:
-            self.on_record(self, record)
-
-    def _log_step(self, run: VehicleRun, action: Action, r, q, greedy, step: Step) -> None:
-        st = self.state
-        run.length += 1
-        run.dist += step.forward_m
-        last = self.worker.last
-        rec = {"event": "step", "phase": st.phase, "step": st.steps, "episode": run.episode,
-               "expert_points": st.n_expert_done, "online_points": st.n_online_done, "action": action.value,
-               "greedy": greedy, "reward": round(r.value, 4), "d_c": round(r.d_c, 4), "crash": r.crashed,
-               "updates": self.learner.updates, "loss": last.get("loss"), "mean_max_q": last.get("mean_max_q")}
-        if st.phase == "online":
-            rec["p_greedy"] = greedy_probability(st.n_online_done, self.cfg.b_eps or max(1, self.cfg.n_online))
-        self._write(self._tagged(run, rec))
-        self._publish_status(run, action, r, q, rec.get("p_greedy"))
-        if self.on_step:
-            self.on_step(self)
-
-    def _publish_status(self, run: VehicleRun, action, r, q=None, p_greedy=None, phase: str | None = None) -> None:
-        st = self.state
-        status = SessionStatus(
-            session=self.sid, vehicle=run.vid, phase=phase or st.phase, step=st.steps, episode=run.episode,
-            p_greedy=p_greedy, loss=self.worker.last.get("loss"), action=action,
-            reward=None if r is None else r.value, q_values=[] if q is None else [float(x) for x in q],
-            d_l=None if r is None else r.d_l, d_c=None if r is None else r.d_c, d_r=None if r is None else r.d_r,
-            crashed=bool(r and r.crashed), virtual_crashes=st.crashes, collisions=st.collisions,
-            distance_m=run.dist,
-            rejects=run.link.rejects, depth_estimator=self.depth.name)
-        run.link.publish_status(status)
-        if self.on_status:
-            self.on_status(self, status)

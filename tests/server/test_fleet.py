@@ -125,3 +125,28 @@ def test_teleop_flies_the_first_vehicle_while_the_others_fly_the_scripted_expert
     mine = [r["action"] for r in steps if r["vehicle"] == "sim0"]
     assert mine == [a.value for a in moves[:len(mine)]] and len(mine) == N_EXPERT // 2  # a move per command
     assert sum(r["vehicle"] == "sim1" for r in steps) == N_EXPERT // 2  # the scripted expert, beside it
+
+
+def test_a_stopped_fleet_resumes_to_the_same_totals(tmp_path):
+    arena = arena_file(tmp_path)
+    first = fleet(arena, tmp_path / "d")
+    first.on_step = lambda ts: ts.stop() if ts.state.n_online_done >= 7 else None
+    assert first.run().n_online_done in (7, 8)  # the tick that reached 7 may have flown one more
+    links = [SimLink(arena, seed=2 + i, start=i, vehicle=f"sim{i}") for i in range(2)]
+    again = TrainingSession(links, config(), tmp_path / "d", resume=True)  # the learner from the checkpoint
+    st = again.run()
+    assert (st.n_expert_done, st.n_online_done, again.learner.updates) == (N_EXPERT, N_ONLINE, M_PRETRAIN + N_ONLINE)
+    assert sum(1 for r in rows(tmp_path / "d") if not r[3] and not r[4]) == N_ONLINE  # nothing flown twice or lost
+    episodes = [r["episode"] for r in records(tmp_path / "d", "step")]
+    owner: dict[int, set] = {}
+    for r in records(tmp_path / "d", "step"):
+        owner.setdefault(r["episode"], set()).add(r["vehicle"])
+    assert all(len(v) == 1 for v in owner.values()) and len(set(episodes)) >= 4  # resumed episodes are new ones
+
+
+def test_apex_epsilon_is_horgan_et_al_s():
+    from server.runtime.actor import apex_epsilon
+
+    assert apex_epsilon(0, 1) == 0.4 and apex_epsilon(0, 8) == pytest.approx(0.4)
+    assert apex_epsilon(7, 8) == pytest.approx(0.4 ** 8)  # ε^(1 + α), α = 7
+    assert apex_epsilon(1, 3) == pytest.approx(0.4 ** 4.5)  # 1 + 7 * 1/2
