@@ -85,17 +85,23 @@ def test_compose_stack_trains_50_steps_and_stops_cleanly(stack, tmp_path):
 
 
 @pytest.mark.timeout(300)
-def test_scale_sim_4_trains_four_vehicles_one_session_each(tmp_path):
+def test_scale_sim_4_trains_one_session_with_all_four(tmp_path):
+    """Compose's trainer makes the sims one fleet: one session, one replay, one learner (NAVREN_TRAIN_FLEET)."""
     stack = LocalStack(tmp_path, env={"NAVREN_TRAIN_EXPERT": "10", "NAVREN_TRAIN_PRETRAIN": "5",
                                       "NAVREN_TRAIN_ONLINE": "10"}, scale={"sim": 4})
     try:
         stack.up()
         stack.wait_healthy("trainer")
         panel = "http://" + stack.loopback("server", 8000)
-        sessions = wait_sessions(panel, 4, 8, timeout_s=200)
+        sessions = wait_sessions(panel, 1, 8, timeout_s=200)
         sims = {f"sim-{r.env['HOSTNAME']}" for r in stack.replicas if r.service == "sim"}
-        assert len(sims) == 4 and {s["vehicle"] for s in sessions} == sims and len(sessions) == 4
-        assert len({s["config"]["seed"] for s in sessions}) == 4  # replicas explore differently
+        assert len(sims) == 4 and len(sessions) == 1 and set(sessions[0]["vehicles"]) == sims
+        metrics = stack.volumes["navren-data"] / "sessions" / sessions[0]["id"] / "metrics.jsonl"
+
+        def flown() -> set:  # the vehicles whose steps the one session has stored
+            lines = metrics.read_text().splitlines() if metrics.exists() else []
+            return {json.loads(x).get("vehicle") for x in lines if '"event": "step"' in x}
+        wait_until(lambda: flown() >= sims, 60, lambda: f"steps of all four sims, seen {flown()}", poll_s=1.0)
     finally:
         codes = stack.down()
     assert all(c in (0, -signal.SIGTERM) for c in codes.values()), codes
