@@ -66,7 +66,8 @@ def _pct(xs: list[float], q: float) -> float | None:
     return round(float(np.percentile(xs, q)), 1) if xs else None
 
 
-def run_fleet(n: int, online_per_vehicle: int, expert: int, depth: str, seed: int, work: Path) -> dict:
+def run_fleet(n: int, online_per_vehicle: int, expert: int, depth: str, seed: int, work: Path,
+              utd: float = 1.0) -> dict:
     """One session of `n` sims over the bus; its online phase measured."""
     from server.runtime.session import TrainingSession, bus_link
     from server.runtime.link import query_info, wait_for_vehicle
@@ -85,7 +86,7 @@ def run_fleet(n: int, online_per_vehicle: int, expert: int, depth: str, seed: in
                                log_path=logs / f"sim{i}.log"))
         cfg = SessionConfig(session=f"fleet{n}", arena="hallway", n_expert=expert, m_pretrain=expert,
                             n_online=online_per_vehicle * n, depth_estimator=depth, device="cpu",
-                            checkpoint_every=10**6, seed=seed)
+                            checkpoint_every=10**6, seed=seed, utd=utd)
         with open_session(bus) as zs:
             links = []
             for i in range(n):
@@ -97,7 +98,8 @@ def run_fleet(n: int, online_per_vehicle: int, expert: int, depth: str, seed: in
         stop_all(procs)
 
 
-def run_actor_fleet(n: int, online_per_vehicle: int, expert: int, depth: str, seed: int, work: Path) -> dict:
+def run_actor_fleet(n: int, online_per_vehicle: int, expert: int, depth: str, seed: int, work: Path,
+                    utd: float = 1.0) -> dict:
     """The same session with its vehicles behind a second router: an actor process flies them and the
     learner (here) stores its batches (docs/architecture.md, "A fleet across machines")."""
     import json
@@ -121,7 +123,7 @@ def run_actor_fleet(n: int, online_per_vehicle: int, expert: int, depth: str, se
                                log_path=logs / f"sim{i}.log"))
         cfg = SessionConfig(session=sid, arena="hallway", n_expert=expert, m_pretrain=expert,
                             n_online=online_per_vehicle * n, depth_estimator=depth, device="cpu",
-                            checkpoint_every=10**6, seed=seed)
+                            checkpoint_every=10**6, seed=seed, utd=utd)
         bus = BusSettings(router=a, prefix="fleetA")
         with open_session(bus) as zs:
             ts = TrainingSession([], cfg, work / f"data-actor-{n}", hub=FleetHub(zs, bus, sid, ["a1"]))
@@ -148,7 +150,8 @@ def run_actor_fleet(n: int, online_per_vehicle: int, expert: int, depth: str, se
         ts_ = [r["t"] for r in steps if r.get("event") == "step" and r.get("vehicle") == v and r["phase"] == "online"]
         periods[v] = [1e3 * (y - x) for x, y in zip(ts_, ts_[1:])]
     all_periods = [p for ps in periods.values() for p in ps]
-    return {"vehicles": n, "via": "an actor behind a second router", "data_points_per_s": round(points / wall, 3),
+    return {"vehicles": n, "via": "an actor behind a second router", "replay_ratio_set": utd,
+            "data_points_per_s": round(points / wall, 3),
             "updates_per_s": round(updates / wall, 3), "replay_ratio": round(updates / max(1, points), 3),
             "learner_bound_ratio": round((wall / max(1, points)) / (ms_update / 1e3), 2) if ms_update else None,
             "ms_per_update": round(ms_update, 1), "online_points": points, "wall_s": round(wall, 1),
@@ -195,7 +198,8 @@ def _measure(ts, n: int) -> dict:
     ms_update = 1e3 * t["learner"] / max(1, timers.count["learner"])
     per_point_s = wall / max(1, points)
     all_periods = [p for ps in periods.values() for p in ps]
-    return {"vehicles": n, "data_points_per_s": round(points / wall, 3), "updates_per_s": round(updates / wall, 3),
+    return {"vehicles": n, "replay_ratio_set": ts.cfg.utd, "data_points_per_s": round(points / wall, 3),
+            "updates_per_s": round(updates / wall, 3),
             "replay_ratio": round(updates / max(1, points), 3),
             "learner_bound_ratio": round(per_point_s / (ms_update / 1e3), 2) if ms_update else None,
             "ms_per_update": round(ms_update, 1), "online_points": points, "wall_s": round(wall, 1),
@@ -250,8 +254,8 @@ def bench_fleet(args) -> int:
     with tempfile.TemporaryDirectory(prefix="navren-fleet-") as tmp:
         for n in sizes:
             print(f"bench fleet: {n} vehicle(s) ...", file=sys.stderr, flush=True)
-            rows.append(run_fleet(n, args.online, args.expert, args.depth, args.seed, Path(tmp)))
-        actor_rows = [run_actor_fleet(n, args.online, args.expert, args.depth, args.seed, Path(tmp))
+            rows.append(run_fleet(n, args.online, args.expert, args.depth, args.seed, Path(tmp), args.replay_ratio))
+        actor_rows = [run_actor_fleet(n, args.online, args.expert, args.depth, args.seed, Path(tmp), args.replay_ratio)
                       for n in (sizes if args.actor else [])]
     inference = inference_costs(sizes)
     for r, inf in zip(rows, inference):
@@ -264,7 +268,8 @@ def bench_fleet(args) -> int:
 
 
 def _print(rows: list[dict], actor_rows: list[dict]) -> None:
-    print(f"fleet: one session, N sims over a loopback router, {rows[0]['depth_estimator']} depth; {machine()}")
+    print(f"fleet: one session, N sims over a loopback router, {rows[0]['depth_estimator']} depth, replay ratio "
+          f"{rows[0]['replay_ratio_set']:g}; {machine()}")
     print(f"{'N':>3}{'points/s':>10}{'updates/s':>11}{'ratio':>7}{'period p50/p99 ms':>19}{'learner-bound':>15}"
           f"{'ms/update':>11}  acting s (choose/depth/vehicles/learner wait/other)")
     for r in rows:
@@ -294,6 +299,8 @@ def add_bench_fleet_parser(bench_subparsers):
     b.add_argument("--expert", type=int, default=10, help="expert data points (and pre-training updates) first")
     b.add_argument("--depth", default="learned", choices=["learned", "oracle"], help="the session's depth")
     b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--replay-ratio", type=float, default=1.0,
+                   help="learner updates per data point (default 1, the paper's; 0.25 is SB3's DQN default)")
     b.add_argument("--actor", action=argparse.BooleanOptionalAction, default=True,
                    help="also each N behind a second router, flown by `navren actor` (default on)")
     b.add_argument("--json", required=True, help="write the rows here (a list, one per N)")

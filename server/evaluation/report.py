@@ -72,6 +72,8 @@ def add_report_parser(sub) -> None:
     p.add_argument("--ablation-seeds", type=int, help="training seeds of the departure ablation (default 3, quick 1)")
     p.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1),
                    help="runs at once, each a process with one torch thread (default: 2 on 2+ cores)")
+    p.add_argument("--cluster", metavar="ADDRESS", help="run on Ray instead of local processes: local (a cluster of "
+                   "--jobs workers here) or a running cluster's address; its machines share the --out folder")
     p.add_argument("--fresh", action="store_true",
                    help="run everything again (by default a report of the same code keeps the runs it finished)")
     p.add_argument("--render", metavar="RUNS_JSON", help="only draw the report again from a report's runs.json")
@@ -195,7 +197,7 @@ def _log_line(r) -> str:
 # Long on purpose: the report's whole plan in one place (runs, resume, figures), in the order it executes.
 def run_report(out: Path, quick: bool = False, seeds: int | None = None, arenas=None, methods=None,
                max_steps: int | None = None, ablation: bool = True, progress: bool = True,
-               ablation_seeds: int | None = None, jobs: int = 1, fresh: bool = False) -> dict:
+               ablation_seeds: int | None = None, jobs: int = 1, fresh: bool = False, cluster: str | None = None) -> dict:
     seeds = seeds or (1 if quick else 5)
     ablation_seeds = ablation_seeds or (1 if quick else 3)
     arenas = arenas or list(BUDGETS)
@@ -235,7 +237,7 @@ def run_report(out: Path, quick: bool = False, seeds: int | None = None, arenas=
     for k in done:
         log(f"{_log_line(done[k])} (kept from an earlier run of this code)")
     bar = tqdm(total=len(tasks), initial=len(done), desc="report", unit="run", disable=not progress)
-    pool = make_pool(jobs)
+    pool = make_pool(jobs, cluster)
     made = 0  # runs this sitting finished
     main_curve = ("run", arenas[0], "navren", 0)  # Fig. 4's DDQN-and-clipping curve
     try:
@@ -347,7 +349,7 @@ def cmd_report(args) -> int:
     try:
         r = render_report(Path(args.render)) if args.render else run_report(
             Path(args.out), args.quick, args.seeds, args.arena, args.method, args.max_steps, not args.no_ablation,
-            ablation_seeds=args.ablation_seeds, jobs=args.jobs, fresh=args.fresh)
+            ablation_seeds=args.ablation_seeds, jobs=args.jobs, fresh=args.fresh, cluster=args.cluster)
     except (RuntimeError, ValueError) as e:
         print(f"navren report: {e}", file=sys.stderr)
         return 2

@@ -18,6 +18,7 @@ hub does not know is refused with its reason and counted; nothing of it is store
 """
 
 import logging
+import math
 import queue
 import threading
 import time
@@ -273,8 +274,19 @@ def grantable(phase: str, expert_left: int, online_left: int, online_done: int, 
     if phase == "expert":
         return max(0, expert_left)
     if phase == "online":
-        return max(0, min(online_left, int(online_updates / utd) + slack - online_done))
+        return max(0, min(online_left, kept_up(online_updates, utd) + slack - online_done))
     return 0
+
+
+def kept_up(online_updates: int, utd: float) -> int:
+    """The most online data points whose updates are done: the largest D with round(utd · D) ≤ the
+    updates (the session's own target, TrainingSession._update_target, rounds so too)."""
+    d = max(0, math.floor((online_updates + 0.5) / utd))
+    while d > 0 and round(utd * d) > online_updates:
+        d -= 1
+    while round(utd * (d + 1)) <= online_updates:
+        d += 1
+    return d
 
 
 def share(room: int, books: list[ActorBook], ticks: int = 2) -> None:

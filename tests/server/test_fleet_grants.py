@@ -6,7 +6,7 @@ import sqlite3
 import pytest
 
 from server.rl.replay import ReplayStore, TransitionRow
-from server.runtime.fleet_hub import ActorBook, grantable, share
+from server.runtime.fleet_hub import ActorBook, grantable, kept_up, share
 
 
 @pytest.mark.parametrize("phase, expert_left, online_left, online_done, online_updates, utd, slack, room", [
@@ -16,10 +16,19 @@ from server.runtime.fleet_hub import ActorBook, grantable, share
     ("online", 0, 35, 5, 10, 2.0, 2, 2),  # utd 2: 10 updates keep up with 5 points
     ("online", 0, 1, 5, 50, 1.0, 4, 1),  # the budget's last point
     ("pretrain", 0, 40, 0, 0, 1.0, 4, 0),  # actors hover while the learner pre-trains
+    ("online", 0, 58, 2, 0, 0.25, 2, 2),  # utd 0.25: round(0.25 · 2) = 0 updates keep up with 2 points
+    ("online", 0, 50, 10, 2, 0.25, 2, 2),  # 2 updates keep up with 10 points (round(2.5) = 2), not 11
 ])
 def test_grantable_holds_the_budget_and_the_replay_ratio(phase, expert_left, online_left, online_done,
                                                          online_updates, utd, slack, room):
     assert grantable(phase, expert_left, online_left, online_done, online_updates, utd, slack) == room
+
+
+@pytest.mark.parametrize("updates, utd, points", [(0, 1.0, 0), (7, 1.0, 7), (0, 0.25, 2), (1, 0.25, 5), (2, 0.25, 10),
+                                                   (3, 2.0, 1), (4, 2.0, 2)])
+def test_kept_up_is_the_most_points_whose_updates_are_done(updates, utd, points):
+    assert kept_up(updates, utd) == points
+    assert round(utd * points) <= updates < round(utd * (points + 1)) or utd > 1  # the next point needs one more
 
 
 def test_share_gives_each_actor_its_ticks_in_order_and_counts_what_they_hold():
