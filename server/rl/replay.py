@@ -113,6 +113,10 @@ class ReplayStore:
         # Sample indexes by scope (session, expert_from): [expert ids, online ids (a deque, oldest first)].
         self._index: dict[tuple, list] = {}
         self._version = None
+        # Online rows per session, kept as they are added and evicted: a COUNT(*) after every add made
+        # filling a store quadratic. Counted again when another connection has committed (data_version).
+        self._online: dict[str, int] = {}
+        self._online_version = None
 
     def _upgrade(self) -> None:
         """A store written before frames kept their encoding: every frame in it is JPEG."""
@@ -127,6 +131,7 @@ class ReplayStore:
             yield self._db
         except BaseException:
             self._db.execute("ROLLBACK")
+            self._online.clear()  # counted from the file again
             raise
         self._db.execute("COMMIT")
 
@@ -190,6 +195,8 @@ class ReplayStore:
         ids = [db.execute("INSERT INTO transitions (session, origin, s_id, action, reward, s2_id, "
                           "terminal, expert, aggregated, episode, step) VALUES (?,?,?,?,?,?,?,?,?,?,?)",
                           (session, session, *r)).lastrowid for r in clean]
+        if session in self._online:
+            self._online[session] += sum(not r[5] for r in clean)
         for (own, expert_from), (expert, online) in self._index.items():
             for r, i in zip(clean, ids):
                 if r[5] and (session == own or session in expert_from):
@@ -292,13 +299,13 @@ class ReplayStore:
     def evict(self, session: str) -> int:
         """Drop a session's oldest online transitions beyond capacity, then the observations they alone held."""
         with self._lock, self._tx() as db:
-            excess = db.execute("SELECT COUNT(*) FROM transitions WHERE session=? AND expert=0",
-                                (session,)).fetchone()[0] - self.online_capacity
+            excess = self._online_rows(db, session) - self.online_capacity
             if excess <= 0:
                 return 0
             doomed = db.execute("SELECT id, s_id, s2_id FROM transitions WHERE session=? AND expert=0 ORDER BY id "
                                 "LIMIT ?", (session, excess)).fetchall()
             list(_in(db, "DELETE FROM transitions WHERE id IN ({})", tids := [d[0] for d in doomed]))
+            self._online[session] -= len(tids)
             # Candidates: frames of the dropped rows, and this session's never-referenced frames older than its
             # oldest online row's (the actor's pending s_t is newer than that: kept).
             floor = (db.execute("SELECT MIN(s_id, s2_id) FROM transitions WHERE session=? AND expert=0 ORDER BY id",
@@ -317,6 +324,15 @@ class ReplayStore:
             if any(not online or online.popleft() != t for t in tids):
                 del self._index[key]  # out of step with the file: rebuilt on the next sample
         return len(tids) + len(gone)
+
+    def _online_rows(self, db, session: str) -> int:
+        version = db.execute("PRAGMA data_version").fetchone()[0]
+        if version != self._online_version:  # another connection wrote: its rows are not in the counts
+            self._online, self._online_version = {}, version
+        if session not in self._online:
+            self._online[session] = db.execute("SELECT COUNT(*) FROM transitions WHERE session=? AND expert=0",
+                                               (session,)).fetchone()[0]
+        return self._online[session]
 
     def export_expert(self, path: str | Path, session: str | None = None) -> int:
         tmp = Path(path).with_name(Path(path).name + ".tmp")

@@ -129,6 +129,26 @@ def test_expert_never_evicted_online_bounded(tmp_path):
     s.close()
 
 
+def test_the_kept_online_count_follows_another_connections_writes(tmp_path):
+    """Eviction reads a count kept as rows come and go, not a COUNT(*) per add; a second writer on the
+    same file is seen (data_version), so the capacity still holds."""
+    a = ReplayStore(tmp_path / "r.sqlite", online_capacity=6)
+    b = ReplayStore(tmp_path / "r.sqlite", online_capacity=6)
+
+    def add(store, k):
+        o = store.add_observation("s", jpeg(k), (0.1, 0.2, 0.3), 1, k)
+        store.add_transitions("s", [(o, 0, 0.1, o, False, False, False, 1, k)])
+    for k in range(4):
+        add(a, k)
+    for k in range(4, 8):
+        add(b, k)  # b counted from the file once: 4 of a's, then its own
+    add(a, 8)  # a's count was 4 before b wrote: it counts again, 9 rows > 6
+    with sqlite3.connect(a.path) as db:
+        assert db.execute("SELECT COUNT(*) FROM transitions WHERE expert=0").fetchone()[0] == 6
+    a.close()
+    b.close()
+
+
 def test_sampling_is_uniform_over_expert_and_online(store):
     e_obs, _ = chain(store, "s", 30, expert=True)
     o_obs, _ = chain(store, "s", 70, episode=1, start=100)
