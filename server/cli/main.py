@@ -115,6 +115,7 @@ def build_parser() -> argparse.ArgumentParser:
     from server.cli.autotrain import add_autotrain_parser
     from server.cli.bench_fleet import add_bench_fleet_parser
     from server.cli.bench_learner import add_bench_learner_parser
+    from server.cli.bench_replay import add_bench_replay_parser
     from server.cli.bench_train import add_bench_train_parser
     from server.cli.data import add_data_parser
     from server.cli.depth import add_depth_parser
@@ -136,6 +137,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_bench_learner_parser(bench)
     add_bench_train_parser(bench)
     add_bench_fleet_parser(bench)
+    add_bench_replay_parser(bench)
     add_depth_parser(sub, bench)  # depth; bench depth
     add_data_parser(sub)
     add_eval_parser(sub)  # eval, baseline

@@ -452,3 +452,22 @@ def test_sample_expert_only_draws_from_d_e_alone(tmp_path):
     assert s.data_points("x", expert=True) == 1 and s.data_points("x", expert=False) == 1
     assert s.last_step("x") == (2, 1)
     s.close()
+
+
+@pytest.mark.process  # the bench names its machine (platform asks the OS)
+def test_bench_replay_writes_one_row_per_size_and_cleans_up(tmp_path, monkeypatch):
+    import tempfile
+
+    from server.cli.main import main
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # its temporary folder lands here, to be checked
+    out = tmp_path / "replay.json"
+    assert main(["bench", "replay", "--sizes", "600,1200", "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())
+    assert [r["size"] for r in rows] == [600, 1200]
+    for r in rows:
+        assert {"size", "add_ms", "sample_ms", "evict_ms", "rss_mb", "bytes_per_transition"} <= set(r)
+        assert r["add_ms"] > 0 and r["sample_ms"] > 0 and r["evict_ms"] >= 0 and r["rss_mb"] > 0
+        assert r["bytes_per_transition"] > r["frame_bytes_mean"] > 1000  # rendered JPEGs, each stored once
+    assert not list(tmp_path.glob("navren-replay-*"))  # the store's folder is gone
+    assert main(["bench", "replay", "--sizes", "10", "--json", str(out)]) == 2

@@ -1,0 +1,117 @@
+"""`navren bench replay`: the replay store's costs against its size, with rendered frames.
+
+One store in a temporary folder is filled as a session fills it (add_observation, then
+add_transitions, one transition a step) with JPEG frames the sim rendered, and at each size of
+`--sizes` it measures: ms per add (the last 500 adds), sample(32) plus the frames of both sides
+(200 draws), one eviction with the store at capacity, the process's peak RSS, and bytes on disk
+per transition (database and WAL). The folder is removed afterwards.
+"""
+
+import resource
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from server.evaluation.benchio import machine, write_json
+
+ADDS, DRAWS = 500, 200
+
+
+def rendered_frames(n: int = 64) -> list[bytes]:
+    """Wire JPEGs of the hallway from a short random flight (each stored as its own copy)."""
+    from protocol import Action
+    from server.runtime.sim_link import SimLink
+
+    link = SimLink("hallway", seed=0)
+    rng = np.random.default_rng(0)
+    out = []
+    for _ in range(n):
+        out.append(link.request(Action(["forward", "left", "right"][int(rng.integers(3))])).wire_frame)
+    link.close()
+    return out
+
+
+def fill_and_measure(sizes: list[int], folder: Path) -> list[dict]:
+    from server.rl.replay import ReplayStore, TransitionRow
+
+    frames = rendered_frames()
+    store = ReplayStore(folder / "replay.sqlite", online_capacity=max(sizes) + 10)
+    rng = np.random.default_rng(0)
+    s = store.add_observation("bench", frames[0], (0.5, 0.5, 0.5), 1, 0)
+    rows, n = [], 0
+
+    def add(k: int) -> int:
+        o = store.add_observation("bench", frames[k % len(frames)], (0.5, 0.4, 0.6), 1 + k // 50, k)
+        store.add_transitions("bench", [TransitionRow(s, k % 3, 0.1, o, terminal=False, expert=k < 700, aggregated=False,
+                                                      episode=1 + k // 50, step=k)])
+        return o
+    for size in sorted(sizes):
+        t_add = None
+        while n < size:
+            if n == size - ADDS:
+                t_add = time.perf_counter()
+            s = add(n)
+            n += 1
+        add_ms = 1e3 * (time.perf_counter() - t_add) / ADDS if t_add is not None else None
+        store.sample(32, rng, session="bench")
+        t0 = time.perf_counter()
+        for _ in range(DRAWS):
+            ts = store.sample(32, rng, session="bench")
+            store.frames([t.s for t in ts] + [t.s2 for t in ts])  # the wire bytes; the learner decodes them
+        sample_ms = 1e3 * (time.perf_counter() - t0) / DRAWS
+        store.online_capacity = n - 1 - min(n, 700)  # one online row over capacity: the steady state's evict
+        t0 = time.perf_counter()
+        store.evict("bench")
+        evict_ms = 1e3 * (time.perf_counter() - t0)
+        store.online_capacity = max(sizes) + 10
+        s = add(n)  # the next transition starts from a stored observation again
+        n += 1
+        disk = sum(p.stat().st_size for p in folder.glob("replay.sqlite*"))
+        rows.append({"size": size, "add_ms": None if add_ms is None else round(add_ms, 3),
+                     "sample_ms": round(sample_ms, 3), "evict_ms": round(evict_ms, 3),
+                     "rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+                     "bytes_per_transition": round(disk / n),
+                     "frame_bytes_mean": round(float(np.mean([len(f) for f in frames])))})
+        print(f"  {size:>9} transitions: add {rows[-1]['add_ms']} ms, sample(32)+frames {rows[-1]['sample_ms']} ms, "
+              f"evict {rows[-1]['evict_ms']} ms, peak RSS {rows[-1]['rss_mb']} MB", file=sys.stderr, flush=True)
+    store.close()
+    return rows
+
+
+def bench_replay(args) -> int:
+    try:
+        sizes = sorted({int(float(x)) for x in args.sizes.split(",") if x.strip()})
+    except ValueError:
+        print(f"navren bench replay: --sizes takes counts like 1e3,1e4, got {args.sizes!r}", file=sys.stderr)
+        return 2
+    if not sizes or sizes[0] < ADDS + 2:
+        print(f"navren bench replay: each size must be at least {ADDS + 2}", file=sys.stderr)
+        return 2
+    folder = Path(tempfile.mkdtemp(prefix="navren-replay-"))
+    try:
+        rows = fill_and_measure(sizes, folder)
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+    for r in rows:
+        r["machine"] = machine()
+    print(f"replay store, rendered 160x90 JPEG frames; {machine()}")
+    print(f"{'size':>10}{'add ms':>9}{'sample ms':>11}{'evict ms':>10}{'RSS MB':>9}{'bytes/transition':>18}")
+    for r in rows:
+        print(f"{r['size']:>10}{r['add_ms']:>9}{r['sample_ms']:>11}{r['evict_ms']:>10}{r['rss_mb']:>9}"
+              f"{r['bytes_per_transition']:>18}")
+    write_json(args.json, rows)
+    return 0
+
+
+def add_bench_replay_parser(bench_subparsers):
+    b = bench_subparsers.add_parser("replay", help="the replay store's add, sample, evict, memory and disk against "
+                                                   "its size (rendered frames, a temporary folder)")
+    b.add_argument("--sizes", default="1e3,1e4,1e5", help="store sizes in transitions (default 1e3,1e4,1e5)")
+    b.add_argument("--json", required=True, help="write the rows here (a list, one per size)")
+    b.set_defaults(func=bench_replay)
+    return b
+
