@@ -14,7 +14,7 @@ import os
 import sqlite3
 import threading
 import time
-from collections import OrderedDict, deque
+from collections import OrderedDict
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -101,6 +101,33 @@ def _in(db, sql: str, ids: list[int]):
         yield from db.execute(sql.format(",".join("?" * len(c))), c)
 
 
+class Fifo:
+    """Ids, oldest first: appended at the end, dropped from the front, read by position in O(1) (a
+    deque reads its middle in O(n): sampling a million-row index spent milliseconds there)."""
+
+    def __init__(self, items=()):
+        self._items, self._head = list(items), 0
+
+    def append(self, x) -> None:
+        self._items.append(x)
+
+    def popleft(self):
+        x = self._items[self._head]
+        self._head += 1
+        if self._head > 1024 and self._head * 2 > len(self._items):  # drop the dead front now and then
+            del self._items[:self._head]
+            self._head = 0
+        return x
+
+    def __len__(self) -> int:
+        return len(self._items) - self._head
+
+    def __getitem__(self, k: int):
+        if not 0 <= k < len(self):
+            raise IndexError(k)
+        return self._items[self._head + k]
+
+
 class ReplayStore:
     def __init__(self, path: str | Path, online_capacity: int = 50_000):
         self.path, self.online_capacity = Path(path), int(online_capacity)
@@ -110,7 +137,7 @@ class ReplayStore:
         self._upgrade()
         self._db.executescript(SCHEMA)
         self._frames: OrderedDict[int, tuple[bytes, str]] = OrderedDict()
-        # Sample indexes by scope (session, expert_from): [expert ids, online ids (a deque, oldest first)].
+        # Sample indexes by scope (session, expert_from): [expert ids, online ids (a Fifo, oldest first)].
         self._index: dict[tuple, list] = {}
         self._version = None
         # Online rows per session, kept as they are added and evicted: a COUNT(*) after every add made
@@ -236,7 +263,7 @@ class ReplayStore:
         expert = [i for (i,) in self._db.execute(
             f"SELECT id FROM transitions WHERE expert=1 AND session IN ({','.join('?' * len(names))}) ORDER BY id",
             names)]
-        online = deque(i for (i,) in self._db.execute(
+        online = Fifo(i for (i,) in self._db.execute(
             "SELECT id FROM transitions WHERE expert=0 AND session=? ORDER BY id", (session,)))
         return [expert, online]
 

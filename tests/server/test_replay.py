@@ -471,3 +471,15 @@ def test_bench_replay_writes_one_row_per_size_and_cleans_up(tmp_path, monkeypatc
         assert r["bytes_per_transition"] > r["frame_bytes_mean"] > 1000  # rendered JPEGs, each stored once
     assert not list(tmp_path.glob("navren-replay-*"))  # the store's folder is gone
     assert main(["bench", "replay", "--sizes", "10", "--json", str(out)]) == 2
+
+
+def test_the_online_index_reads_by_position_and_drops_from_the_front():
+    from server.rl.replay import Fifo
+
+    f = Fifo(range(3000))
+    assert (len(f), f[0], f[2999]) == (3000, 0, 2999)
+    assert [f.popleft() for _ in range(2000)] == list(range(2000))  # the dead front is dropped on the way
+    f.append(3000)
+    assert (len(f), f[0], f[1000]) == (1001, 2000, 3000)
+    with pytest.raises(IndexError):
+        f[1001]
