@@ -387,6 +387,45 @@ def test_kill_9_loses_nothing_committed(tmp_path):
     s.close()
 
 
+BATCH_CHILD = """
+import sys
+from server.rl.replay import ReplayStore, TransitionRow
+store = ReplayStore(sys.argv[1])
+k = 0
+while True:  # batch k: 10 observations and the 9 rows among them, as a fleet actor's tick arrives
+    obs = [(b"\\xff\\xd8" + bytes(4000) + i.to_bytes(4, "big"), (0.1, 0.2, 0.3), k, i, "jpeg") for i in range(10)]
+    rows = [TransitionRow(-1 - i, i % 3, 0.5, -2 - i, terminal=False, expert=False, aggregated=False, episode=k, step=i)
+            for i in range(9)]
+    store.add_batch("crash", obs, rows)
+    print(k, flush=True)
+    k += 1
+"""
+
+
+@pytest.mark.process  # a writer process killed mid-batch
+def test_kill_9_during_batched_writes_leaves_whole_batches_only(tmp_path):
+    path = tmp_path / "replay.sqlite"
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    child = subprocess.Popen([sys.executable, "-c", BATCH_CHILD, str(path)], stdout=subprocess.PIPE, cwd=REPO, env=env)
+    try:
+        for n, _ in enumerate(child.stdout, 1):
+            if n >= 40:
+                break
+        child.send_signal(signal.SIGKILL)
+        n += sum(1 for _ in child.stdout)  # what it printed before dying was committed
+    finally:
+        child.kill()
+        child.wait(10)
+        child.stdout.close()
+    db = sqlite3.connect(path)
+    assert db.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+    per = dict(db.execute("SELECT episode, COUNT(*) FROM transitions GROUP BY episode").fetchall())
+    obs = dict(db.execute("SELECT episode, COUNT(*) FROM observations GROUP BY episode").fetchall())
+    db.close()
+    assert len(per) >= n and set(per.values()) == {9} and set(obs.values()) == {10}  # no half batch anywhere
+    assert set(per) == set(obs) == set(range(len(per)))  # every committed batch, in order
+
+
 def navren(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(prog="navren")
     add_data_parser(ap.add_subparsers(dest="cmd", required=True))
