@@ -3,8 +3,9 @@
 One store in a temporary folder is filled as a session fills it (add_observation, then
 add_transitions, one transition a step) with JPEG frames the sim rendered, and at each size of
 `--sizes` it measures: ms per add (the last 500 adds), sample(32) plus the frames of both sides
-(200 draws), one eviction with the store at capacity, the process's peak RSS, and bytes on disk
-per transition (database and WAL). The folder is removed afterwards.
+(200 draws), one eviction with the store at capacity, 100 batched commits of 8 transitions (a
+fleet actor's tick, `add_batch`), the process's peak RSS, and bytes on disk per transition
+(database and WAL). The folder is removed afterwards.
 """
 
 import resource
@@ -18,7 +19,7 @@ import numpy as np
 
 from server.evaluation.benchio import machine, write_json
 
-ADDS, DRAWS = 500, 200
+ADDS, DRAWS, BATCHES = 500, 200, 100
 
 
 def rendered_frames(n: int = 64) -> list[bytes]:
@@ -50,13 +51,13 @@ def fill_and_measure(sizes: list[int], folder: Path) -> list[dict]:
                                                       episode=1 + k // 50, step=k)])
         return o
     for size in sorted(sizes):
-        t_add = None
-        while n < size:
-            if n == size - ADDS:
+        target = max(size, n + ADDS)  # a size the batched commits below already passed: ADDS more adds
+        while n < target:
+            if n == target - ADDS:
                 t_add = time.perf_counter()
             s = add(n)
             n += 1
-        add_ms = 1e3 * (time.perf_counter() - t_add) / ADDS if t_add is not None else None
+        add_ms = 1e3 * (time.perf_counter() - t_add) / ADDS
         store.sample(32, rng, session="bench")
         t0 = time.perf_counter()
         for _ in range(DRAWS):
@@ -68,12 +69,22 @@ def fill_and_measure(sizes: list[int], folder: Path) -> list[dict]:
         store.evict("bench")
         evict_ms = 1e3 * (time.perf_counter() - t0)
         store.online_capacity = max(sizes) + 10
+        t0 = time.perf_counter()  # a fleet's way in: one transaction per actor tick of 8 vehicles
+        for _ in range(BATCHES):
+            obs = [(frames[(n + i) % len(frames)], (0.5, 0.4, 0.6), 1, n + i, "jpeg") for i in range(8)]
+            store.add_batch("bench", obs, [TransitionRow(s if i == 0 else -i, i % 3, 0.1, -1 - i, terminal=False,
+                                                         expert=False, aggregated=False, episode=1, step=n + i)
+                                           for i in range(8)])
+            n += 8
+        batch_s = time.perf_counter() - t0
         s = add(n)  # the next transition starts from a stored observation again
         n += 1
         disk = sum(p.stat().st_size for p in folder.glob("replay.sqlite*"))
-        rows.append({"size": size, "add_ms": None if add_ms is None else round(add_ms, 3),
+        rows.append({"size": size, "transitions": target, "add_ms": round(add_ms, 3),
                      "sample_ms": round(sample_ms, 3), "evict_ms": round(evict_ms, 3),
                      "rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+                     "batch_commits_per_s": round(BATCHES / batch_s, 1),
+                     "batch_ms_per_transition": round(1e3 * batch_s / (8 * BATCHES), 3),
                      "bytes_per_transition": round(disk / n),
                      "frame_bytes_mean": round(float(np.mean([len(f) for f in frames])))})
         print(f"  {size:>9} transitions: add {rows[-1]['add_ms']} ms, sample(32)+frames {rows[-1]['sample_ms']} ms, "
@@ -99,10 +110,11 @@ def bench_replay(args) -> int:
     for r in rows:
         r["machine"] = machine()
     print(f"replay store, rendered 160x90 JPEG frames; {machine()}")
-    print(f"{'size':>10}{'add ms':>9}{'sample ms':>11}{'evict ms':>10}{'RSS MB':>9}{'bytes/transition':>18}")
+    print(f"{'size':>10}{'add ms':>9}{'sample ms':>11}{'evict ms':>10}{'batches/s':>11}{'RSS MB':>9}"
+          f"{'bytes/transition':>18}")
     for r in rows:
-        print(f"{r['size']:>10}{r['add_ms']:>9}{r['sample_ms']:>11}{r['evict_ms']:>10}{r['rss_mb']:>9}"
-              f"{r['bytes_per_transition']:>18}")
+        print(f"{r['size']:>10}{r['add_ms']:>9}{r['sample_ms']:>11}{r['evict_ms']:>10}{r['batch_commits_per_s']:>11}"
+              f"{r['rss_mb']:>9}{r['bytes_per_transition']:>18}")
     write_json(args.json, rows)
     return 0
 

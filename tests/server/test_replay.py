@@ -501,12 +501,13 @@ def test_bench_replay_writes_one_row_per_size_and_cleans_up(tmp_path, monkeypatc
 
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # its temporary folder lands here, to be checked
     out = tmp_path / "replay.json"
-    assert main(["bench", "replay", "--sizes", "600,1200", "--json", str(out)]) == 0
+    assert main(["bench", "replay", "--sizes", "600,3000", "--json", str(out)]) == 0
     rows = json.loads(out.read_text())
-    assert [r["size"] for r in rows] == [600, 1200]
+    assert [r["size"] for r in rows] == [600, 3000]
     for r in rows:
         assert {"size", "add_ms", "sample_ms", "evict_ms", "rss_mb", "bytes_per_transition"} <= set(r)
         assert r["add_ms"] > 0 and r["sample_ms"] > 0 and r["evict_ms"] >= 0 and r["rss_mb"] > 0
+        assert r["batch_commits_per_s"] > 0 and r["batch_ms_per_transition"] > 0
         assert r["bytes_per_transition"] > r["frame_bytes_mean"] > 1000  # rendered JPEGs, each stored once
     assert not list(tmp_path.glob("navren-replay-*"))  # the store's folder is gone
     assert main(["bench", "replay", "--sizes", "10", "--json", str(out)]) == 2
@@ -522,3 +523,43 @@ def test_the_online_index_reads_by_position_and_drops_from_the_front():
     assert (len(f), f[0], f[1000]) == (1001, 2000, 3000)
     with pytest.raises(IndexError):
         f[1001]
+
+
+def test_a_sampler_never_sees_half_a_batch(tmp_path):
+    """The learner samples while a fleet's batches commit: from the writer's own connection (the hub
+    and the learner thread share it) and from a second one, every batch is there whole or not at all."""
+    from server.rl.replay import TransitionRow
+
+    store = ReplayStore(tmp_path / "replay.sqlite")
+    first = store.add_observation("s", jpeg(0), (0.1, 0.2, 0.3), 0, 0)
+    store.add_transitions("s", [(first, 0, 0.1, first, False, False, False, 0, 0)])
+    done, seen, bad = threading.Event(), Counter(), []
+
+    def writer():
+        for k in range(1, 120):
+            obs = [(jpeg(1000 * k + i), (0.1, 0.2, 0.3), k, i, "jpeg") for i in range(6)]
+            store.add_batch("s", obs, [TransitionRow(-1 - i, 0, 0.1, -2 - i, terminal=False, expert=False,
+                                                     aggregated=False, episode=k, step=i) for i in range(5)])
+        done.set()
+
+    def reader():
+        other = sqlite3.connect(tmp_path / "replay.sqlite")
+        while not done.is_set():
+            for episode, n in other.execute("SELECT episode, COUNT(*) FROM transitions WHERE episode > 0 "
+                                            "GROUP BY episode"):
+                if n != 5:
+                    bad.append((episode, n))
+            seen["reads"] += 1
+        other.close()
+    threads = [threading.Thread(target=writer), threading.Thread(target=reader)]
+    for t in threads:
+        t.start()
+    rng = np.random.default_rng(0)
+    while not done.is_set():  # the sampler on the writer's connection: every row it draws has its frames
+        ts = store.sample(8, rng, session="s")
+        store.frames([t.s for t in ts] + [t.s2 for t in ts])  # KeyError if a row came before its observations
+        seen["draws"] += 1
+    for t in threads:
+        t.join()
+    store.close()
+    assert not bad and seen["reads"] > 5 and seen["draws"] > 5, (bad[:5], seen)
