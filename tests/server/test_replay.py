@@ -514,7 +514,7 @@ def test_bench_replay_writes_one_row_per_size_and_cleans_up(tmp_path, monkeypatc
 
 
 def test_the_online_index_reads_by_position_and_drops_from_the_front():
-    from server.rl.replay import Fifo
+    from server.rl.replay_index import Fifo
 
     f = Fifo(range(3000))
     assert (len(f), f[0], f[2999]) == (3000, 0, 2999)
