@@ -75,7 +75,7 @@ def test_session_stores_the_papers_tuples_and_masks_the_crash_action(router, tmp
     assert q[0] != q[-1]
 
     db = sqlite3.connect(data / "replay.sqlite")
-    rows = db.execute("SELECT id, s_id, action, reward, s2_id, terminal, expert, aggregated FROM transitions "
+    rows = db.execute("SELECT id, s_id, action, reward, s2_id, terminal, expert, aggregated, step FROM transitions "
                       "ORDER BY id").fetchall()
     flown = [r for r in rows if not r[7]]
     assert sum(1 for r in flown if r[6]) == 20 and sum(1 for r in flown if not r[6]) == 80
@@ -89,11 +89,12 @@ def test_session_stores_the_papers_tuples_and_masks_the_crash_action(router, tmp
     # A recovery that ends in a collision stores no hit: the vehicle restarts, and the next flight
     # starts from a pose of the next episode instead of the crash episode's last recovery state.
     episode_of = dict(db.execute("SELECT id, episode FROM observations").fetchall())
-    restarted = 0
+    restarted = set()  # the steps of the crashes whose recovery ended in a restart
     for c in crashes:
         nxt = next((r for r in flown if r[0] > c[0]), None)
-        restarted += episode_of[nxt[1] if nxt else max(episode_of)] != episode_of[c[4]]
-    assert len(hits) + restarted == summary["collisions"]
+        if episode_of[nxt[1] if nxt else max(episode_of)] != episode_of[c[4]]:
+            restarted.add(c[8])
+    assert len(hits) + len(restarted) == summary["collisions"]
     for c in crashes:
         after = [r for r in rows if r[0] > c[0]]
         agg = []
@@ -117,8 +118,10 @@ def test_session_stores_the_papers_tuples_and_masks_the_crash_action(router, tmp
                 prev = back[1]
 
     steps = [m for m in metrics(data) if m.get("event") == "step"]
-    after_crash = [(a, b) for a, b in zip(steps, steps[1:]) if a["crash"] and a["phase"] == b["phase"] == "online"]
-    assert after_crash, "no online crash was followed by an online step"
+    # A restart is a new pose, so nothing is masked there.
+    after_crash = [(a, b) for a, b in zip(steps, steps[1:])
+                   if a["crash"] and a["phase"] == b["phase"] == "online" and a["step"] not in restarted]
+    assert after_crash, "no recovered online crash was followed by an online step"
     for a, b in after_crash:
         assert b["action"] != a["action"], "the first state of the next episode masks the crash action"
     online = [m for m in steps if m["phase"] == "online"]
