@@ -19,19 +19,31 @@ log = logging.getLogger("navren.learner")
 
 
 class FrameCache:
-    """Decoded frames by observation id (decoding the stored wire bytes is the costly part of sampling)."""
+    """Decoded frames by observation id (decoding the stored wire bytes is the costly part of sampling),
+    least recently used out first, within `max_bytes` (a count would grow with the frame size: 20,000
+    frames are 0.86 GB at 160×90 and 3.1 GB at 227²)."""
 
-    def __init__(self, store: ReplayStore, size: int = 20_000):
-        self.store, self.size = store, size
+    def __init__(self, store: ReplayStore, max_bytes: int = 512 << 20):
+        self.store, self.max_bytes = store, int(max_bytes)
+        self.nbytes = 0
         self._cache: OrderedDict[int, np.ndarray] = OrderedDict()
 
     def get(self, ids: list[int]) -> np.ndarray:
         missing = [i for i in dict.fromkeys(ids) if i not in self._cache]
-        if missing:
-            self._cache.update(zip(missing, self.store.frame_arrays(missing)))
-            while len(self._cache) > self.size:
-                self._cache.popitem(last=False)
-        return np.stack([self._cache[i] for i in ids])
+        out = dict(zip(missing, self.store.frame_arrays(missing))) if missing else {}
+        for i in dict.fromkeys(ids):
+            if i in out:
+                self._cache[i] = out[i]
+                self.nbytes += out[i].nbytes
+            else:
+                out[i] = self._cache[i]
+                self._cache.move_to_end(i)
+        while self.nbytes > self.max_bytes and len(self._cache) > 1:
+            self.nbytes -= self._cache.popitem(last=False)[1].nbytes
+        return np.stack([out[i] for i in ids])
+
+    def __len__(self) -> int:
+        return len(self._cache)
 
 
 class FeatureCache:
