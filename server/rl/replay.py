@@ -14,7 +14,6 @@ import os
 import sqlite3
 import threading
 import time
-from collections import OrderedDict
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,7 +23,7 @@ import cv2
 import numpy as np
 
 from server.rl.replay_files import FORMAT, VERSION, check_row, read_dataset
-from server.rl.replay_index import Fifo
+from server.rl.replay_index import SampleIndex
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS observations (
@@ -43,7 +42,16 @@ CREATE INDEX IF NOT EXISTS transitions_s ON transitions(s_id);
 CREATE INDEX IF NOT EXISTS transitions_s2 ON transitions(s2_id);
 CREATE TABLE IF NOT EXISTS sessions (session TEXT PRIMARY KEY, state TEXT NOT NULL, updated REAL NOT NULL);
 """
-FRAME_CACHE = 1024
+# Each session's online row count, kept by the file itself: every connection reads it in O(1), where a
+# COUNT(*) (after every add, or whenever another connection had written) made filling a store quadratic.
+COUNTS = """
+CREATE TABLE online_counts (session TEXT PRIMARY KEY, n INTEGER NOT NULL);
+CREATE TRIGGER online_added AFTER INSERT ON transitions WHEN NEW.expert=0 BEGIN
+    INSERT INTO online_counts VALUES (NEW.session, 1) ON CONFLICT(session) DO UPDATE SET n=n+1; END;
+CREATE TRIGGER online_dropped AFTER DELETE ON transitions WHEN OLD.expert=0 BEGIN
+    UPDATE online_counts SET n=n-1 WHERE session=OLD.session; END;
+INSERT INTO online_counts SELECT session, COUNT(*) FROM transitions WHERE expert=0 GROUP BY session;
+"""
 CHUNK = 500  # ids per `IN (...)`, well under SQLite's variable limit
 
 
@@ -107,17 +115,18 @@ class ReplayStore:
         self.path, self.online_capacity = Path(path), int(online_capacity)
         self._lock = threading.RLock()
         self._db = sqlite3.connect(self.path, timeout=10.0, isolation_level=None, check_same_thread=False)
-        self._db.executescript("PRAGMA journal_mode=WAL; PRAGMA synchronous=NORMAL; PRAGMA foreign_keys=ON;")
+        # A 32 MB page cache keeps the upper levels of a million-row store's trees in memory (-2000, SQLite's
+        # default, is 2 MB): a sample's row reads cost the same at 10⁶ as at 10⁴ (navren bench replay).
+        self._db.executescript("PRAGMA journal_mode=WAL; PRAGMA synchronous=NORMAL; PRAGMA foreign_keys=ON; "
+                               "PRAGMA cache_size=-32768;")
         self._upgrade()
         self._db.executescript(SCHEMA)
-        self._frames: OrderedDict[int, tuple[bytes, str]] = OrderedDict()
-        # Sample indexes by scope (session, expert_from): [expert ids, online ids (a Fifo, oldest first)].
-        self._index: dict[tuple, list] = {}
-        self._version = None
-        # Online rows per session, kept as they are added and evicted: a COUNT(*) after every add made
-        # filling a store quadratic. Counted again when another connection has committed (data_version).
-        self._online: dict[str, int] = {}
-        self._online_version = None
+        with self._tx() as db:  # a new store, or one written before the file kept its counts
+            if not db.execute("SELECT 1 FROM sqlite_master WHERE name='online_counts'").fetchone():
+                for statement in COUNTS.split(";\n"):
+                    if statement.strip():
+                        db.execute(statement)
+        self._index = SampleIndex()
 
     def _upgrade(self) -> None:
         """A store written before frames kept their encoding: every frame in it is JPEG."""
@@ -132,7 +141,7 @@ class ReplayStore:
             yield self._db
         except BaseException:
             self._db.execute("ROLLBACK")
-            self._online.clear()  # counted from the file again
+            self._index.reset()
             raise
         self._db.execute("COMMIT")
 
@@ -189,6 +198,7 @@ class ReplayStore:
 
     def _insert_transitions(self, db, session: str, clean: list[tuple]) -> list[int]:
         """Inside a transaction: the rows, once every observation they name exists; the sample indexes."""
+        self._index.catch_up(db)
         want = sorted({x for r in clean for x in (r[0], r[3])})
         found = {x for (x,) in _in(db, "SELECT id FROM observations WHERE id IN ({})", want)}
         if missing := [x for x in want if x not in found]:
@@ -196,14 +206,7 @@ class ReplayStore:
         ids = [db.execute("INSERT INTO transitions (session, origin, s_id, action, reward, s2_id, "
                           "terminal, expert, aggregated, episode, step) VALUES (?,?,?,?,?,?,?,?,?,?,?)",
                           (session, session, *r)).lastrowid for r in clean]
-        if session in self._online:
-            self._online[session] += sum(not r[5] for r in clean)
-        for (own, expert_from), (expert, online) in self._index.items():
-            for r, i in zip(clean, ids):
-                if r[5] and (session == own or session in expert_from):
-                    expert.append(i)
-                elif not r[5] and session == own:
-                    online.append(i)
+        self._index.added([(i, session, r[5]) for r, i in zip(clean, ids)])
         return ids
 
     def sample(self, n: int, rng: np.random.Generator, *, session: str, expert_only: bool = False,
@@ -212,12 +215,7 @@ class ReplayStore:
         that D_E alone (pre-training). No other session's row is ever drawn."""
         scope = (session, tuple(sorted(set(expert_from) - {session})))
         with self._lock:
-            version = self._db.execute("PRAGMA data_version").fetchone()[0]  # changes on others' commits
-            if version != self._version:
-                self._index, self._version = {}, version
-            if scope not in self._index:
-                self._index[scope] = self._scan(*scope)
-            expert, online = self._index[scope]
+            expert, online = self._index.get(self._db, scope)
             online = [] if expert_only else online
             if (total := len(expert) + len(online)) == 0:
                 raise ValueError(f"cannot sample: session {session!r} has no "
@@ -228,18 +226,9 @@ class ReplayStore:
             got = {r[0]: Transition(*r[1:5], *map(bool, r[5:])) for r in _in(self._db, "SELECT id, s_id, action, "
                    "reward, s2_id, terminal, expert, aggregated FROM transitions WHERE id IN ({})", uniq)}
             if len(got) != len(uniq):  # index out of step with the file: rebuild and retry once
-                self._index.pop(scope, None)
+                self._index.forget(scope)
                 return self.sample(n, rng, session=session, expert_only=expert_only, expert_from=expert_from)
             return [got[i] for i in ids]
-
-    def _scan(self, session: str, expert_from: tuple[str, ...]) -> list:
-        names = (session, *expert_from)
-        expert = [i for (i,) in self._db.execute(
-            f"SELECT id FROM transitions WHERE expert=1 AND session IN ({','.join('?' * len(names))}) ORDER BY id",
-            names)]
-        online = Fifo(i for (i,) in self._db.execute(
-            "SELECT id FROM transitions WHERE expert=0 AND session=? ORDER BY id", (session,)))
-        return [expert, online]
 
     def frames(self, ids: list[int]) -> list[bytes]:
         """The stored wire bytes of each observation."""
@@ -250,19 +239,15 @@ class ReplayStore:
         return [decode_frame(data, enc) for data, enc in self._stored(ids)]
 
     def _stored(self, ids: list[int]) -> list[tuple[bytes, str]]:
+        # No cache here: the learner keeps its decoded frames (server/rl/worker.py, FrameCache) and asks
+        # only for those it lacks, so a second cache of the wire bytes only cost time at scale.
         with self._lock:
             ids = [int(i) for i in ids]
-            self._frames.update((r[0], (r[1], r[2])) for r in _in(
-                self._db, "SELECT id, jpeg, encoding FROM observations WHERE id IN ({})",
-                sorted({i for i in ids if i not in self._frames})))
-            if missing := [i for i in ids if i not in self._frames]:
+            got = {r[0]: (r[1], r[2]) for r in _in(self._db, "SELECT id, jpeg, encoding FROM observations "
+                                                             "WHERE id IN ({})", sorted(set(ids)))}
+            if missing := [i for i in ids if i not in got]:
                 raise KeyError(f"unknown observation id(s) {missing[:10]}")
-            out = [self._frames[i] for i in ids]
-            for i in ids:
-                self._frames.move_to_end(i)
-            while len(self._frames) > FRAME_CACHE:  # least recently used first
-                self._frames.popitem(last=False)
-            return out
+            return [got[i] for i in ids]
 
     def windows(self, obs_id: int) -> tuple[float, float, float]:
         with self._lock:
@@ -300,13 +285,13 @@ class ReplayStore:
     def evict(self, session: str) -> int:
         """Drop a session's oldest online transitions beyond capacity, then the observations they alone held."""
         with self._lock, self._tx() as db:
+            self._index.catch_up(db)
             excess = self._online_rows(db, session) - self.online_capacity
             if excess <= 0:
                 return 0
             doomed = db.execute("SELECT id, s_id, s2_id FROM transitions WHERE session=? AND expert=0 ORDER BY id "
                                 "LIMIT ?", (session, excess)).fetchall()
             list(_in(db, "DELETE FROM transitions WHERE id IN ({})", tids := [d[0] for d in doomed]))
-            self._online[session] -= len(tids)
             # Candidates: frames of the dropped rows, and this session's never-referenced frames older than its
             # oldest online row's (the actor's pending s_t is newer than that: kept).
             floor = (db.execute("SELECT MIN(s_id, s2_id) FROM transitions WHERE session=? AND expert=0 ORDER BY id",
@@ -318,22 +303,12 @@ class ReplayStore:
             gone |= {i for (i,) in _in(db, "SELECT id FROM observations o WHERE id IN ({}) AND " + orphan,
                                        sorted({x for d in doomed for x in d[1:]}))}
             list(_in(db, "DELETE FROM observations WHERE id IN ({})", sorted(gone)))
-            for i in gone:
-                self._frames.pop(i, None)
-        for key in [k for k in self._index if k[0] == session]:
-            online = self._index[key][1]
-            if any(not online or online.popleft() != t for t in tids):
-                del self._index[key]  # out of step with the file: rebuilt on the next sample
+        self._index.evicted(session, tids)
         return len(tids) + len(gone)
 
     def _online_rows(self, db, session: str) -> int:
-        version = db.execute("PRAGMA data_version").fetchone()[0]
-        if version != self._online_version:  # another connection wrote: its rows are not in the counts
-            self._online, self._online_version = {}, version
-        if session not in self._online:
-            self._online[session] = db.execute("SELECT COUNT(*) FROM transitions WHERE session=? AND expert=0",
-                                               (session,)).fetchone()[0]
-        return self._online[session]
+        row = db.execute("SELECT n FROM online_counts WHERE session=?", (session,)).fetchone()
+        return row[0] if row else 0
 
     def export_expert(self, path: str | Path, session: str | None = None) -> int:
         tmp = Path(path).with_name(Path(path).name + ".tmp")
@@ -378,7 +353,7 @@ class ReplayStore:
             db.executemany("INSERT INTO transitions (session, origin, s_id, action, reward, s2_id, terminal, expert, "
                            "aggregated, episode, step) VALUES (?,?,?,?,?,?,?,1,?,?,?)",
                            [(session, t[2], remap[t[3]], *t[4:6], remap[t[6]], t[7], *t[9:]) for t in trs])
-            self._index = {}
+            self._index.reset()
         return len(trs)
 
     def save_state(self, session: str, state: dict) -> None:

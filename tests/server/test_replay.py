@@ -129,24 +129,68 @@ def test_expert_never_evicted_online_bounded(tmp_path):
     s.close()
 
 
-def test_the_kept_online_count_follows_another_connections_writes(tmp_path):
-    """Eviction reads a count kept as rows come and go, not a COUNT(*) per add; a second writer on the
-    same file is seen (data_version), so the capacity still holds."""
+def test_the_file_keeps_the_online_counts_for_every_connection(tmp_path):
+    """Eviction reads a count the file keeps (triggers), not a COUNT(*): a second writer on the same file
+    is counted as it writes, so the capacity holds; a store written before the counts gets them on open."""
     a = ReplayStore(tmp_path / "r.sqlite", online_capacity=6)
     b = ReplayStore(tmp_path / "r.sqlite", online_capacity=6)
 
-    def add(store, k):
-        o = store.add_observation("s", jpeg(k), (0.1, 0.2, 0.3), 1, k)
-        store.add_transitions("s", [(o, 0, 0.1, o, False, False, False, 1, k)])
+    def add(store, k, session="s", expert=False):
+        o = store.add_observation(session, jpeg(k), (0.1, 0.2, 0.3), 1, k)
+        store.add_transitions(session, [(o, 0, 0.1, o, False, expert, False, 1, k)])
     for k in range(4):
         add(a, k)
     for k in range(4, 8):
-        add(b, k)  # b counted from the file once: 4 of a's, then its own
-    add(a, 8)  # a's count was 4 before b wrote: it counts again, 9 rows > 6
+        add(b, k)  # 8 rows > 6: b evicted a's two oldest
+    add(a, 8)
+    add(a, 9, expert=True)  # never counted, never evicted
+    add(b, 10, session="t")
     with sqlite3.connect(a.path) as db:
-        assert db.execute("SELECT COUNT(*) FROM transitions WHERE expert=0").fetchone()[0] == 6
+        assert db.execute("SELECT COUNT(*) FROM transitions WHERE expert=0 AND session='s'").fetchone()[0] == 6
+        assert dict(db.execute("SELECT session, n FROM online_counts")) == {"s": 6, "t": 1}
+        # An older store: no counts table, no triggers. Opening it counts once, then keeps counting.
+        db.executescript("DROP TRIGGER online_added; DROP TRIGGER online_dropped; DROP TABLE online_counts;")
     a.close()
     b.close()
+    old = ReplayStore(tmp_path / "r.sqlite", online_capacity=6)
+    with sqlite3.connect(old.path) as db:
+        assert dict(db.execute("SELECT session, n FROM online_counts")) == {"s": 6, "t": 1}
+    add(old, 11)
+    with sqlite3.connect(old.path) as db:
+        assert db.execute("SELECT n FROM online_counts WHERE session='s'").fetchone()[0] == 6
+        assert db.execute("SELECT COUNT(*) FROM transitions WHERE expert=0 AND session='s'").fetchone()[0] == 6
+    old.close()
+
+
+def test_a_sampler_takes_in_another_writers_rows_without_rebuilding_its_index(tmp_path):
+    """The index follows another connection's adds and evictions in time that grows with what changed:
+    its rows are drawn, its evicted rows are not, and the index is never scanned whole again."""
+    learner = ReplayStore(tmp_path / "r.sqlite", online_capacity=20)
+    actor = ReplayStore(tmp_path / "r.sqlite", online_capacity=20)
+    rng = np.random.default_rng(0)
+
+    def add(store, k, session="s", expert=False):
+        o = store.add_observation(session, jpeg(k), (0.1, 0.2, 0.3), 1, k)
+        return store.add_transitions(session, [(o, 0, 0.1, o, False, expert, False, 1, k)])[0]
+    ids = [add(learner, k) for k in range(10)]
+    ids.append(add(learner, 10, expert=True))
+    learner.sample(4, rng, session="s")
+    built = learner._index.scopes[("s", ())]
+    for k in range(11, 40):  # the actor's 29 rows: 19 online rows of the learner's evicted meanwhile
+        ids.append(add(actor, k, expert=k == 30))
+        add(actor, 100 + k, session="other")  # another session's rows: never drawn
+        drawn = {t.s for t in learner.sample(64, rng, session="s")}
+        with sqlite3.connect(learner.path) as db:
+            live = dict(db.execute("SELECT id, s_id FROM transitions WHERE session='s'"))
+        assert {t.s for t in learner.sample(4000, rng, session="s")} == set(live.values())  # all, and no other
+        assert drawn <= set(live.values())
+    assert learner._index.scopes[("s", ())] is built  # never scanned whole again
+    expert, online = built
+    assert list(expert) == [ids[10], ids[30]] and list(online) == sorted(i for i in live if i not in expert)
+    add(learner, 200)  # the learner writes again: its index goes on from the actor's rows
+    assert len(learner._index.scopes[("s", ())][1]) == 20
+    learner.close()
+    actor.close()
 
 
 def test_sampling_is_uniform_over_expert_and_online(store):
@@ -501,16 +545,19 @@ def test_bench_replay_writes_one_row_per_size_and_cleans_up(tmp_path, monkeypatc
 
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # its temporary folder lands here, to be checked
     out = tmp_path / "replay.json"
-    assert main(["bench", "replay", "--sizes", "600,3000", "--json", str(out)]) == 0
+    assert main(["bench", "replay", "--sizes", "600,3000", "--writers", "2", "--json", str(out)]) == 0
     rows = json.loads(out.read_text())
     assert [r["size"] for r in rows] == [600, 3000]
     for r in rows:
         assert {"size", "add_ms", "sample_ms", "evict_ms", "rss_mb", "bytes_per_transition"} <= set(r)
         assert r["add_ms"] > 0 and r["sample_ms"] > 0 and r["evict_ms"] >= 0 and r["rss_mb"] > 0
         assert r["batch_commits_per_s"] > 0 and r["batch_ms_per_transition"] > 0
+        assert r["learner_sample_ms"] > 0 and 0 < r["frame_cache_mb"] <= 512  # the learner's cache, bounded
+        assert list(r["batch_commits_per_s_by_writers"]) == ["2"] and r["batch_commits_per_s_by_writers"]["2"] > 0
         assert r["bytes_per_transition"] > r["frame_bytes_mean"] > 1000  # rendered JPEGs, each stored once
     assert not list(tmp_path.glob("navren-replay-*"))  # the store's folder is gone
     assert main(["bench", "replay", "--sizes", "10", "--json", str(out)]) == 2
+    assert main(["bench", "replay", "--sizes", "600", "--writers", "0", "--json", str(out)]) == 2
 
 
 def test_the_online_index_reads_by_position_and_drops_from_the_front():
