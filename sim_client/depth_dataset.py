@@ -99,10 +99,11 @@ FURNITURE = {
 }
 
 
-def _furniture(rng, rect, wall_h) -> list[dict]:
-    """One furniture-like object (a table is a top and four legs) inside rect, or none if it does not fit."""
+def _furniture(rng, rect, wall_h, kinds: tuple[str, ...] | None = None) -> list[dict]:
+    """One furniture-like object (a table is a top and four legs) of `kinds` (default: any) inside rect,
+    or none if it does not fit."""
     x0, y0, x1, y1 = rect
-    kind = str(rng.choice(list(FURNITURE)))
+    kind = str(rng.choice(list(kinds or FURNITURE)))
     shape, rx, ry, rh, rz = FURNITURE[kind]
     sx = rng.uniform(*rx)
     sy = rng.uniform(*ry) if ry else sx

@@ -1,13 +1,17 @@
 """Procedural arenas as arena files (DESIGN.md's arena format): held-out scenes for the depth
-flight-pose set (server/depth/flight_set.py), drawn as the depth dataset draws its scenes.
+flight-pose set (server/depth/flight_set.py), drawn as the depth dataset draws its scenes, and the
+places sessions train in and are judged in, one arena a seed, by family (sim_client/arena_families.py;
+protocol/arena_seeds.py holds the seed ranges).
 
     python -m sim_client.random_arenas --out server/depth/flight_set/arenas --n 3 --seed 9001
+    python -m sim_client.random_arenas --out data/arenas --procedural --seed 1000000 --n 10
 
 A start inside furniture is dropped (the hull would touch it before any move).
 """
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -43,13 +47,55 @@ def write_random_arenas(out: Path, n: int, seed: int) -> list[Path]:
     return paths
 
 
+def procedural_arena(seed: int, family: str | None = None) -> Arena:
+    """Arena `seed` (protocol/arena_seeds.py says which seeds train and which judge), of `family` or,
+    by default, of the family the seed picks. Furniture a start would touch is taken out around it."""
+    from sim_client.arena_families import FAMILIES, family_arena
+    from sim_client.world import World
+
+    arena = family_arena(family or FAMILIES[int(seed) % len(FAMILIES)], seed)
+    for reach in (1.0, 1.5, 2.5, 4.0, math.inf):  # wider until every start is clear
+        world = World(arena)
+        try:
+            touching = [s for s in arena.starts if world.in_contact(s.xy[0], s.xy[1], np.radians(s.yaw_deg))]
+        finally:
+            world.close()
+        if not touching:
+            return arena
+        data = arena_json(arena)
+        data["objects"] = [d for d, o in zip(data["objects"], arena.objects)
+                           if all(math.dist(o.center[:2], s.xy) >= reach for s in touching)]
+        arena = Arena.model_validate(data)
+    raise ValueError(f"arena seed {seed}: a start touches a wall")  # a family's starts are inside its rooms
+
+
+def write_procedural_arenas(out: Path, seeds, family: str | None = None) -> list[Path]:
+    """One file per arena seed, named `<family>-<seed>.json`."""
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for seed in seeds:
+        arena = procedural_arena(seed, family)
+        paths.append(out / f"{arena.name}.json")
+        paths[-1].write_text(json.dumps(arena_json(arena), indent=1) + "\n")
+    return paths
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m sim_client.random_arenas", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", required=True, help="folder for the arena JSON files")
     ap.add_argument("--n", type=int, default=3)
     ap.add_argument("--seed", type=int, default=9001)
+    ap.add_argument("--procedural", action="store_true",
+                    help="arenas SEED..SEED+N-1 of the families (sim_client/arena_families.py), one per seed")
+    ap.add_argument("--family", help="with --procedural: every arena of this family")
     a = ap.parse_args(argv)
-    for path in write_random_arenas(Path(a.out), a.n, a.seed):
+    try:
+        paths = (write_procedural_arenas(Path(a.out), range(a.seed, a.seed + a.n), a.family) if a.procedural
+                 else write_random_arenas(Path(a.out), a.n, a.seed))
+    except ValueError as e:
+        print(f"python -m sim_client.random_arenas: {e}", file=sys.stderr)
+        return 2
+    for path in paths:
         print(path)
     return 0
 
