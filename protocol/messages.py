@@ -134,12 +134,15 @@ class VehicleInfo(Message):
 class ResetRequest(Message):
     """Payload of `sim/reset`: a start index of the arena, an explicit pose, or a random free pose
     that the sim draws from `free_pose_seed` (it knows the geometry; the same seed, the same pose).
-    `seed` reseeds the primitives' noise."""
+    `seed` reseeds the primitives' noise. `arena_seed` first moves the vehicle to another place: the
+    procedural arena of that seed (sim_client/random_arenas.py; protocol/arena_seeds.py), flown from
+    then on, the start or pose taken in it."""
 
     start: int | None = Field(default=None, ge=0, le=10_000)
     pose: Pose | None = None
     free_pose_seed: int | None = Field(default=None, ge=0, le=2**32 - 1)
     seed: int | None = Field(default=None, ge=0, le=2**32 - 1)
+    arena_seed: int | None = Field(default=None, ge=0, le=2**32 - 1)
 
     @model_validator(mode="after")
     def _one_place(self):

@@ -54,6 +54,10 @@ class NavrenArenaEnv(gym.Env):
             self.world.rng = np.random.default_rng(seed)
         options = options or {}
         self._steps = 0
+        if options.get("arena_seed") is not None:  # another place: the procedural arena of that seed
+            from sim_client.random_arenas import world_in_arena
+
+            self.world = world_in_arena(self.world, options["arena_seed"])
         pose = options.get("pose")
         if options.get("free_pose_seed") is not None:  # a random free pose, drawn from its own seed
             if pose is not None or options.get("start") is not None:

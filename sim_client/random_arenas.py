@@ -69,6 +69,16 @@ def procedural_arena(seed: int, family: str | None = None) -> Arena:
     raise ValueError(f"arena seed {seed}: a start touches a wall")  # a family's starts are inside its rooms
 
 
+def world_in_arena(world, seed: int):
+    """A new world in procedural arena `seed`, with `world`'s settings and noise stream; `world` is closed."""
+    from sim_client.world import World
+
+    new = World(procedural_arena(seed), world.s)
+    new.rng = world.rng
+    world.close()
+    return new
+
+
 def write_procedural_arenas(out: Path, seeds, family: str | None = None) -> list[Path]:
     """One file per arena seed, named `<family>-<seed>.json`."""
     out.mkdir(parents=True, exist_ok=True)

@@ -26,7 +26,7 @@ FLAGS = [("session", "session"), ("n_expert", "expert"), ("n_online", "online"),
          ("depth_estimator", "depth"), ("depth_model", "depth_model"), ("lr", "lr"), ("utd", "utd"),
          ("b_eps", "b_eps"), ("checkpoint_every", "checkpoint_every"), ("max_recover_steps", "max_recover_steps"),
          ("d_recover", "d_recover"), ("online_capacity", "online_capacity"), ("learn_collisions", "learn_collisions"),
-         ("lockstep", "lockstep")]
+         ("lockstep", "lockstep"), ("arenas", "arenas")]
 METHOD_FLAGS = [("method", "method"), ("gamma", "gamma"), ("recover_forward", "recover_forward"),
                 ("expert_margin", "expert_margin"), ("no_reversal", "no_reversal")]
 TRUNK_FLAGS = [("trunk", "trunk"), ("freeze_trunk", "freeze_trunk"), ("frozen_convs", "frozen_convs")]

@@ -256,9 +256,8 @@ class Actor(TrainingSession):
             except VehicleLost as e:
                 run.left(e)
                 continue
-            if not first:
-                self._end_episode(run, obs)
-            run.s_id = self._store_obs(run, obs)
+            if first or not self._end_episode(run, obs):
+                run.s_id = self._store_obs(run, obs)
 
     def _room(self) -> int:
         return self._allowed - self._sent

@@ -37,9 +37,10 @@ class Link(Protocol):
     # request in two halves: the move sent, then its answer awaited (a fleet sends all its moves first)
     def publish(self, action: Action, last: Observation | None = None) -> None: ...
     def reply(self) -> Observation: ...
-    # A sim's start, or the random free pose it draws from free_pose_seed (evaluation).
+    # A sim's start, or the random free pose it draws from free_pose_seed (evaluation); with
+    # arena_seed, in that procedural arena (training across places).
     def reset(self, start: int | None = None, seed: int | None = None,
-              free_pose_seed: int | None = None) -> Observation: ...
+              free_pose_seed: int | None = None, arena_seed: int | None = None) -> Observation: ...
     def watch(self) -> None: ...  # raises VehicleLost once the vehicle has gone
     def publish_status(self, status: SessionStatus) -> None: ...
     def close(self) -> None: ...
@@ -81,9 +82,11 @@ def query_info(session: zenoh.Session, bus: BusSettings, vehicle: str, timeout_s
 
 
 def reset_vehicle(session: zenoh.Session, bus: BusSettings, vehicle: str, start: int | None = None,
-                  seed: int | None = None, timeout_s: float = 5.0, free_pose_seed: int | None = None) -> Pose:
-    """Puts a sim vehicle at an arena start, or at the free pose it draws from a seed (`sim/reset`, sim only)."""
-    payload, att = encode(ResetRequest(start=start, seed=seed, free_pose_seed=free_pose_seed))
+                  seed: int | None = None, timeout_s: float = 5.0, free_pose_seed: int | None = None,
+                  arena_seed: int | None = None) -> Pose:
+    """Puts a sim vehicle at an arena start, or at the free pose it draws from a seed (`sim/reset`, sim only);
+    with `arena_seed`, in that procedural arena first."""
+    payload, att = encode(ResetRequest(start=start, seed=seed, free_pose_seed=free_pose_seed, arena_seed=arena_seed))
     for reply in session.get(bus.keys.sim_reset(vehicle), payload=payload, attachment=att, timeout=timeout_s):
         if reply.ok is not None:
             return decode(reply.ok.payload.to_bytes(), reply.ok.attachment.to_bytes(), Pose)
@@ -183,8 +186,11 @@ class VehicleLink:
         return self.reply()
 
     def reset(self, start: int | None = None, seed: int | None = None,
-              free_pose_seed: int | None = None) -> Observation:
-        reset_vehicle(self.session, self.bus, self.vid, start=start, seed=seed, free_pose_seed=free_pose_seed)
+              free_pose_seed: int | None = None, arena_seed: int | None = None) -> Observation:
+        reset_vehicle(self.session, self.bus, self.vid, start=start, seed=seed, free_pose_seed=free_pose_seed,
+                      arena_seed=arena_seed)
+        if arena_seed is not None:
+            self.info = query_info(self.session, self.bus, self.vid)  # the arena's name and starts
         return self.request(Action.observe)
 
     def publish_status(self, status: SessionStatus) -> None:

@@ -113,6 +113,8 @@ class TrainingSession(Acting, Reporting):
             raise ValueError("a session needs a vehicle")
         if len(ids := [x.vid for x in self.links]) != len(set(ids)):
             raise ValueError(f"a fleet's vehicle ids must differ: {ids}")
+        if self.cfg.arenas and (real := [x.vid for x in self.links if x.info.kind != "sim"]):
+            raise ValueError(f"--arenas moves sims between arenas; {real} cannot be moved")
         fov = {x.vid: (x.info.hfov_deg, x.info.vfov_deg) for x in self.links}
         if len(set(fov.values())) > 1:  # the expert and the reward's windows read one camera geometry
             raise ValueError(f"a fleet's cameras must share their field of view (hfov, vfov): {fov}")
@@ -212,7 +214,8 @@ class TrainingSession(Acting, Reporting):
                     obs = self._wait_for_vehicle(run, e)
                     if obs is None:
                         return st
-                run.s_id = self._store_obs(run, obs)
+                if not self._new_place(run):  # across places, even the first episode is in one
+                    run.s_id = self._store_obs(run, obs)
             while not self.stop_event.is_set():
                 if st.phase in ("expert", "pretrain") and st.n_expert_done >= cfg.n_expert:
                     self._pretrain()
@@ -265,8 +268,8 @@ class TrainingSession(Acting, Reporting):
                     s_id, LEARNED_ACTIONS.index(action), cfg.reward.r_crash, s_id, terminal=True, expert=expert,
                     aggregated=False, episode=run.episode, step=st.steps)])
                 self._count_data_point(expert)
-            self._end_episode(run, nxt)
-            run.s_id = self._store_obs(run, nxt)
+            if not self._end_episode(run, nxt):
+                run.s_id = self._store_obs(run, nxt)
             return True
         if action not in LEARNED_ACTIONS or (expert and not self.recording):
             # A teleop control, or teleop with recording off: the vehicle acted, nothing is stored.
@@ -348,22 +351,26 @@ class TrainingSession(Acting, Reporting):
         self.store.add_transitions(self.sid, [TransitionRow(s, a, r, s2, terminal=True, expert=expert, aggregated=True,
                                                             episode=run.episode, step=st.steps)
                                               for s, a, s2, r in rows])
-        self._end_episode(run, run.stepper.obs)
-        if rec.collision is not None:  # nothing of the restart pose is a recovery state
+        if rec.collision is not None:
             st.steps += 1
             st.collisions += 1
+        if self._end_episode(run, run.stepper.obs):
+            pass  # the next episode starts in another place
+        elif rec.collision is not None:  # nothing of the restart pose is a recovery state
             run.s_id = self._store_obs(run, run.stepper.obs)
         else:
             run.s_id = states[-1] if states else crash_id
 
-    def _end_episode(self, run: VehicleRun, start: Observation) -> None:
-        """Closes the vehicle's episode; its next one starts at `start` (a recovered or restarted pose)."""
+    def _end_episode(self, run: VehicleRun, start: Observation) -> bool:
+        """Closes the vehicle's episode; its next one starts at `start` (a recovered or restarted pose),
+        or, training across places, in the next arena (True: run.s_id is that place's first state)."""
         st = self.state
         self._write(self._tagged(run, {"event": "episode", "episode": run.episode, "return": round(run.ret, 4),
                                        "length": run.length, "distance_m": round(run.dist, 3), "phase": st.phase}))
         st.episode += 1
         run.episode, run.last = st.episode, None
         run.ret, run.length, run.dist = 0.0, 0, 0.0
+        return self._new_place(run)
 
 
     # -- persistence and reporting -----------------------------------------------------------

@@ -74,16 +74,30 @@ class Acting:
         obs = self._wait_for_vehicle(run, why)
         if obs is None:
             return False
-        self._end_episode(run, obs)
-        run.s_id = self._store_obs(run, obs)
+        if not self._end_episode(run, obs):
+            run.s_id = self._store_obs(run, obs)
         return True
 
     def _rejoin(self) -> None:
         for run in self.runs:
             if run.away is not None and (obs := run.back()) is not None:
                 log.info(json.dumps({"event": "vehicle back", "session": self.sid, "vehicle": run.vid}))
-                self._end_episode(run, obs)
-                run.s_id = self._store_obs(run, obs)
+                if not self._end_episode(run, obs):
+                    run.s_id = self._store_obs(run, obs)
+
+    def _new_place(self, run: VehicleRun) -> bool:
+        """Training across places (`arenas`): the vehicle's next episode starts at a random free pose of
+        the next procedural arena, one arena per episode over the fleet. False where it stays."""
+        if self.cfg.arenas is None or self.stop_event.is_set():
+            return False
+        seed = self.cfg.arena_seed(self.state.places)
+        obs = run.stepper.reset(free_pose_seed=seed, arena_seed=seed)
+        self.state.places += 1
+        self.state.steps += 1
+        self._write(self._tagged(run, {"event": "place", "episode": run.episode, "arena_seed": seed,
+                                       "arena": run.stepper.link.info.arena}))
+        run.s_id = self._store_obs(run, obs)
+        return True
 
     def _p_greedy(self, i: int) -> float:
         """The paper's ε (the greedy action's probability) of the i-th data point from now."""

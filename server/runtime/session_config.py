@@ -10,6 +10,7 @@ import re
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from protocol.arena_seeds import TRAIN_ARENA_SEEDS, training_arena_seed
 from protocol.messages import ID_PATTERN
 from server.defaults import CHECKPOINT_EVERY, MAX_RECOVER_STEPS, Estimator, Preset, budget
 from server.rl.method import DEFAULT_METHOD, REWARD_DEPARTURES, Method, departure, reward_settings
@@ -32,6 +33,10 @@ class SessionConfig(BaseModel):
     device: str = Field(default="auto", pattern=r"^(auto|cpu|cuda(:\d+)?)$", description="the learner's device")
     # The arena flown (a shipped name or a file): unset budgets are its own (server/defaults.py BUDGETS).
     arena: str | None = Field(default=None, description="the arena flown; its budgets are the defaults")
+    # Training across places (docs/architecture.md, "Places"): every episode in the next procedural arena
+    # from the training seed range, its first seed given or the range's first; the budgets stay the arena's.
+    arenas: str | None = Field(default=None, pattern=r"^procedural(:\d+)?$",
+                               description="procedural[:SEED]: each episode in a new procedural arena (sims only)")
     # Unset: the arena's budget (filled in by _defaults); m_pretrain unset: n_expert.
     n_expert: int = Field(default=None, ge=0, description="expert data points n_expert (D_E); default: the arena's")
     n_online: int = Field(default=None, ge=0, description="online data points; default: the arena's")
@@ -99,6 +104,18 @@ class SessionConfig(BaseModel):
             raise ValueError(f"expert_from: {bad} are not session ids")
         return list(dict.fromkeys(v))
 
+    @field_validator("arenas")
+    @classmethod
+    def _training_places(cls, v: str | None) -> str | None:
+        if v is not None and ":" in v:
+            training_arena_seed(int(v.split(":")[1]))  # never a held-out arena
+        return v
+
+    def arena_seed(self, place: int) -> int:
+        """The procedural arena of the place-th episode (from 0) when training across places."""
+        first = int(self.arenas.split(":")[1]) if ":" in self.arenas else TRAIN_ARENA_SEEDS.start
+        return training_arena_seed(first + place)
+
     def resolved(self, name: str):
         """A departure's value for this session: its own setting, else the method's."""
         own = getattr(self.reward if name in REWARD_DEPARTURES else self, name)
@@ -114,4 +131,5 @@ class SessionState(BaseModel):
     resume_phase: Phase | None = None  # where a stopped session picks up again
     crashes: int = 0
     collisions: int = 0
+    places: int = 0  # procedural arenas flown so far, training across places
     rng: dict | None = None

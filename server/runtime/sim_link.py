@@ -64,8 +64,13 @@ class SimLink:
         return self.request(*self._pending)
 
     def reset(self, start: int | None = None, seed: int | None = None,
-              free_pose_seed: int | None = None) -> Observation:
-        self._frame, self._info = self.env.reset(seed=seed, options={"start": start, "free_pose_seed": free_pose_seed})
+              free_pose_seed: int | None = None, arena_seed: int | None = None) -> Observation:
+        self._frame, self._info = self.env.reset(seed=seed, options={"start": start, "free_pose_seed": free_pose_seed,
+                                                                     "arena_seed": arena_seed})
+        if arena_seed is not None:
+            self.world = self.env.world
+            self.info = self.info.model_copy(update={"arena": self.world.arena.name,
+                                                     "starts": len(self.world.arena.starts)})
         self._flying = True
         self.cmd_seq += 1
         return self._observation(False)

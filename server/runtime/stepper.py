@@ -77,9 +77,9 @@ class Stepper:
         self._here(obs, frozenset())
         return obs
 
-    def reset(self, start: int | None = None, seed: int | None = None) -> Observation:
-        """A sim vehicle at an arena start (evaluation)."""
-        obs = self._estimated(self.link.reset(start, seed))
+    def reset(self, start: int | None = None, seed: int | None = None, **where) -> Observation:
+        """A sim vehicle at an arena start (evaluation), or where `where` says (the link's reset)."""
+        obs = self._estimated(self.link.reset(start, seed, **where))
         self._here(obs, frozenset())
         return obs
 

@@ -58,3 +58,16 @@ def test_the_command_writes_files_and_refuses_an_unknown_family(tmp_path, capsys
     assert sorted(p.name for p in tmp_path.iterdir()) == ["lounge-1000000.json", "lounge-1000001.json"]
     assert main(["--out", str(tmp_path), "--procedural", "--seed", "5", "--family", "castle"]) == 2
     assert "unknown arena family 'castle'" in capsys.readouterr().err
+
+
+def test_the_env_moves_to_another_place_on_reset():
+    import gymnasium as gym
+
+    env = gym.make("sim_client:navren/Arena-v0", arena="hallway").unwrapped
+    env.reset(seed=3)
+    rng = env.world.rng
+    _, info = env.reset(options={"arena_seed": 100_004, "free_pose_seed": 100_004})
+    assert env.world.arena.name == "cluttered-100004" and env.world.rng is rng  # the noise stream goes on
+    frame, *_ = env.step(0)
+    assert frame.shape == (env.world.s.height, env.world.s.width, 3)
+    env.close()
