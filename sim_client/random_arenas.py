@@ -70,11 +70,19 @@ def procedural_arena(seed: int, family: str | None = None) -> Arena:
 
 
 def world_in_arena(world, seed: int):
-    """A new world in procedural arena `seed`, with `world`'s settings and noise stream; `world` is closed."""
-    from sim_client.world import World
+    """A new world in procedural arena `seed`, with `world`'s settings and noise stream, lit and seen
+    through a camera drawn from the seed as the depth data's are; `world` is closed."""
+    from sim_client.depth_dataset import RANGES, _random_light
+    from sim_client.world import Look, World
 
     new = World(procedural_arena(seed), world.s)
     new.rng = world.rng
+    rng = np.random.default_rng([int(seed), 0x100C])
+    new.look = Look(light=_random_light(rng), gain=rng.uniform(*RANGES["gain"]) * rng.uniform(*RANGES["channel_gain"], 3),
+                    offset=float(rng.uniform(*RANGES["offset"])),
+                    blur_sigma=float(rng.uniform(0.5, 1.3)) if rng.random() < RANGES["blur_p"] else None,
+                    noise_sigma=float(rng.uniform(*RANGES["noise_sigma"])),
+                    jpeg_quality=int(rng.integers(RANGES["jpeg_quality"][0], RANGES["jpeg_quality"][1] + 1)), rng=rng)
     world.close()
     return new
 

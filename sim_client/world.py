@@ -10,6 +10,7 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2
 import numpy as np
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -49,6 +50,29 @@ class SimSettings(BaseSettings):
 
 
 @dataclass
+class Look:
+    """A place's lighting (pybullet's light arguments, all of them: a client keeps what it was given
+    last) and its camera: a gain per channel, an offset, maybe a blur and a JPEG quality, fixed for
+    the place, and sensor noise drawn for each frame from `rng` (apart from the flight noise)."""
+    light: dict
+    gain: np.ndarray
+    offset: float
+    blur_sigma: float | None
+    noise_sigma: float
+    jpeg_quality: int
+    rng: np.random.Generator
+
+    def camera(self, rgb: np.ndarray) -> np.ndarray:
+        img = rgb.astype(np.float32) * self.gain + self.offset
+        if self.blur_sigma:
+            img = cv2.GaussianBlur(img, (5, 5), self.blur_sigma)
+        img += self.rng.normal(0, self.noise_sigma, img.shape).astype(np.float32)
+        bgr = cv2.cvtColor(np.clip(img + 0.5, 0, 255).astype(np.uint8), cv2.COLOR_RGB2BGR)
+        buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])[1]
+        return cv2.cvtColor(cv2.imdecode(buf, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+
+
+@dataclass
 class MoveResult:
     collided: bool
     moved_m: float
@@ -74,6 +98,7 @@ class World:
         self._build()
         self.x, self.y, self.yaw = 0.0, 0.0, 0.0
         self.z = arena.flight_height
+        self.look: Look | None = None  # a place's lighting and camera effects (training across places)
         self.distance_m = 0.0
         self._proj = self.pb.computeProjectionMatrixFOV(
             fov=self.vfov_deg, aspect=self.s.width / self.s.height, nearVal=self.s.near_m, farVal=self.s.far_m)
@@ -269,10 +294,12 @@ class World:
         target = [eye[0] + fwd[0], eye[1] + fwd[1], eye[2]]
         view = self.pb.computeViewMatrix(eye, target, [0, 0, 1])
         w, h = self.s.width, self.s.height
+        light = self.look.light if self.look else {"shadow": 0, "lightDirection": [0.4, 0.3, 1.0]}
         _, _, rgba, zbuf, _ = self.pb.getCameraImage(
-            w, h, view, self._proj, shadow=0, lightDirection=[0.4, 0.3, 1.0],
-            renderer=p.ER_TINY_RENDERER, flags=p.ER_NO_SEGMENTATION_MASK)
+            w, h, view, self._proj, **light, renderer=p.ER_TINY_RENDERER, flags=p.ER_NO_SEGMENTATION_MASK)
         rgb = np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)[:, :, :3].copy()
+        if self.look:
+            rgb = self.look.camera(rgb)
         zb = np.asarray(zbuf, dtype=np.float32).reshape(h, w)
         near, far = self.s.near_m, self.s.far_m
         depth = far * near / (far - (far - near) * zb)

@@ -71,3 +71,23 @@ def test_the_env_moves_to_another_place_on_reset():
     frame, *_ = env.step(0)
     assert frame.shape == (env.world.s.height, env.world.s.width, 3)
     env.close()
+
+
+def test_a_place_has_its_own_light_and_camera_drawn_from_its_seed():
+    from sim_client.random_arenas import world_in_arena
+    from sim_client.world import World
+
+    looks = []
+    for _ in range(2):
+        w = world_in_arena(World(load_arena("hallway")), 100_003)
+        w.reset(start=0)
+        looks.append((w.look.light, w.render()[0]))
+        w.close()
+    assert looks[0][0] == looks[1][0] and (looks[0][1] == looks[1][1]).all()  # the same place, the same look
+    other = world_in_arena(World(load_arena("hallway")), 100_008)  # another open room, another light
+    assert other.look.light != looks[0][0]
+    plain = World(procedural_arena(100_003))
+    plain.reset(start=0)
+    assert plain.look is None and not (plain.render()[0] == looks[0][1]).all()  # lit and seen otherwise
+    plain.close()
+    other.close()
