@@ -40,6 +40,15 @@ def add_eval_parser(sub) -> None:
                    help="fly behind the flight guard: actions whose depth window reads a virtual crash are masked")
     p.add_argument("--depth", choices=("learned", "motion", "oracle"), default="learned",
                    help="with --guard: the depth the guard reads (oracle: the sim's)")
+    p.add_argument("--places", type=int, default=0,
+                   help="fly N held-out procedural arenas instead of --arena, scored against always-forward (0) "
+                        "and the scripted expert (1) from the same poses (server/evaluation/places.py)")
+    p.add_argument("--flights", type=int, default=20, help="with --places: free poses flown per arena")
+    p.add_argument("--references", metavar="PATH",
+                   help="with --places: reuse the always-forward and expert flights kept here (same plan), and "
+                        "keep them there")
+    p.add_argument("--first-place", type=int, default=None,
+                   help="with --places: the first held-out arena seed (default: the range's first)")
     p.add_argument("--json", metavar="PATH", help="also write the results as JSON here")
     p.set_defaults(func=cmd_eval)
 
@@ -56,6 +65,8 @@ def add_eval_parser(sub) -> None:
 
 
 def cmd_eval(args) -> int:
+    if args.places:
+        return cmd_eval_places(args)
     try:
         r = run_eval(args.arena, args.method, args.checkpoint, args.seeds, args.seed, args.max_steps,
                      args.stuck_after, args.bus, guard=args.guard, depth=args.depth,
@@ -73,6 +84,39 @@ def cmd_eval(args) -> int:
           f"repeat from random free poses; {r['link']}, {r['frame_encoding']} frames)")
     if args.json:
         write_json(args.json, r)
+    return 0
+
+
+def cmd_eval_places(args) -> int:
+    from protocol.arena_seeds import EVAL_ARENA_SEEDS
+    from server.evaluation.methods import policy_factory
+    from server.evaluation.places import REFERENCES, fly_places, load_references, place_summary, plan_of
+
+    plan = plan_of(args.flights, args.max_steps, args.stuck_after)
+    try:
+        makes = {m: policy_factory(m, args.checkpoint if m == args.method else None, args.guard, args.depth)
+                 for m in dict.fromkeys((args.method, *REFERENCES))}
+        known = load_references(args.references, plan) if args.references else []
+        rows = fly_places(makes, args.places, args.flights, args.first_place or EVAL_ARENA_SEEDS.start,
+                          args.max_steps, args.stuck_after, known=known)
+        r = place_summary(rows, args.method)
+    except (ValueError, FileNotFoundError, RuntimeError) as e:
+        print(f"navren eval: {e}", file=sys.stderr)
+        return 2
+    print(f"{'arena':>18} {'mean m':>8} {'forward m':>10} {'expert m':>9} {'normalised':>11}")
+    for p in r["places"]:
+        print(f"{p['arena']:>18} {p['mean_m']:>8.2f} {p['forward_m']:>10.2f} {p['expert_m']:>9.2f} {p['normalised']:>11.3f}")
+    print(f"{args.method} on {args.places} held-out arenas, {r['flights']} flights: normalised IQM "
+          f"{r['normalised_iqm']:.3f} [{r['normalised_ci'][0]:.3f}, {r['normalised_ci'][1]:.3f}] "
+          f"(always-forward 0, expert 1); IQM {r['iqm_m']:.2f} m = {r['ratio_to_forward']:.2f}x always-forward's "
+          f"{r['forward_iqm_m']:.2f} m [{r['ratio_ci'][0]:.2f}, {r['ratio_ci'][1]:.2f}]")
+    if args.references:  # what this run flew of the references joins what was kept
+        seen = {r["arena_seed"] for r in rows}
+        kept = [r for r in known if r["arena_seed"] not in seen]
+        write_json(args.references, {"plan": plan, "rows": kept + [{k: r[k] for k in ("arena", "arena_seed", *REFERENCES)}
+                                                                  for r in rows]})
+    if args.json:
+        write_json(args.json, {**r, "plan": plan, "rows": rows})
     return 0
 
 
