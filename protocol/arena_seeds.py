@@ -5,8 +5,22 @@ scoring lie in neither, so that a score on a held-out arena is a score on a plac
 no training, no choice of settings, no checkpoint pick.
 """
 
+import re
+
 TRAIN_ARENA_SEEDS = range(100_000, 1_000_000)
 EVAL_ARENA_SEEDS = range(1_000_000, 1_100_000)
+PLACES = r"^procedural(:\d+)?$"  # training across places: "procedural", or "procedural:SEED" (the first arena)
+
+
+def is_places(spec: str | None) -> bool:
+    return spec is not None and re.fullmatch(PLACES, str(spec)) is not None
+
+
+def first_training_seed(spec: str) -> int:
+    """The first arena seed of a `procedural[:SEED]` spec, a training seed or a ValueError."""
+    if not is_places(spec):
+        raise ValueError(f"{spec!r} is not procedural or procedural:SEED")
+    return training_arena_seed(int(spec.split(":")[1])) if ":" in spec else TRAIN_ARENA_SEEDS.start
 
 
 def training_arena_seed(seed: int) -> int:

@@ -7,15 +7,14 @@ labelled `right`; right-camera images are labelled `left`; centre images `forwar
 Q-network's layout is trained as a 3-class classifier and flown by argmax.
 """
 
-import gymnasium as gym
 import numpy as np
 from tqdm import tqdm
 
 from protocol import Action
 from protocol.messages import LEARNED_ACTIONS
 from server.evaluation.baselines.classifier import FrameClassifier
+from server.evaluation.baselines.places import baseline_env
 from server.evaluation.baselines.wire import WireFrames
-from server.evaluation.greedy_flights import ENV_ID
 from server.runtime.policies import ScriptedExpert
 
 CLASSES = [a.value for a in LEARNED_ACTIONS]  # forward, left, right
@@ -26,7 +25,7 @@ def collect_lrs(arena: str, n_frames: int, offset_deg: float = 30.0, seed: int =
     """(frames [3k,H,W,3], labels [3k]) from the k forward steps among n_frames steps of expert flight.
 
     A collision ends the flight; the next one starts at the next arena start."""
-    env = WireFrames(gym.make(ENV_ID, arena=arena, max_steps=10**9, side_cameras_deg=offset_deg))
+    env = WireFrames(baseline_env(arena, max_steps=10**9, side_cameras_deg=offset_deg))
     frames, labels = [], []
     try:
         w = env.unwrapped.world

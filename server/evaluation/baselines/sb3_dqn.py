@@ -21,8 +21,8 @@ import numpy as np
 from protocol import Action
 from protocol.messages import LEARNED_ACTIONS
 from server.denormals import flush_denormals
+from server.evaluation.baselines.places import baseline_env
 from server.evaluation.baselines.wire import WireFrames
-from server.evaluation.greedy_flights import ENV_ID
 from server.rl.method import DEFAULT_METHOD, discount, reward_settings
 from server.rl.reward import RewardSettings, compute_reward
 
@@ -72,7 +72,7 @@ def make_env(arena: str, depth: str = "learned", depth_model: str | None = None,
              method: str = DEFAULT_METHOD):
     from server.depth.estimator import make_estimator
 
-    env = WireFrames(gym.make(ENV_ID, arena=arena, max_steps=max_steps))  # the frames flights see
+    env = WireFrames(baseline_env(arena, max_steps=max_steps))  # the frames flights see
     return Shrink(DepthReward(env, make_estimator(depth, depth_model), reward_settings(method)))
 
 

@@ -13,15 +13,15 @@ above `threshold`; otherwise turn toward the safer side and keep turning that wa
 """
 
 import cv2
-import gymnasium as gym
 import numpy as np
 from tqdm import tqdm
 
 from protocol import Action
+from protocol.arena_seeds import is_places
 from protocol.messages import LEARNED_ACTIONS
 from server.evaluation.baselines.classifier import FrameClassifier
+from server.evaluation.baselines.places import baseline_env
 from server.evaluation.baselines.wire import WireFrames
-from server.evaluation.greedy_flights import ENV_ID
 
 CLASSES = ["crash", "safe"]
 FORWARD, LEFT, RIGHT = (LEARNED_ACTIONS.index(a) for a in (Action.forward, Action.left, Action.right))
@@ -38,7 +38,7 @@ def collect_ss(arena: str, n_frames: int, seed: int = 0, crash_k: int = 3, safe_
                max_straight: int = 120, progress: bool = True):
     """(frames, labels) from n_frames steps of self-supervised crash flights."""
     rng = np.random.default_rng(seed)
-    env = WireFrames(gym.make(ENV_ID, arena=arena, max_steps=10**9))
+    env = WireFrames(baseline_env(arena, max_steps=10**9))
     frames, labels, run, used = [], [], [], 0
     bar = tqdm(total=n_frames, desc=f"SS data {arena}", unit="pt", disable=not progress, leave=False)
 
@@ -68,6 +68,8 @@ def collect_ss(arena: str, n_frames: int, seed: int = 0, crash_k: int = 3, safe_
             if terminated or len(run) >= max_straight:
                 close_run(bool(terminated))
                 turns = int(rng.integers(2, 7))
+                if terminated and is_places(arena):  # across places: each crash flight ends a place's visit
+                    frame, _ = env.reset(seed=int(rng.integers(2**31)))
         if run:
             close_run(False)
     finally:
