@@ -4,6 +4,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from protocol.arena_seeds import PLACES
 from protocol.messages import ID_PATTERN
 from server.defaults import Estimator, Preset
 
@@ -18,6 +19,8 @@ class CreateSession(BaseModel):
                                             "one learner (docs/architecture.md, A fleet)")
     session: str | None = Field(default=None, pattern=ID, description="session id; default <vehicle>-<n>")
     arena: str | None = Field(default=None, description="sim only: must be the arena the vehicle flies")
+    arenas: str | None = Field(default=None, pattern=PLACES, description="sim only: procedural[:SEED] trains "
+                               "across places, each episode in the next procedural training arena")
     # The session settings below: unset (null) takes the session config's default
     # (server/runtime/session_config.py), the one place each is stated.
     preset: Preset | None = None

@@ -45,6 +45,10 @@ def test_malformed_requests_get_field_paths_and_the_panel_keeps_running(stack):
                              ("GET", "/sessions/none/frame.jpg"), ("GET", "/datasets/none/export")):
             r = c.request(method, path)
             assert r.status_code == 404 and "none" in r.json()["detail"], (method, path, r.text)
+        r = c.post("/sessions", json={"vehicle": "sim0", "arenas": "procedural:1000000"})
+        assert r.status_code == 422 and "held out for evaluation" in r.json()["detail"]
+        r = c.post("/sessions", json={"vehicle": "sim0", "arenas": "everywhere"})
+        assert r.status_code == 422 and r.json()["errors"][0]["field"] == "body.arenas"
         r = c.post("/sessions", json={"vehicle": "sim0", "arena": "sc_room"})
         assert r.status_code == 409 and "hallway" in r.json()["detail"]
         assert c.get("/health").json()["ok"]
