@@ -61,15 +61,30 @@ def train(method: str, spec: str, seed: int, d: Path) -> str:
     return str(d / "checkpoints" / "s" / "learner")
 
 
-def run(cond: str, method: str, seed: int) -> Path:
+def trained(cond: str, method: str, seed: int) -> tuple[str, float]:
+    """The run's checkpoint and training time: trained now, or earlier (its marker file)."""
+    d = WORK / cond / f"{method}-{seed}"
+    marker = d.with_suffix(".trained.json")
+    if marker.is_file():
+        m = json.loads(marker.read_text())
+        return m["checkpoint"], m["train_s"]
+    t0 = time.perf_counter()
+    ckpt = train(method, CONDITIONS[cond], seed, d)
+    t = round(time.perf_counter() - t0, 1)
+    marker.write_text(json.dumps({"checkpoint": ckpt, "train_s": t}))
+    return ckpt, t
+
+
+def run(cond: str, method: str, seed: int, train_only: bool = False) -> Path:
     path = OUT / "runs" / f"{cond}-{method}-{seed}.json"
     if path.is_file():
         return path
     from server.evaluation.eval_runs import run_eval
 
+    ckpt, t_train = trained(cond, method, seed)
+    if train_only:
+        return path
     t0 = time.perf_counter()
-    ckpt = train(method, CONDITIONS[cond], seed, WORK / cond / f"{method}-{seed}")
-    t_train = time.perf_counter() - t0
     while len(known := load_references(OUT / "references.json", PLAN)) < PLACES:  # flown by `references`
         time.sleep(30)
     make = {method: policy_factory(POLICY[method], ckpt)}
@@ -84,7 +99,7 @@ def run(cond: str, method: str, seed: int) -> Path:
     write_json(path, {"condition": cond, "method": method, "seed": seed, "plan": PLAN,
                       "rows": [{"arena": r["arena"], "arena_seed": r["arena_seed"], method: r[method]} for r in rows],
                       "in_arena": in_arena, "train_s": round(t_train, 1),
-                      "eval_s": round(time.perf_counter() - t0 - t_train, 1), "machine": machine()})
+                      "eval_s": round(time.perf_counter() - t0, 1), "machine": machine()})
     return path
 
 
@@ -95,6 +110,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", default="0,1,2")
     ap.add_argument("--conditions", default="hallway,places")
     ap.add_argument("--shard", default="0/1", help="i/n: this process takes every n-th run from the i-th")
+    ap.add_argument("--train-only", action="store_true", help="train (the checkpoints wait for the evaluation)")
     a = ap.parse_args(argv)
     if a.what == "references":
         known = load_references(OUT / "references.json", PLAN)
@@ -108,7 +124,7 @@ def main(argv=None) -> int:
     for cond, method, seed in todo[i::n]:
         t0 = time.perf_counter()
         print(f"{cond} {method} seed {seed} ...", file=sys.stderr, flush=True)
-        run(cond, method, seed)
+        run(cond, method, seed, a.train_only)
         print(f"{cond} {method} seed {seed}: {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
     return 0
 

@@ -88,7 +88,7 @@ def main() -> int:
               "IQM over runs):\n")
         print("| method | hallway (m) | sc_room (m) |")
         print("|---|---|---|")
-        for (cond, method), rs in in_arena:
+        for (_, method), rs in in_arena:
             row = []
             for arena in ("hallway", "sc_room"):
                 t = [[r["in_arena"][arena]["safe_flight_mean"] for r in rs]]
