@@ -16,12 +16,14 @@ from pathlib import Path
 import numpy as np
 
 from server.evaluation.places import normalised
-from server.evaluation.stats import iqm_ci, iqm_of_tasks, iqm_ratio, iqm_ratio_ci
+from server.evaluation.stats import iqm_ci, iqm_of_tasks, iqm_ratio, iqm_ratio_ci, p_improvement, p_improvement_ci
 
 OUT = Path(__file__).resolve().parent / "places"
 NAMES = {"navren": "NAVREN-RL", "navren-oracle": "NAVREN-RL (oracle depth)", "paper": "NAVREN-RL as written (`paper`)",
          "ss": "SS", "lrs": "LRS", "sb3-dqn": "SB3 DQN"}
 TRAINED = {"hallway": "the hallway", "places": "procedural places"}
+# reports/REPORT.md's NAVREN-RL (camera, trained in the arena itself): IQM of its runs' safe flight, m
+IN_ARENA = {"hallway": 25.0, "sc_room": 4.1}
 
 
 def load():
@@ -65,6 +67,8 @@ def main() -> int:
           "IQM over runs (training seeds) pooled over the arenas, with its 95 % stratified-bootstrap interval; "
           "the ratio is of the IQMs of the raw distances. Built by `reports/places_run.py`, rendered by "
           "`reports/places_table.py`.\n")
+    machines = sorted({r.get("machine", "?") for rs in runs.values() for r in rs})
+    print(f"Trained and flown on: {'; '.join(machines)} (one thread a run).\n")
     print(f"Always-forward flies an IQM of {iqm_of_tasks(fwd):.2f} m on these arenas, the expert "
           f"{iqm_of_tasks(exp):.2f} m.\n")
     print("| method | trained in | runs | normalised IQM [95 % CI] | IQM (m) [95 % CI] | × always-forward [95 % CI] |")
@@ -82,6 +86,7 @@ def main() -> int:
     for i, s in enumerate(seeds):
         print(f"| {refs[s]['arena']} | {fwd[i][0]:.2f} | {exp[i][0]:.2f} | "
               + " | ".join(f"{np.mean(cells[k][i]):.2f}" for k in cols) + " |")
+    goals(cells, fwd)
     in_arena = [(k, rs) for k, rs in sorted(runs.items()) if rs[0].get("in_arena")]
     if in_arena:
         print("\nIn-arena flights of the runs trained across places (safe flight, mean over each run's flights; "
@@ -94,7 +99,32 @@ def main() -> int:
                 t = [[r["in_arena"][arena]["safe_flight_mean"] for r in rs]]
                 row.append(fmt(iqm_of_tasks(t), iqm_ci(t)))
             print(f"| {NAMES[method]} | {' | '.join(row)} |")
+        nav = runs.get(("places", "navren"))
+        if nav:
+            for arena, ref in IN_ARENA.items():
+                got = iqm_of_tasks([[r["in_arena"][arena]["safe_flight_mean"] for r in nav]])
+                print(f"\n- NAVREN-RL trained across places in {arena}: {got:.2f} m against {ref} m for NAVREN-RL "
+                      f"trained there (reports/REPORT.md): {got / ref:.2f}x, goal ≥ 1x: "
+                      + ("met" if got >= ref else "not met"))
     return 0
+
+
+def goals(cells: dict, fwd) -> None:
+    """Issue 34's first goal, with its intervals: met when the whole interval clears it."""
+    nav, ss = cells.get(("places", "navren")), cells.get(("places", "ss"))
+    if not nav:
+        return
+    print("\nGoals on the held-out arenas (camera-only NAVREN-RL trained across places):\n")
+    lo, hi = iqm_ratio_ci(nav, fwd)
+    print(f"- ≥ 1.5x always-forward: IQM ratio {iqm_ratio(nav, fwd):.2f} [{lo:.2f}, {hi:.2f}]: "
+          + ("met" if lo >= 1.5 else "not shown" if iqm_ratio(nav, fwd) >= 1.5 else "not met"))
+    if ss:
+        lo, hi = iqm_ratio_ci(nav, ss)
+        plo, phi = p_improvement_ci(nav, ss)
+        r = iqm_ratio(nav, ss)
+        print(f"- ≥ SS trained the same way: IQM ratio {r:.2f} [{lo:.2f}, {hi:.2f}], P(improvement) "
+              f"{p_improvement(nav, ss):.2f} [{plo:.2f}, {phi:.2f}]: "
+              + ("met" if lo >= 1.0 else "not shown (the ratio clears 1, its interval does not)" if r >= 1.0 else "not met"))
 
 
 if __name__ == "__main__":
