@@ -37,7 +37,8 @@ def test_a_fleet_of_one_is_the_single_vehicle_session_byte_for_byte(tmp_path, me
     got = flown(tmp_path / "d")
     assert got["transitions"] == golden["transitions"]
     assert got["observations"] == golden["observations"]
-    assert st.model_dump(exclude={"rng"}) == golden["state"]
+    # `places` came after the golden file (training across places): one arena, none counted.
+    assert st.places == 0 and st.model_dump(exclude={"rng", "places"}) == golden["state"]
     for k, v in ts.learner.online.state_dict().items():
         np.testing.assert_allclose(v.flatten().numpy(), golden["online_weights"][k], atol=2e-6, err_msg=k)
 
