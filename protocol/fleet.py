@@ -40,6 +40,7 @@ class FleetObservation(BaseModel):
     d_r: float = Field(ge=0.0, le=1e4)
     encoding: str = Field(pattern=r"^(jpeg|rgb8:\d{1,5}x\d{1,5})$")
     length: int = Field(ge=1, le=64 * 1024 * 1024)
+    prev: int | None = Field(default=None, ge=1, le=_U64)  # the actor's id of the view before it on the path
 
 
 class FleetRow(BaseModel):

@@ -28,7 +28,7 @@ FLAGS = [("session", "session"), ("n_expert", "expert"), ("n_online", "online"),
          ("d_recover", "d_recover"), ("online_capacity", "online_capacity"), ("learn_collisions", "learn_collisions"),
          ("lockstep", "lockstep"), ("arenas", "arenas")]
 METHOD_FLAGS = [("method", "method"), ("gamma", "gamma"), ("recover_forward", "recover_forward"),
-                ("expert_margin", "expert_margin"), ("no_reversal", "no_reversal")]
+                ("expert_margin", "expert_margin"), ("no_reversal", "no_reversal"), ("frame_stack", "frame_stack")]
 TRUNK_FLAGS = [("trunk", "trunk"), ("freeze_trunk", "freeze_trunk"), ("frozen_convs", "frozen_convs")]
 ABLATION_FIELDS = ("double", "clip", "target_net")
 ALIASES = {"utd": ("--replay-ratio",)}  # the name fleets know it by (Ape-X, SB3's gradient_steps/train_freq)

@@ -28,17 +28,16 @@ import json
 import os
 import uuid
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from pydantic import BaseModel, ConfigDict, Field
 from safetensors.torch import load_file, save_file
 from torch import nn
 
-from server.rl.network import ALEXNET_FC, ALEXNET_WIDTHS, QNetwork, preprocess
+from server.rl.learner_config import PRESETS, Batch, LearnerConfig
+from server.rl.network import QNetwork, preprocess
 from server.rl.trunk import apply_trunk
 from server.denormals import flush_denormals
 from server.rl.checkpoint_files import pair_paths
@@ -47,82 +46,6 @@ __all__ = ["N_ACTIONS", "PRESETS", "Batch", "Learner", "LearnerConfig"]
 
 N_ACTIONS = 3  # forward, left, right (protocol Action order: 0 forward, 1 left, 2 right)
 STATE_VERSION = 1
-
-
-class LearnerConfig(BaseModel):
-    """Hyper-parameters of the learner. Defaults are Table I of the paper (= PRESETS["paper"])."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    lr: float = Field(1e-6, gt=0, description="Adam learning rate (Table I: 1e-6)")
-    gamma: float = Field(
-        0.9, ge=0, le=1,
-        description="discount. The paper gives none; 0.9 (horizon ~10 steps) because obstacle "
-                    "avoidance is short-horizon: the rewards are immediate clearances to the nearest "
-                    "obstacle and a crash, so what matters is the next few steps. With clipped "
-                    "targets in [-1,1] a long horizon would only saturate the clip.")
-    beta: float = Field(0.001, ge=0, description="L2 regularisation weight (Table I: 0.001)")
-    n_target: int = Field(200, ge=1, description="sync theta -> theta' every n_target updates (Table I: 200)")
-    batch: int = Field(32, ge=1, description="mini-batch size n_batch (Table I: 32)")
-    input_size: int = Field(227, ge=11, description="frames are resized to input_size x input_size")
-    widths: tuple[int, int, int, int, int] = ALEXNET_WIDTHS
-    fc: tuple[int, int] = ALEXNET_FC
-    double: bool = Field(True, description="van Hasselt DDQN: a* by the online net, its value by the target net")
-    clip: bool = Field(
-        True,
-        description="eq. 4: clip the Bellman TARGET to [-1,1]. (The authors' code clipped the TD "
-                    "error instead; we follow the paper.)")
-    target_net: bool = Field(True, description="False: targets from the online net itself (Fig. 4 ablation)")
-    trunk: str | None = Field(
-        None, description="conv layers pre-trained on sim renders (server/rl/trunk.py): 'shipped', a path, "
-                          "or None for a random init")
-    freeze_trunk: bool = Field(False, description="keep the conv layers fixed; RL trains the FC layers only")
-    frozen_convs: int = Field(
-        0, ge=0, le=5, description="keep the first k conv layers fixed (freeze_trunk: all 5), as the authors' "
-                                   "train_type last4/last3; their outputs are cached per frame, so updates are cheap")
-    expert_margin: float = Field(
-        0.0, ge=0.0, le=2.0,
-        description="not in the paper (0): DQfD's large-margin loss on the expert's own actions, "
-                    "max_a [Q(s,a) + m 1(a != a_E)] - Q(s,a_E), so that D_E ranks actions, not only values them")
-    expert_weight: float = Field(1.0, ge=0.0, description="weight of the margin loss beside the TD sum")
-    no_reversal: bool = Field(
-        False, description="not in the paper (False): when acting, mask the turn straight back after a turn; it "
-                           "returns to the view just left, so near-tied Q values loop left-right until stuck")
-    seed: int = Field(0, description="seeds the network initialisation")
-
-
-PRESETS: dict[str, LearnerConfig] = {
-    # Table I of the paper: lr 1e-6, n_target 200, n_batch 32, beta 0.001; AlexNet at 227x227.
-    "paper": LearnerConfig(lr=1e-6, n_target=200, batch=32, beta=0.001, input_size=227,
-                           widths=ALEXNET_WIDTHS, fc=ALEXNET_FC),
-    # Tuned for a 2-core CPU box: the same 5-conv/3-FC layout at 1/3 width, fc (256, 128), and
-    # PEDRA's 103x103 input (its last pool still leaves a 2x2 map, so some left/centre/right
-    # layout survives into the FC layers; at 84 the map is 1x1 and no faster: preprocessing and
-    # per-layer overheads dominate). lr 1e-4 (the CleanRL/SB3 DQN default) so that it learns
-    # within the paper's budget of ~3000 data points (~1 update each); Table I's 1e-6 suits a
-    # GPU and a far longer run. Its measured speed: docs/architecture.md, "The cost of an update".
-    "cpu": LearnerConfig(lr=1e-4, n_target=200, batch=32, beta=0.001, input_size=103,
-                         widths=(32, 64, 96, 96, 64), fc=(256, 128)),
-}
-
-
-@dataclass
-class Batch:
-    """A mini-batch of transitions (s, a, r, s', terminal); frames are uint8 RGB [B,H,W,3]."""
-
-    s: np.ndarray         # uint8 [B,H,W,3]
-    a: np.ndarray         # int64 [B]
-    r: np.ndarray         # float32 [B]
-    s2: np.ndarray        # uint8 [B,H,W,3]
-    terminal: np.ndarray  # bool [B]
-    demo: np.ndarray | None = None  # bool [B]: the expert's own choice (not aggregated, not a crash)
-    features: bool = False  # s and s2 are frozen-trunk features float32 [B,F] (Learner.features), not frames
-
-    def __post_init__(self):
-        n = len(self.a)
-        for name in ("s", "r", "s2", "terminal") + (("demo",) if self.demo is not None else ()):
-            if len(getattr(self, name)) != n:
-                raise ValueError(f"Batch.{name} has {len(getattr(self, name))} rows, a has {n}")
 
 
 def _as(x, dtype, device) -> torch.Tensor:
@@ -143,7 +66,8 @@ class Learner:
         # Seeded init without disturbing the caller's global torch RNG.
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(cfg.seed)
-            online = net_fn() if net_fn is not None else QNetwork(cfg.input_size, N_ACTIONS, cfg.widths, cfg.fc)
+            online = net_fn() if net_fn is not None else QNetwork(cfg.input_size, N_ACTIONS, cfg.widths, cfg.fc,
+                                                                           cfg.frame_stack)
         if net_fn is None:
             apply_trunk(online, cfg.trunk, cfg.freeze_trunk)
         # The fixed first layers: their outputs stand in for frames in an update (features()).
@@ -192,7 +116,11 @@ class Learner:
         return sum((p * p).sum() for p in self._trainable())
 
     def _q(self, net: nn.Module, x: torch.Tensor, features: bool) -> torch.Tensor:
-        return net.head(net.features[self._cut:](x)) if features else net(x)
+        return net.tail(x, self._cut) if features else net(x)
+
+    def _rows(self, x: np.ndarray) -> np.ndarray:
+        """A batch of states as frame (or feature) rows: [B,k,...] -> [B*k,...] (a state is k rows)."""
+        return np.asarray(x).reshape(-1, *np.shape(x)[2:]) if self.cfg.frame_stack > 1 else x
 
     def features(self, frames: np.ndarray) -> torch.Tensor:
         """The frozen first layers' output for uint8 frames: fixed, so computed once per frame, it
@@ -227,10 +155,11 @@ class Learner:
     def _tensors(self, batch: Batch):
         if batch.features:
             s, s2 = (_as(x, torch.float32, self.device).contiguous(memory_format=torch.channels_last)
-                     if np.ndim(x) == 4 else _as(x, torch.float32, self.device) for x in (batch.s, batch.s2))
+                     if np.ndim(x) == 4 else _as(x, torch.float32, self.device)
+                     for x in (self._rows(batch.s), self._rows(batch.s2)))
         else:  # channels-last: CPU max-pooling is ~10x faster on it (docs/architecture.md)
-            s = preprocess(batch.s, self.cfg.input_size).contiguous(memory_format=torch.channels_last)
-            s2 = preprocess(batch.s2, self.cfg.input_size).contiguous(memory_format=torch.channels_last)
+            s = preprocess(self._rows(batch.s), self.cfg.input_size).contiguous(memory_format=torch.channels_last)
+            s2 = preprocess(self._rows(batch.s2), self.cfg.input_size).contiguous(memory_format=torch.channels_last)
         return s, batch.a, batch.r, s2, batch.terminal, batch.demo, batch.features
 
     def loss(self, batch: Batch):
@@ -266,7 +195,15 @@ class Learner:
         return {3 - last}
 
     def q_values(self, frames: np.ndarray) -> np.ndarray:
-        """Q(s, .; theta) for uint8 frames [B,H,W,3] or [H,W,3] -> float32 [B, n_actions]."""
+        """Q(s, .; theta) for uint8 states [B,H,W,3] or [H,W,3] -> float32 [B, n_actions]; with a frame
+        stack of k, [B,k,H,W,3] or [k,H,W,3] (FrameHistory.state)."""
+        frames = np.asarray(frames)
+        if self.cfg.frame_stack > 1:
+            if frames.ndim == 4:
+                frames = frames[None]
+            if frames.ndim != 5 or frames.shape[1] != self.cfg.frame_stack:
+                raise ValueError(f"a state is {self.cfg.frame_stack} frames [k,H,W,3]; got shape {frames.shape}")
+            frames = self._rows(frames)
         x = preprocess(frames, self.cfg.input_size).contiguous(memory_format=torch.channels_last).to(self.device)
         with torch.no_grad():
             return self.online(x).cpu().numpy()
@@ -342,7 +279,7 @@ class Learner:
         if meta.get("version") != STATE_VERSION:
             raise ValueError(f"state version {meta.get('version')} != {STATE_VERSION}")
         cfg = LearnerConfig(**meta["cfg"])
-        arch = ("input_size", "widths", "fc")
+        arch = ("input_size", "widths", "fc", "frame_stack")
         if any(getattr(cfg, k) != getattr(self.cfg, k) for k in arch):
             raise ValueError(f"architecture mismatch: saved {cfg.model_dump(include=set(arch))}, "
                              f"this learner {self.cfg.model_dump(include=set(arch))}")

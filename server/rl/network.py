@@ -10,6 +10,9 @@ Layout (AlexNet, no LRN, no dropout):
     conv2 5x5 pad 2      -> ReLU -> maxpool 3/2
     conv3 3x3 pad 1 -> ReLU, conv4 3x3 pad 1 -> ReLU, conv5 3x3 pad 1 -> ReLU -> maxpool 3/2
     flatten -> fc[0] -> ReLU -> fc[1] -> ReLU -> n_actions
+A frame stack (`frames` k > 1, a navren setting: docs/architecture.md, "What the camera cannot see") runs
+the convs on each of a state's k frames (shared weights) and feeds the FC layers their k maps side by
+side; a batch of B states is B*k frame rows, each state's k rows together, newest first.
 At 227 this is the classic 55 -> 27 -> 13 -> 6 and a 256*6*6 = 9216 flatten. For small inputs a
 pool whose 3x3 window no longer fits (spatial size < 3, which would give an empty map) is dropped.
 """
@@ -35,17 +38,20 @@ def _pool_out(n: int) -> int:
 
 
 class QNetwork(nn.Module):
-    """Modified AlexNet: float [B,3,S,S] (standardised frames) -> Q values [B,n_actions]."""
+    """Modified AlexNet: float [B*k,3,S,S] (standardised frames, k per state) -> Q values [B,n_actions]."""
 
     def __init__(self, input_size: int, n_actions: int = 3, widths: Sequence[int] = ALEXNET_WIDTHS,
-                 fc: Sequence[int] = ALEXNET_FC):
+                 fc: Sequence[int] = ALEXNET_FC, frames: int = 1):
         super().__init__()
         widths, fc = tuple(int(w) for w in widths), tuple(int(f) for f in fc)
         if len(widths) != 5 or len(fc) != 2:
             raise ValueError(f"need 5 conv widths and 2 hidden FC sizes, got {widths}, {fc}")
         if input_size < 11:
             raise ValueError(f"input_size {input_size} < 11 (conv1 is 11x11)")
+        if frames < 1:
+            raise ValueError(f"a state is at least one frame, got frames={frames}")
         self.input_size, self.n_actions, self.widths, self.fc_sizes = input_size, n_actions, widths, fc
+        self.frames = int(frames)
 
         size = (input_size - 11) // 4 + 1  # after conv1 (no padding, as AlexNet)
         layers: list[nn.Module] = []
@@ -73,13 +79,20 @@ class QNetwork(nn.Module):
         self.n_flat = n_flat
         self.head = nn.Sequential(
             nn.Flatten(),
-            nn.Linear(n_flat, fc[0]), nn.ReLU(inplace=True),
+            nn.Linear(n_flat * self.frames, fc[0]), nn.ReLU(inplace=True),
             nn.Linear(fc[0], fc[1]), nn.ReLU(inplace=True),
             nn.Linear(fc[1], n_actions),
         )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.head(self.features(x))
+        return self.tail(x, 0)
+
+    def tail(self, x: torch.Tensor, cut: int) -> torch.Tensor:
+        """Q values from the output of the first `cut` feature layers (0: the frames), k rows a state."""
+        if x.shape[0] % self.frames:
+            raise ValueError(f"{x.shape[0]} frame rows are not whole states of {self.frames} frames")
+        y = self.features[cut:](x)
+        return self.head(y.reshape(y.shape[0] // self.frames, -1))
 
     def conv_end(self, k: int) -> int:
         """Index in `features` just past the k-th conv layer's block (its ReLU and any pool after it)."""

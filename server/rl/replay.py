@@ -24,34 +24,8 @@ import numpy as np
 
 from server.rl.replay_files import FORMAT, VERSION, check_row, read_dataset
 from server.rl.replay_index import SampleIndex
+from server.rl.replay_schema import COUNTS, SCHEMA
 
-SCHEMA = """
-CREATE TABLE IF NOT EXISTS observations (
-    id INTEGER PRIMARY KEY AUTOINCREMENT, session TEXT NOT NULL, episode INTEGER NOT NULL,
-    step INTEGER NOT NULL, jpeg BLOB NOT NULL, d_l REAL NOT NULL, d_c REAL NOT NULL, d_r REAL NOT NULL,
-    encoding TEXT NOT NULL DEFAULT 'jpeg');
-CREATE TABLE IF NOT EXISTS transitions (
-    id INTEGER PRIMARY KEY AUTOINCREMENT, session TEXT NOT NULL, origin TEXT NOT NULL,
-    s_id INTEGER NOT NULL REFERENCES observations(id), action INTEGER NOT NULL, reward REAL NOT NULL,
-    s2_id INTEGER NOT NULL REFERENCES observations(id), terminal INTEGER NOT NULL, expert INTEGER NOT NULL,
-    aggregated INTEGER NOT NULL, episode INTEGER NOT NULL, step INTEGER NOT NULL);
-CREATE INDEX IF NOT EXISTS transitions_expert ON transitions(expert, id);
-CREATE INDEX IF NOT EXISTS transitions_session ON transitions(session, expert, id);
-CREATE INDEX IF NOT EXISTS observations_session ON observations(session, id);
-CREATE INDEX IF NOT EXISTS transitions_s ON transitions(s_id);
-CREATE INDEX IF NOT EXISTS transitions_s2 ON transitions(s2_id);
-CREATE TABLE IF NOT EXISTS sessions (session TEXT PRIMARY KEY, state TEXT NOT NULL, updated REAL NOT NULL);
-"""
-# Each session's online row count, kept by the file itself: every connection reads it in O(1), where a
-# COUNT(*) (after every add, or whenever another connection had written) made filling a store quadratic.
-COUNTS = """
-CREATE TABLE online_counts (session TEXT PRIMARY KEY, n INTEGER NOT NULL);
-CREATE TRIGGER online_added AFTER INSERT ON transitions WHEN NEW.expert=0 BEGIN
-    INSERT INTO online_counts VALUES (NEW.session, 1) ON CONFLICT(session) DO UPDATE SET n=n+1; END;
-CREATE TRIGGER online_dropped AFTER DELETE ON transitions WHEN OLD.expert=0 BEGIN
-    UPDATE online_counts SET n=n-1 WHERE session=OLD.session; END;
-INSERT INTO online_counts SELECT session, COUNT(*) FROM transitions WHERE expert=0 GROUP BY session;
-"""
 CHUNK = 500  # ids per `IN (...)`, well under SQLite's variable limit
 
 
@@ -129,10 +103,13 @@ class ReplayStore:
         self._index = SampleIndex()
 
     def _upgrade(self) -> None:
-        """A store written before frames kept their encoding: every frame in it is JPEG."""
+        """A store written before frames kept their encoding: every frame in it is JPEG; before they kept
+        the view before them (`prev`): none is known."""
         cols = [r[1] for r in self._db.execute("PRAGMA table_info(observations)")]
         if cols and "encoding" not in cols:
             self._db.execute("ALTER TABLE observations ADD COLUMN encoding TEXT NOT NULL DEFAULT 'jpeg'")
+        if cols and "prev" not in cols:
+            self._db.execute("ALTER TABLE observations ADD COLUMN prev INTEGER")
 
     @contextmanager
     def _tx(self):
@@ -146,8 +123,9 @@ class ReplayStore:
         self._db.execute("COMMIT")
 
     def add_observation(self, session: str, frame: bytes, windows: tuple[float, float, float], episode: int,
-                        step: int, encoding: str = "jpeg") -> int:
-        """`frame`: the wire bytes as they arrived; `encoding`: "jpeg" or "rgb8:WxH" (frame_encoding)."""
+                        step: int, encoding: str = "jpeg", prev: int | None = None) -> int:
+        """`frame`: the wire bytes as they arrived; `encoding`: "jpeg" or "rgb8:WxH" (frame_encoding); `prev`:
+        the stored view just before it on the vehicle's path (None: a first view, or after a reset)."""
         if not isinstance(frame, (bytes, bytearray, memoryview)) or len(frame) == 0:
             raise ValueError("frame must be non-empty bytes")
         if encoding != "jpeg" and not encoding.startswith("rgb8:"):
@@ -155,17 +133,19 @@ class ReplayStore:
         w = tuple(float(x) for x in windows)
         if len(w) != 3 or not all(math.isfinite(x) for x in w):
             raise ValueError(f"windows must be 3 finite floats (d_l, d_c, d_r), got {windows!r}")
+        if prev is not None and (isinstance(prev, bool) or not isinstance(prev, (int, np.integer))):
+            raise ValueError(f"prev must be an observation id or None, got {prev!r}")
         with self._lock, self._tx() as db:
-            return db.execute("INSERT INTO observations (session, episode, step, jpeg, d_l, d_c, d_r, encoding) "
-                              "VALUES (?,?,?,?,?,?,?,?)",
-                              (session, int(episode), int(step), bytes(frame), *w, encoding)).lastrowid
+            return db.execute("INSERT INTO observations (session, episode, step, jpeg, d_l, d_c, d_r, encoding, prev) "
+                              "VALUES (?,?,?,?,?,?,?,?,?)", (session, int(episode), int(step), bytes(frame), *w,
+                                                             encoding, None if prev is None else int(prev))).lastrowid
 
     def add_batch(self, session: str, observations: list[tuple], rows: list[TransitionRow]) -> list[int]:
         """Observations (add_observation's arguments after the session) and the transitions among them in
         one transaction: all of it is committed, or none (a fleet actor's tick, server/runtime/fleet_hub.py).
-        A row's s_id or s2_id below 0 names this batch's observation -1 - id; others are stored ids.
-        Returns the observations' ids."""
-        for i, (frame, windows, _, _, enc) in enumerate(observations):
+        A row's s_id or s2_id below 0 names this batch's observation -1 - id; others are stored ids. So does
+        an observation's optional sixth field, `prev` (add_observation). Returns the observations' ids."""
+        for i, (frame, windows, _, _, enc, *_) in enumerate(observations):
             if not isinstance(frame, (bytes, bytearray)) or not frame:
                 raise ValueError(f"observation {i}: frame must be non-empty bytes")
             if enc != "jpeg" and not enc.startswith("rgb8:"):
@@ -174,15 +154,17 @@ class ReplayStore:
                 raise ValueError(f"observation {i}: windows must be 3 finite floats, got {windows!r}")
         with self._lock:
             with self._tx() as db:
-                ids = [db.execute("INSERT INTO observations (session, episode, step, jpeg, d_l, d_c, d_r, encoding) "
-                                  "VALUES (?,?,?,?,?,?,?,?)", (session, int(ep), int(step), bytes(frame),
-                                                               *map(float, w), enc)).lastrowid
-                       for frame, w, ep, step, enc in observations]
+                ids: list[int] = []
 
                 def stored(x: int) -> int:
                     if x < 0 and -1 - x >= len(ids):
                         raise ValueError(f"row names batch observation {-1 - x}, the batch has {len(ids)}")
                     return ids[-1 - x] if x < 0 else x
+                for frame, w, ep, step, enc, *prev in observations:  # a prev names an earlier one of the batch
+                    p = stored(int(prev[0])) if prev and prev[0] is not None else None
+                    ids.append(db.execute("INSERT INTO observations (session, episode, step, jpeg, d_l, d_c, d_r, "
+                                          "encoding, prev) VALUES (?,?,?,?,?,?,?,?,?)",
+                                          (session, int(ep), int(step), bytes(frame), *map(float, w), enc, p)).lastrowid)
                 resolved = [r._replace(s_id=stored(r.s_id), s2_id=stored(r.s2_id)) for r in rows]
                 self._insert_transitions(db, session, [check_row(i, r) for i, r in enumerate(resolved)])
             self.evict(session)
@@ -248,6 +230,21 @@ class ReplayStore:
             if missing := [i for i in ids if i not in got]:
                 raise KeyError(f"unknown observation id(s) {missing[:10]}")
             return [got[i] for i in ids]
+
+    def stacks(self, ids: list[int], k: int) -> list[list[int]]:
+        """Each observation's last k views on its path, newest first (server/rl/frame_stack.py): its `prev`
+        links followed back; where they end (a first view, a reset, an evicted one) the oldest repeats."""
+        out = [[int(i)] for i in ids]
+        with self._lock:
+            for _ in range(k - 1):
+                heads = sorted({c[-1] for c in out})
+                prev = dict(_in(self._db, "SELECT id, prev FROM observations WHERE id IN ({})", heads))
+                alive = {r[0] for r in _in(self._db, "SELECT id FROM observations WHERE id IN ({})",
+                                           sorted({p for p in prev.values() if p is not None}))} if prev else set()
+                for c in out:
+                    p = prev.get(c[-1])
+                    c.append(p if p in alive else c[-1])
+        return out
 
     def windows(self, obs_id: int) -> tuple[float, float, float]:
         with self._lock:
@@ -350,6 +347,8 @@ class ReplayStore:
             remap = {o[0]: db.execute("INSERT INTO observations (session, episode, step, jpeg, d_l, d_c, d_r, "
                                       "encoding) VALUES (?,?,?,?,?,?,?,?)",
                                       (session, *o[2:8], o[8] if len(o) > 8 else "jpeg")).lastrowid for o in obs}
+            db.executemany("UPDATE observations SET prev=? WHERE id=?",  # the path, where the file kept it whole
+                           [(remap[o[9]], remap[o[0]]) for o in obs if len(o) > 9 and o[9] in remap])
             db.executemany("INSERT INTO transitions (session, origin, s_id, action, reward, s2_id, terminal, expert, "
                            "aggregated, episode, step) VALUES (?,?,?,?,?,?,?,1,?,?,?)",
                            [(session, t[2], remap[t[3]], *t[4:6], remap[t[6]], t[7], *t[9:]) for t in trs])

@@ -50,8 +50,9 @@ def read_dataset(path: Path) -> tuple[list, list]:
             if missing := [c for c in cols if c not in have]:
                 raise ValueError(f"{path}: schema mismatch, table {table} lacks column(s) {missing}")
         cols = [r[1] for r in src.execute("PRAGMA table_info(observations)")]
-        obs = src.execute(f"SELECT {', '.join(OBS_COLS)}{', encoding' if 'encoding' in cols else ''} "
-                          "FROM observations").fetchall()
+        extra = ", encoding" if "encoding" in cols else ""
+        extra += ", prev" if extra and "prev" in cols else ""  # the view before each (stacked frames)
+        obs = src.execute(f"SELECT {', '.join(OBS_COLS)}{extra} FROM observations").fetchall()
         trs = src.execute(f"SELECT {', '.join(TR_COLS)} FROM transitions ORDER BY id").fetchall()
     except sqlite3.Error as e:
         raise ValueError(f"{path}: unreadable dataset ({e})") from None

@@ -133,9 +133,14 @@ class LearnerWorker(threading.Thread):
     def _batch(self) -> Batch:
         ts = self.store.sample(self.learner.cfg.batch, self.rng, session=self.session, expert_only=self.expert_only,
                                expert_from=self.expert_from)
-        src = self.features or self.frames
-        s = src.get([t.s for t in ts])
-        s2 = src.get([t.s2 for t in ts])
+        src, k = self.features or self.frames, self.learner.cfg.frame_stack
+        if k > 1:  # each state is its last k views on the vehicle's path (server/rl/frame_stack.py)
+            ids = [i for c in self.store.stacks([t.s for t in ts] + [t.s2 for t in ts], k) for i in c]
+            rows = src.get(ids)
+            s, s2 = rows.reshape(2, len(ts), k, *rows.shape[1:])
+        else:
+            s = src.get([t.s for t in ts])
+            s2 = src.get([t.s2 for t in ts])
         return Batch(s=s, a=np.array([t.action for t in ts], np.int64), r=np.array([t.reward for t in ts], np.float32),
                      s2=s2, terminal=np.array([t.terminal for t in ts], bool),
                      demo=np.array([t.expert and not t.aggregated and not t.terminal for t in ts], bool),

@@ -53,11 +53,11 @@ class Outbox:
         self.episodes: list[FleetEpisode] = []
 
     def add_observation(self, session: str, frame: bytes, windows, episode: int, step: int,
-                        encoding: str = "jpeg") -> int:
+                        encoding: str = "jpeg", prev: int | None = None) -> int:
         self._next += 1
         d_l, d_c, d_r = (float(x) for x in windows)
         self._obs.append(FleetObservation(local=self._next, episode=episode, step=step, d_l=d_l, d_c=d_c, d_r=d_r,
-                                          encoding=encoding, length=len(frame)))
+                                          encoding=encoding, length=len(frame), prev=prev))
         self._frames.append(bytes(frame))
         return self._next
 
@@ -257,7 +257,7 @@ class Actor(TrainingSession):
                 run.left(e)
                 continue
             if first or not self._end_episode(run, obs):
-                run.s_id = self._store_obs(run, obs)
+                run.s_id = self._store_obs(run, obs, fresh=first)
 
     def _room(self) -> int:
         return self._allowed - self._sent

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from protocol import Observation
+from server.rl.frame_stack import FrameHistory
 from server.runtime.link import Link, VehicleLost
 from server.runtime.stepper import Stepper
 
@@ -31,6 +32,8 @@ class VehicleRun:
     dist: float = 0.0
     away: VehicleLost | None = None  # why it stopped answering (None: flying)
     seen: int = 0  # the link's arrivals when it last answered: it is back once they grow past them
+    path_id: int | None = None  # the last view stored on its path (the next one's prev; None: a reset)
+    history: FrameHistory | None = None  # its last k views, with a frame stack (server/rl/frame_stack.py)
 
     @property
     def vid(self) -> str:

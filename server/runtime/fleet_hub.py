@@ -192,8 +192,10 @@ class FleetHub:
             st.steps += 1
             steps[o.step] = st.steps
         rows = [r._replace(step=steps.get(x.step, book.steps.get(x.step, st.steps))) for r, x in zip(rows, b.rows)]
-        ids = s.store.add_batch(self.sid, [(f, (o.d_l, o.d_c, o.d_r), episode[o.episode], steps[o.step], o.encoding)
-                                           for f, o in zip(frames, b.observations)], rows)
+        def path(prev: int | None) -> int | None:  # a view the learner no longer knows starts a new path
+            return mine.get(prev, book.obs.get(prev)) if prev is not None else None
+        ids = s.store.add_batch(self.sid, [(f, (o.d_l, o.d_c, o.d_r), episode[o.episode], steps[o.step], o.encoding,
+                                            path(o.prev)) for f, o in zip(frames, b.observations)], rows)
         for o, i in zip(b.observations, ids):
             book.obs[o.local] = i
             book.steps[o.step] = steps[o.step]

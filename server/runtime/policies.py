@@ -12,6 +12,7 @@ import numpy as np
 
 from protocol import Action
 from protocol.messages import FORWARD_STEP_M, LEARNED_ACTIONS, axis_step_m
+from server.rl.frame_stack import FrameHistory
 from server.rl.reward import DepthWindows, RewardSettings, depth_values, reward_from_windows
 
 
@@ -83,11 +84,16 @@ class GreedyQ:
     def __init__(self, learner):
         self.learner = learner
         self.last: int | None = None  # the previous action (the learner may mask its reversal)
+        k = learner.cfg.frame_stack
+        self.history = FrameHistory(k) if k > 1 else None  # one per flight: a flight is one path
 
     def act(self, frame: np.ndarray, depth: np.ndarray | None, mask: frozenset = frozenset()) -> Action:
         masked = {LEARNED_ACTIONS.index(a) for a in mask if a in LEARNED_ACTIONS} | self.learner.reversal(self.last)
         if len(masked) == len(LEARNED_ACTIONS):  # boxed in (a guard, say): turning is the way out, forward is not
             masked -= {1, 2}
+        if self.history is not None:
+            self.history.push(frame)
+            frame = self.history.state()
         self.last = self.learner.greedy(frame, masked)
         return LEARNED_ACTIONS[self.last]
 

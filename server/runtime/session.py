@@ -37,17 +37,17 @@ from protocol.bus import BusSettings
 from protocol.messages import LEARNED_ACTIONS
 from server.rl.aggregation import aggregated_transitions
 from server.rl.learner import Learner
-from server.rl.replay import ReplayStore, TransitionRow, frame_encoding, open_store
+from server.rl.replay import ReplayStore, TransitionRow, open_store
 from server.rl.worker import LearnerWorker
 from server.rl.checkpoint_files import keep_previous
 from server.runtime.commands import CommandQueue
+from server.rl.frame_stack import FrameHistory
 from server.runtime.fleet import VehicleRun, estimators
 from server.runtime.session_acting import Acting
 from server.runtime.session_report import Reporting
 from server.depth.estimator import make_estimator
 from server.runtime.link import Link, VehicleLink, VehicleLost
 from server.runtime.policies import ScriptedExpert
-from server.rl.reward import depth_values
 from server.runtime.stepper import Step, Stepper
 from server.runtime.session_config import SessionConfig, SessionState
 from server.runtime.session_setup import learner_for, resumed_state
@@ -166,7 +166,9 @@ class TrainingSession(Acting, Reporting):
         # Each vehicle its own episode: the first continues the state's, the others start new ones (a
         # resumed fleet starts every vehicle anew: the newest episode may have been any vehicle's).
         first = self.state.episode + (1 if self._resumed and len(self.links) > 1 else 0)
-        self.runs = [VehicleRun(x, Stepper(x, d, cfg.reward, cfg.d_recover, cfg.max_recover_steps), first + i)
+        k = self.learner.cfg.frame_stack
+        self.runs = [VehicleRun(x, Stepper(x, d, cfg.reward, cfg.d_recover, cfg.max_recover_steps), first + i,
+                                history=FrameHistory(k) if k > 1 else None)
                      for i, (x, d) in enumerate(zip(self.links, depths))]
         if self.runs:
             self.state.episode = first + len(self.runs) - 1  # the newest episode begun
@@ -215,7 +217,7 @@ class TrainingSession(Acting, Reporting):
                     if obs is None:
                         return st
                 if not self._new_place(run):  # across places, even the first episode is in one
-                    run.s_id = self._store_obs(run, obs)
+                    run.s_id = self._store_obs(run, obs, fresh=True)
             while not self.stop_event.is_set():
                 if st.phase in ("expert", "pretrain") and st.n_expert_done >= cfg.n_expert:
                     self._pretrain()
@@ -269,7 +271,7 @@ class TrainingSession(Acting, Reporting):
                     aggregated=False, episode=run.episode, step=st.steps)])
                 self._count_data_point(expert)
             if not self._end_episode(run, nxt):
-                run.s_id = self._store_obs(run, nxt)
+                run.s_id = self._store_obs(run, nxt, fresh=True)  # it restarted elsewhere
             return True
         if action not in LEARNED_ACTIONS or (expert and not self.recording):
             # A teleop control, or teleop with recording off: the vehicle acted, nothing is stored.
@@ -357,7 +359,7 @@ class TrainingSession(Acting, Reporting):
         if self._end_episode(run, run.stepper.obs):
             pass  # the next episode starts in another place
         elif rec.collision is not None:  # nothing of the restart pose is a recovery state
-            run.s_id = self._store_obs(run, run.stepper.obs)
+            run.s_id = self._store_obs(run, run.stepper.obs, fresh=True)
         else:
             run.s_id = states[-1] if states else crash_id
 
@@ -374,15 +376,6 @@ class TrainingSession(Acting, Reporting):
 
 
     # -- persistence and reporting -----------------------------------------------------------
-    def _store_obs(self, run: VehicleRun, obs: Observation) -> int:
-        """The frame's wire bytes as they arrived: learning reads what acting decoded (docs/architecture.md,
-        "One world")."""
-        if obs.wire_frame is None:  # every link decodes its frames from the wire; a frame made here has none
-            raise ValueError(f"observation {obs.seq} of {obs.vehicle} has no wire frame to store")
-        w = depth_values(obs.depth, self.cfg.reward).scaled
-        enc = frame_encoding(obs.wire_encoding, obs.width, obs.height)
-        return self.store.add_observation(self.sid, obs.wire_frame, w, run.episode, self.state.steps, enc)
-
     def checkpoint(self, final: bool = False) -> None:
         st = self.state
         st.rng = self.rng.bit_generator.state

@@ -3,7 +3,7 @@ told (a teleop command, the scripted expert, or ε-greedy on one batch of Q-valu
 a vehicle that stops answering (docs/architecture.md, "A fleet").
 
 A mixin of TrainingSession: it reads the session's state, config, learner, worker and runs, and calls
-its `_step` (what a command stores) and `_end_episode`.
+its `_step` (what a command stores) and `_end_episode`; it stores each view a vehicle sends, on its path.
 """
 
 import json
@@ -14,6 +14,8 @@ import numpy as np
 
 from protocol import Action, Observation
 from protocol.messages import LEARNED_ACTIONS
+from server.rl.replay import frame_encoding
+from server.rl.reward import depth_values
 from server.rl.schedule import greedy_probability
 from server.runtime.fleet import VehicleRun, batched_depth
 from server.runtime.link import VehicleLost
@@ -75,7 +77,7 @@ class Acting:
         if obs is None:
             return False
         if not self._end_episode(run, obs):
-            run.s_id = self._store_obs(run, obs)
+            run.s_id = self._store_obs(run, obs, fresh=True)
         return True
 
     def _rejoin(self) -> None:
@@ -83,7 +85,7 @@ class Acting:
             if run.away is not None and (obs := run.back()) is not None:
                 log.info(json.dumps({"event": "vehicle back", "session": self.sid, "vehicle": run.vid}))
                 if not self._end_episode(run, obs):
-                    run.s_id = self._store_obs(run, obs)
+                    run.s_id = self._store_obs(run, obs, fresh=True)
 
     def _new_place(self, run: VehicleRun) -> bool:
         """Training across places (`arenas`): the vehicle's next episode starts at a random free pose of
@@ -96,7 +98,7 @@ class Acting:
         self.state.steps += 1
         self._write(self._tagged(run, {"event": "place", "episode": run.episode, "arena_seed": seed,
                                        "arena": run.stepper.link.info.arena}))
-        run.s_id = self._store_obs(run, obs)
+        run.s_id = self._store_obs(run, obs, fresh=True)
         return True
 
     def _p_greedy(self, i: int) -> float:
@@ -151,7 +153,8 @@ class Acting:
         self.worker.wait_until(self._update_target() - (0 if self.cfg.lockstep else 1), self.stop_event,
                                watch=self.link.watch if len(self.runs) == 1 else None)
         with self.worker.lock:
-            q = self.learner.q_values(np.stack([run.stepper.obs.frame for run in runs]))
+            q = self.learner.q_values(np.stack([run.history.state() if run.history else run.stepper.obs.frame
+                                                for run in runs]))
         out = []
         for i, run in enumerate(runs):
             p = self._p_greedy(i)
@@ -160,3 +163,16 @@ class Acting:
             a, greedy, qa = self.learner.act_on(q[i], p, self.rng, masked)
             out.append((LEARNED_ACTIONS[a], qa, greedy))
         return out
+
+    def _store_obs(self, run: VehicleRun, obs: Observation, fresh: bool = False) -> int:
+        """The frame's wire bytes as they arrived: learning reads what acting decoded (docs/architecture.md,
+        "One world"), linked to the view before it on the vehicle's path unless `fresh` (a reset)."""
+        if obs.wire_frame is None:  # every link decodes its frames from the wire; a frame made here has none
+            raise ValueError(f"observation {obs.seq} of {obs.vehicle} has no wire frame to store")
+        w = depth_values(obs.depth, self.cfg.reward).scaled
+        enc = frame_encoding(obs.wire_encoding, obs.width, obs.height)
+        run.path_id = self.store.add_observation(self.sid, obs.wire_frame, w, run.episode, self.state.steps, enc,
+                                                 prev=None if fresh else run.path_id)
+        if run.history is not None:
+            run.history.push(obs.frame, fresh)
+        return run.path_id

@@ -80,6 +80,8 @@ class SessionConfig(BaseModel):
     freeze_trunk: bool | None = Field(default=None, description="keep the conv trunk fixed (default: the preset's)")
     frozen_convs: int | None = Field(default=None, ge=0, le=5,
                                      description="keep the first K conv layers fixed (default: the method's)")
+    frame_stack: int | None = Field(default=None, ge=1, le=8,
+                                    description="a state is the last K views on the vehicle's path (default: 1)")
     seed: int = Field(default=0, description="seed of the learner, exploration and the sim's noise")
 
     @model_validator(mode="before")

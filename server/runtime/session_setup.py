@@ -29,7 +29,7 @@ def learner_for(cfg: SessionConfig, ckpt: Path, data_dir: Path, resume: bool) ->
                 f"checkpoint {ckpt} (.json/.safetensors) cannot be read ({type(e).__name__}: {e}). "
                 f"`navren data check --data-dir {data_dir}` tests every file; the checkpoint before it is "
                 f"kept at {prev}.*: copy both files over {ckpt}.* to resume from there") from None
-    over = {k: getattr(cfg, k) for k in ("lr", "double", "clip", "target_net", "trunk", "freeze_trunk")
+    over = {k: getattr(cfg, k) for k in ("lr", "double", "clip", "target_net", "trunk", "freeze_trunk", "frame_stack")
             if getattr(cfg, k) is not None}
     for name in LEARNER_DEPARTURES:
         over[name] = cfg.resolved(name)

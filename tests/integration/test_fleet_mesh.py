@@ -88,6 +88,9 @@ def check_store(m: Mesh) -> None:
         by_episode.setdefault(r[5], []).append(r)
     chained = [(a, b) for rs in by_episode.values() for a, b in zip(rs, rs[1:]) if not a[2]]
     assert chained and all(a[8] == b[7] for a, b in chained)  # each episode one vehicle's unbroken chain
+    with sqlite3.connect(m.tmp / "learn" / "replay.sqlite") as db:
+        prev = dict(db.execute("SELECT id, prev FROM observations"))
+    assert all(prev[r[8]] == r[7] for r in flown)  # each view's path link crossed the wire, in the learner's ids
 
 
 def test_an_actor_behind_a_second_router_feeds_the_learner_at_its_replay_ratio(mesh):

@@ -123,7 +123,7 @@ class ScriptedQ:
     def __init__(self, rows, no_reversal):
         from types import SimpleNamespace
 
-        self.rows, self.cfg = iter(rows), SimpleNamespace(no_reversal=no_reversal)
+        self.rows, self.cfg = iter(rows), SimpleNamespace(no_reversal=no_reversal, frame_stack=1)
 
     def reversal(self, last):
         from server.rl.learner import Learner
