@@ -10,6 +10,9 @@ import re
 TRAIN_ARENA_SEEDS = range(100_000, 1_000_000)
 EVAL_ARENA_SEEDS = range(1_000_000, 1_100_000)
 PLACES = r"^procedural(:\d+)?$"  # training across places: "procedural", or "procedural:SEED" (the first arena)
+ARENA_NAME = r"^[a-z][a-z0-9_]{0,39}$"  # a shipped arena of the sim, by name
+_ENTRY = r"(procedural(:\d+)?|[a-z][a-z0-9_]{0,39})"
+PLACE_LIST = rf"^{_ENTRY}(,{_ENTRY})*$"  # a session's places: procedural and shipped arenas, episode by episode
 
 
 def is_places(spec: str | None) -> bool:
@@ -21,6 +24,32 @@ def first_training_seed(spec: str) -> int:
     if not is_places(spec):
         raise ValueError(f"{spec!r} is not procedural or procedural:SEED")
     return training_arena_seed(int(spec.split(":")[1])) if ":" in spec else TRAIN_ARENA_SEEDS.start
+
+
+def places_of(spec: str) -> tuple[list[str], int | None]:
+    """A place list's entries and the first seed of its procedural stream (None: no procedural entry);
+    a ValueError that names the entry it cannot take."""
+    if re.fullmatch(PLACE_LIST, str(spec)) is None:
+        raise ValueError(f"{spec!r} is not a list of places: procedural, procedural:SEED or shipped arena names, "
+                         "comma-separated")
+    entries = str(spec).split(",")
+    procedural = [e for e in entries if is_places(e)]
+    if len({e for e in procedural if ":" in e}) > 1:
+        raise ValueError(f"{spec!r}: one procedural stream a session; give its first seed once")
+    seeded = [e for e in procedural if ":" in e]
+    return entries, first_training_seed(seeded[0] if seeded else procedural[0]) if procedural else None
+
+
+def place_of(spec: str, i: int) -> tuple[int | None, str | None]:
+    """The i-th episode's place (from 0): (the procedural arena seed, None) or (None, a shipped arena's
+    name). Episodes take the entries in turn; the procedural ones take the stream's next seeds."""
+    entries, first = places_of(spec)
+    entry = entries[i % len(entries)]
+    if not is_places(entry):
+        return None, entry
+    per_round = sum(is_places(e) for e in entries)
+    before = (i // len(entries)) * per_round + sum(is_places(e) for e in entries[:i % len(entries)])
+    return training_arena_seed(first + before), None
 
 
 def training_arena_seed(seed: int) -> int:

@@ -136,18 +136,21 @@ class ResetRequest(Message):
     that the sim draws from `free_pose_seed` (it knows the geometry; the same seed, the same pose).
     `seed` reseeds the primitives' noise. `arena_seed` first moves the vehicle to another place: the
     procedural arena of that seed (sim_client/random_arenas.py; protocol/arena_seeds.py), flown from
-    then on, the start or pose taken in it."""
+    then on, the start or pose taken in it; `arena` to one of the sim's shipped arenas, by name."""
 
     start: int | None = Field(default=None, ge=0, le=10_000)
     pose: Pose | None = None
     free_pose_seed: int | None = Field(default=None, ge=0, le=2**32 - 1)
     seed: int | None = Field(default=None, ge=0, le=2**32 - 1)
     arena_seed: int | None = Field(default=None, ge=0, le=2**32 - 1)
+    arena: str | None = Field(default=None, pattern=r"^[a-z][a-z0-9_]{0,39}$")
 
     @model_validator(mode="after")
     def _one_place(self):
         if sum(x is not None for x in (self.start, self.pose, self.free_pose_seed)) > 1:
             raise ValueError("give one of start, pose and free_pose_seed")
+        if self.arena is not None and self.arena_seed is not None:
+            raise ValueError("give one of arena and arena_seed")
         return self
 
 

@@ -18,7 +18,7 @@ from protocol.codec import WIRE_JPEG_QUALITY
 from protocol.messages import MOVES
 from protocol.vehicle import VehicleBridge, attachment, decode_command, serve, vehicle_endpoints
 from sim_client.free_pose import free_pose
-from sim_client.random_arenas import world_in_arena
+from sim_client.random_arenas import world_in_arena, world_in_shipped
 from sim_client.world import World
 
 log = logging.getLogger("navren.sim")
@@ -84,8 +84,10 @@ class SimBridge(VehicleBridge):
             else:
                 payload = item.payload.to_bytes() if item.payload is not None else b""
                 req = decode(payload, attachment(item), ResetRequest) if attachment(item) else ResetRequest()
-                if req.arena_seed is not None:  # another place first (training across places)
-                    self.world, self._next_start = world_in_arena(self.world, req.arena_seed), 0
+                if req.arena_seed is not None or req.arena is not None:  # another place first (training across places)
+                    self.world = world_in_arena(self.world, req.arena_seed) if req.arena is None \
+                        else world_in_shipped(self.world, req.arena)
+                    self._next_start = 0
                     log.info("sim vehicle %s now in arena %s", self.vid, self.world.arena.name)
                 if req.seed is not None:
                     self.world.rng = np.random.default_rng(req.seed)

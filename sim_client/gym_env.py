@@ -58,6 +58,10 @@ class NavrenArenaEnv(gym.Env):
             from sim_client.random_arenas import world_in_arena
 
             self.world = world_in_arena(self.world, options["arena_seed"])
+        elif options.get("arena") is not None:  # or a shipped arena, by name
+            from sim_client.random_arenas import world_in_shipped
+
+            self.world = world_in_shipped(self.world, options["arena"])
         pose = options.get("pose")
         if options.get("free_pose_seed") is not None:  # a random free pose, drawn from its own seed
             if pose is not None or options.get("start") is not None:

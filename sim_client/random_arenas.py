@@ -87,6 +87,21 @@ def world_in_arena(world, seed: int):
     return new
 
 
+def world_in_shipped(world, name: str):
+    """A new world in the shipped arena `name`, with `world`'s settings and noise stream and the shipped
+    look (a session that mixes its home arena into its places flies it as at home); `world` is closed."""
+    from sim_client.arena import ARENA_DIR, ArenaError, arena_names, load_arena
+    from sim_client.world import World
+
+    path = ARENA_DIR / f"{name}.json"  # by name only: a place list never names a file on the sim's disk
+    if not path.is_file():
+        raise ArenaError(f"unknown arena {name!r}: not one of the sim's shipped arenas {arena_names()}")
+    new = World(load_arena(path), world.s)
+    new.rng = world.rng
+    world.close()
+    return new
+
+
 def write_procedural_arenas(out: Path, seeds, family: str | None = None) -> list[Path]:
     """One file per arena seed, named `<family>-<seed>.json`."""
     out.mkdir(parents=True, exist_ok=True)

@@ -209,6 +209,11 @@ def write_markdown(path: Path, results: dict, runs: dict, rec: dict, figures: di
               f"![Fig. 4]({Path(figures['fig4']).name})", "",
               "Variants: " + ", ".join(curves) + ". All learn from the learned depth estimator, seed 0.", "",
               *convergence_summary(curves), ""]
+    places = path.parent / "places"  # the generalisation runs (reports/places_run.py), where they were made
+    if (places / "references.json").is_file() and any((places / "runs").glob("*.json")):
+        from server.evaluation.places_table import places_section
+
+        L += [*places_section(places, "##"), ""]
     L += ["## Settings", "", f"- commit `{rec['commit']}`" + (f" (code `{rec['code']}`: the files that can change a run)"
                                           if rec.get("code") else "") + f"; command `{rec['command']}`"
           + (f"; rendered again by `{rec['rendered']['command']}` at commit `{rec['rendered']['commit']}`"

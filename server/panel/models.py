@@ -2,9 +2,9 @@
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from protocol.arena_seeds import PLACES
+from protocol.arena_seeds import PLACE_LIST, is_places, places_of
 from protocol.messages import ID_PATTERN
 from server.defaults import Estimator, Preset
 
@@ -19,8 +19,9 @@ class CreateSession(BaseModel):
                                             "one learner (docs/architecture.md, A fleet)")
     session: str | None = Field(default=None, pattern=ID, description="session id; default <vehicle>-<n>")
     arena: str | None = Field(default=None, description="sim only: must be the arena the vehicle flies")
-    arenas: str | None = Field(default=None, pattern=PLACES, description="sim only: procedural[:SEED] trains "
-                               "across places, each episode in the next procedural training arena")
+    arenas: str | None = Field(default=None, pattern=PLACE_LIST, description="sim only: procedural[:SEED] trains "
+                               "across places, each episode in the next procedural training arena; a list "
+                               "(procedural,hallway) takes its entries in turn")
     # The session settings below: unset (null) takes the session config's default
     # (server/runtime/session_config.py), the one place each is stated.
     preset: Preset | None = None
@@ -47,6 +48,19 @@ class CreateSession(BaseModel):
         if len(set(self.fleet)) != len(self.fleet):
             raise ValueError(f"vehicles: a vehicle appears twice in {self.fleet}")
         return self
+
+    @field_validator("arenas")
+    @classmethod
+    def _places(cls, v: str | None) -> str | None:
+        """Held-out seeds and arenas the sim does not ship are refused here, not at the sim."""
+        from server.panel.settings import SHIPPED_ARENAS  # the sim's files, read as data
+
+        if v is not None:
+            entries, _ = places_of(v)
+            if bad := [e for e in entries if not is_places(e) and not (SHIPPED_ARENAS / f"{e}.json").is_file()]:
+                shipped = ", ".join(sorted(f.stem for f in SHIPPED_ARENAS.glob("*.json")))
+                raise ValueError(f"{bad} are not shipped arenas ({shipped})")
+        return v
 
     @property
     def fleet(self) -> list[str]:

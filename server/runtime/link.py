@@ -38,9 +38,10 @@ class Link(Protocol):
     def publish(self, action: Action, last: Observation | None = None) -> None: ...
     def reply(self) -> Observation: ...
     # A sim's start, or the random free pose it draws from free_pose_seed (evaluation); with
-    # arena_seed, in that procedural arena (training across places).
+    # arena_seed, in that procedural arena (training across places); with arena, in that shipped one.
     def reset(self, start: int | None = None, seed: int | None = None,
-              free_pose_seed: int | None = None, arena_seed: int | None = None) -> Observation: ...
+              free_pose_seed: int | None = None, arena_seed: int | None = None,
+              arena: str | None = None) -> Observation: ...
     def watch(self) -> None: ...  # raises VehicleLost once the vehicle has gone
     def publish_status(self, status: SessionStatus) -> None: ...
     def close(self) -> None: ...
@@ -83,10 +84,11 @@ def query_info(session: zenoh.Session, bus: BusSettings, vehicle: str, timeout_s
 
 def reset_vehicle(session: zenoh.Session, bus: BusSettings, vehicle: str, start: int | None = None,
                   seed: int | None = None, timeout_s: float = 5.0, free_pose_seed: int | None = None,
-                  arena_seed: int | None = None) -> Pose:
+                  arena_seed: int | None = None, arena: str | None = None) -> Pose:
     """Puts a sim vehicle at an arena start, or at the free pose it draws from a seed (`sim/reset`, sim only);
-    with `arena_seed`, in that procedural arena first."""
-    payload, att = encode(ResetRequest(start=start, seed=seed, free_pose_seed=free_pose_seed, arena_seed=arena_seed))
+    with `arena_seed` (or `arena`), in that procedural (or shipped) arena first."""
+    payload, att = encode(ResetRequest(start=start, seed=seed, free_pose_seed=free_pose_seed, arena_seed=arena_seed,
+                                       arena=arena))
     for reply in session.get(bus.keys.sim_reset(vehicle), payload=payload, attachment=att, timeout=timeout_s):
         if reply.ok is not None:
             return decode(reply.ok.payload.to_bytes(), reply.ok.attachment.to_bytes(), Pose)
@@ -186,10 +188,11 @@ class VehicleLink:
         return self.reply()
 
     def reset(self, start: int | None = None, seed: int | None = None,
-              free_pose_seed: int | None = None, arena_seed: int | None = None) -> Observation:
+              free_pose_seed: int | None = None, arena_seed: int | None = None,
+              arena: str | None = None) -> Observation:
         reset_vehicle(self.session, self.bus, self.vid, start=start, seed=seed, free_pose_seed=free_pose_seed,
-                      arena_seed=arena_seed)
-        if arena_seed is not None:
+                      arena_seed=arena_seed, arena=arena)
+        if arena_seed is not None or arena is not None:
             self.info = query_info(self.session, self.bus, self.vid)  # the arena's name and starts
         return self.request(Action.observe)
 

@@ -92,8 +92,10 @@ class Acting:
         the next procedural arena, one arena per episode over the fleet. False where it stays."""
         if self.cfg.arenas is None or self.stop_event.is_set():
             return False
-        seed = self.cfg.arena_seed(self.state.places)
-        obs = run.stepper.reset(free_pose_seed=seed, arena_seed=seed)
+        seed, arena = self.cfg.place(self.state.places)
+        # A free pose of the place, drawn from its seed (a shipped arena's: from the count of places so far).
+        pose_seed = seed if seed is not None else (self.cfg.seed * 1_000_003 + self.state.places) % 2**32
+        obs = run.stepper.reset(free_pose_seed=pose_seed, arena_seed=seed, arena=arena)
         self.state.places += 1
         self.state.steps += 1
         self._write(self._tagged(run, {"event": "place", "episode": run.episode, "arena_seed": seed,

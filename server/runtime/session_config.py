@@ -10,7 +10,7 @@ import re
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from protocol.arena_seeds import PLACES, first_training_seed, training_arena_seed
+from protocol.arena_seeds import PLACE_LIST, place_of, places_of
 from protocol.messages import ID_PATTERN
 from server.defaults import CHECKPOINT_EVERY, MAX_RECOVER_STEPS, Estimator, Preset, budget
 from server.rl.method import DEFAULT_METHOD, REWARD_DEPARTURES, Method, departure, reward_settings
@@ -35,8 +35,9 @@ class SessionConfig(BaseModel):
     arena: str | None = Field(default=None, description="the arena flown; its budgets are the defaults")
     # Training across places (docs/architecture.md, "Places"): every episode in the next procedural arena
     # from the training seed range, its first seed given or the range's first; the budgets stay the arena's.
-    arenas: str | None = Field(default=None, pattern=PLACES,
-                               description="procedural[:SEED]: each episode in a new procedural arena (sims only)")
+    arenas: str | None = Field(default=None, pattern=PLACE_LIST,
+                               description="procedural[:SEED]: each episode in a new procedural arena (sims only); "
+                                           "a list (procedural,hallway) takes its entries in turn")
     # Unset: the arena's budget (filled in by _defaults); m_pretrain unset: n_expert.
     n_expert: int = Field(default=None, ge=0, description="expert data points n_expert (D_E); default: the arena's")
     n_online: int = Field(default=None, ge=0, description="online data points; default: the arena's")
@@ -110,12 +111,13 @@ class SessionConfig(BaseModel):
     @classmethod
     def _training_places(cls, v: str | None) -> str | None:
         if v is not None:
-            first_training_seed(v)  # never a held-out arena
+            places_of(v)  # never a held-out arena
         return v
 
-    def arena_seed(self, place: int) -> int:
-        """The procedural arena of the place-th episode (from 0) when training across places."""
-        return training_arena_seed(first_training_seed(self.arenas) + place)
+    def place(self, i: int) -> tuple[int | None, str | None]:
+        """The i-th episode's place (from 0) when training across places: (a procedural arena seed, None)
+        or (None, a shipped arena's name)."""
+        return place_of(self.arenas, i)
 
     def resolved(self, name: str):
         """A departure's value for this session: its own setting, else the method's."""

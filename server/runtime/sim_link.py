@@ -64,10 +64,11 @@ class SimLink:
         return self.request(*self._pending)
 
     def reset(self, start: int | None = None, seed: int | None = None,
-              free_pose_seed: int | None = None, arena_seed: int | None = None) -> Observation:
+              free_pose_seed: int | None = None, arena_seed: int | None = None,
+              arena: str | None = None) -> Observation:
         self._frame, self._info = self.env.reset(seed=seed, options={"start": start, "free_pose_seed": free_pose_seed,
-                                                                     "arena_seed": arena_seed})
-        if arena_seed is not None:
+                                                                     "arena_seed": arena_seed, "arena": arena})
+        if arena_seed is not None or arena is not None:
             self.world = self.env.world
             self.info = self.info.model_copy(update={"arena": self.world.arena.name,
                                                      "starts": len(self.world.arena.starts)})

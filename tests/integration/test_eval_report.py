@@ -9,6 +9,7 @@ import sys
 import numpy as np
 import pytest
 
+from navren_testing import write_places
 from server.evaluation.eval_runs import run_eval
 from server.evaluation.report import ABLATION_DEPARTURES
 
@@ -138,13 +139,16 @@ def test_report_quick(tmp_path):
     for sid, cost in (("paper-learned", 0.0), ("navren-learned", 0.1), ("navren-learned-no-turn_cost", 0.0)):
         assert turn_costs(seed0 / sid / "replay.sqlite") == pytest.approx(cost, abs=1e-4), sid
 
-    # --render draws it all again from runs.json, without training, and says so.
+    # --render draws it all again from runs.json, without training, and says so; with the places runs beside it.
+    write_places(out / "places")
     (out / "REPORT.md").unlink()
     (out / "fig4-convergence.png").unlink()
     r = navren("report", "--render", str(out / "runs.json"), timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
     again = (out / "REPORT.md").read_text()
     assert "rendered again by `navren report --render" in again and "| NAVREN-RL |" in again
+    assert "## Flight in places never seen" in again and "| NAVREN-RL | procedural places | 2 |" in again
+    assert "Flight in places" not in md  # none beside the first report
     assert (out / "fig4-convergence.png").stat().st_size > 10_000
     assert json.loads((out / "results.json").read_text()) == results
     # A moved report folder still draws Fig. 4: runs.json records its curves relative to the folder.

@@ -10,7 +10,7 @@ import pytest
 
 from protocol.arena_seeds import TRAIN_ARENA_SEEDS
 from protocol.bus import BusSettings, open_session
-from server.runtime.link import query_info
+from server.runtime.link import FlightError, query_info, reset_vehicle
 from server.runtime.procs import stop_all
 from sim_client.arena_families import FAMILIES
 
@@ -35,7 +35,13 @@ def test_every_episode_flies_in_the_next_training_arena(router, tmp_path):
         r = train(router, data, "--arenas", "procedural:100010", "--expert", "30", "--online", "30", "--pretrain", "5")
         assert r.returncode == 0, r.stderr[-3000:]
         with open_session(BusSettings(router=router, prefix=PREFIX)) as session:
-            now_in = query_info(session, BusSettings(router=router, prefix=PREFIX), "sim0").arena
+            bus = BusSettings(router=router, prefix=PREFIX)
+            now_in = query_info(session, bus, "sim0").arena
+            with pytest.raises(FlightError, match="not one of the sim's shipped arenas"):
+                reset_vehicle(session, bus, "sim0", free_pose_seed=1, arena="nowhere")
+            assert query_info(session, bus, "sim0").arena == now_in  # a refused reset moves nothing
+            reset_vehicle(session, bus, "sim0", free_pose_seed=1, arena="sc_room")  # a shipped one, by name
+            assert query_info(session, bus, "sim0").arena == "sc_room"
     finally:
         stop_all([sim])
     summary = json.loads(r.stdout.strip().splitlines()[-1])

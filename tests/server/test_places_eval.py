@@ -57,3 +57,18 @@ def test_the_references_are_flown_once_and_reused_under_the_same_plan(tmp_path, 
     assert main([*base, "--method", "sl"]) == 2
     assert "references file" in capsys.readouterr().err
     assert np.isfinite(first["normalised_iqm"])
+
+
+def test_the_places_table_pools_arenas_on_their_own_scales(tmp_path):
+    from navren_testing import write_places
+    from server.evaluation.places_table import places_section
+
+    write_places(tmp_path)
+    md = "\n".join(places_section(tmp_path, "##"))
+    assert md.startswith("## Flight in places never seen")
+    # NAVREN-RL: scores 0.5 and 1.0 per arena, two runs each: IQM of [0.5, 0.5, 1, 1] = 0.75; raw IQM of
+    # [6, 6, 11, 11] = 8.5 m against always-forward's 1 m.
+    assert "| NAVREN-RL | procedural places | 2 | 0.750 [" in md and "| 8.50 [" in md
+    assert "| SS | procedural places | 2 | 0.350 [" in md and "| 4.50 [" in md  # [0.2, 0.2, 0.5, 0.5]; [3, 3, 6, 6]
+    assert "≥ 1.5x always-forward: IQM ratio 8.50" in md and ": met" in md
+    assert "≥ SS trained the same way: IQM ratio 1.89" in md  # 8.5 / 4.5

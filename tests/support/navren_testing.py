@@ -3,6 +3,7 @@ Zenoh router on free loopback ports, waiting on conditions, arenas, and the test
 
 import os
 import socket
+import json
 import subprocess
 import sys
 import time
@@ -173,3 +174,18 @@ def arena_file(folder, arena: dict = SMALL_ROOM) -> str:
     p = Path(folder) / f"{arena['name']}.json"
     p.write_text(json.dumps(arena))
     return str(p)
+
+
+def write_places(root, navren_d=(6.0, 11.0), ss_d=(3.0, 6.0)):
+    """Two held-out arenas whose always-forward flies 1 m and expert 11 m: a flight of d scores (d - 1) / 10."""
+    refs = [{"arena": f"office-{s}", "arena_seed": s, "sl": [1.0, 1.0], "expert": [11.0, 11.0]}
+            for s in (1_000_000, 1_000_001)]
+    (root / "runs").mkdir(parents=True)
+    (root / "references.json").write_text(json.dumps({"rows": refs}))
+    for method, ds in (("navren", navren_d), ("ss", ss_d)):
+        for seed in (0, 1):
+            rows = [{"arena": r["arena"], "arena_seed": r["arena_seed"], method: [d, d]} for r, d in zip(refs, ds)]
+            (root / "runs" / f"places-{method}-{seed}.json").write_text(json.dumps(
+                {"condition": "places", "method": method, "seed": seed, "rows": rows, "in_arena": {},
+                 "machine": "test box"}))
+
