@@ -24,7 +24,8 @@ from server.evaluation.places import REFERENCES, fly_places, load_references, pl
 OUT = Path(__file__).resolve().parent / "places"
 WORK = Path(__file__).resolve().parents[1] / "data" / "places-work"
 PLACES, FLIGHTS = 10, 20
-CONDITIONS = {"hallway": "hallway", "places": "procedural"}  # where a run trains: its arena spec
+# Where a run trains: its arena spec. "mix": half its episodes in the two home arenas (NAVREN-RL only).
+CONDITIONS = {"hallway": "hallway", "places": "procedural", "mix": "procedural,hallway,procedural,sc_room"}
 RL = {"navren": ("navren", "learned"), "navren-oracle": ("navren", "oracle"), "paper": ("paper", "learned")}
 POLICY = {"ss": "ss", "lrs": "lrs", "sb3-dqn": "sb3-dqn", **{m: "navren" for m in RL}}
 PLAN = plan_of(FLIGHTS, MAX_STEPS, STUCK_AFTER)
@@ -90,7 +91,7 @@ def run(cond: str, method: str, seed: int, train_only: bool = False) -> Path:
     make = {method: policy_factory(POLICY[method], ckpt)}
     rows = fly_places({**make, **{r: None for r in REFERENCES}}, PLACES, FLIGHTS, known=known)
     in_arena = {}
-    if cond == "places":  # does generality cost in-arena skill?
+    if cond != "hallway":  # does generality cost in-arena skill?
         for arena in ("hallway", "sc_room"):
             r = run_eval(arena, POLICY[method], ckpt, seeds=1, seed=EVAL_SEED, max_steps=MAX_STEPS, progress=False,
                          random_poses=RANDOM_POSES)
@@ -108,7 +109,7 @@ def main(argv=None) -> int:
     ap.add_argument("what", choices=["references", "runs"])
     ap.add_argument("--methods", default="navren,ss")
     ap.add_argument("--seeds", default="0,1,2")
-    ap.add_argument("--conditions", default="hallway,places")
+    ap.add_argument("--conditions", default="hallway,places", help=f"of {', '.join(CONDITIONS)}")
     ap.add_argument("--shard", default="0/1", help="i/n: this process takes every n-th run from the i-th")
     ap.add_argument("--train-only", action="store_true", help="train (the checkpoints wait for the evaluation)")
     a = ap.parse_args(argv)

@@ -18,7 +18,8 @@ from server.evaluation.stats import iqm_ci, iqm_of_tasks, iqm_ratio, iqm_ratio_c
 
 NAMES = {"navren": "NAVREN-RL", "navren-oracle": "NAVREN-RL (oracle depth)", "paper": "NAVREN-RL as written (`paper`)",
          "ss": "SS", "lrs": "LRS", "sb3-dqn": "SB3 DQN"}
-TRAINED = {"hallway": "the hallway", "places": "procedural places"}
+TRAINED = {"hallway": "the hallway", "places": "procedural places",
+           "mix": "procedural places and the home arenas (every other episode in hallway or sc_room)"}
 # reports/REPORT.md's NAVREN-RL (camera, trained in the arena itself): IQM of its runs' safe flight, m
 IN_ARENA = {"hallway": 25.0, "sc_room": 4.1}
 
@@ -91,20 +92,20 @@ def places_section(root: Path, heading: str = "#") -> list[str]:
     if in_arena:
         print("\nIn-arena flights of the runs trained across places (safe flight, mean over each run's flights; "
               "IQM over runs):\n")
-        print("| method | hallway (m) | sc_room (m) |")
-        print("|---|---|---|")
-        for (_, method), rs in in_arena:
+        print("| method | trained in | hallway (m) | sc_room (m) |")
+        print("|---|---|---|---|")
+        for (cond, method), rs in in_arena:
             row = []
             for arena in ("hallway", "sc_room"):
                 t = [[r["in_arena"][arena]["safe_flight_mean"] for r in rs]]
                 row.append(fmt(iqm_of_tasks(t), iqm_ci(t)))
-            print(f"| {NAMES[method]} | {' | '.join(row)} |")
-        nav = runs.get(("places", "navren"))
-        if nav:
-            for arena, ref in IN_ARENA.items():
+            print(f"| {NAMES[method]} | {TRAINED[cond]} | {' | '.join(row)} |")
+        for cond in ("places", "mix"):
+            nav = runs.get((cond, "navren"))
+            for arena, ref in IN_ARENA.items() if nav else ():
                 got = iqm_of_tasks([[r["in_arena"][arena]["safe_flight_mean"] for r in nav]])
-                print(f"\n- NAVREN-RL trained across places in {arena}: {got:.2f} m against {ref} m for NAVREN-RL "
-                      f"trained there (reports/REPORT.md): {got / ref:.2f}x, goal ≥ 1x: "
+                print(f"\n- NAVREN-RL trained in {TRAINED[cond]}, in {arena}: {got:.2f} m against {ref} m for "
+                      f"NAVREN-RL trained there (reports/REPORT.md): {got / ref:.2f}x, goal ≥ 1x: "
                       + ("met" if got >= ref else "not met"))
     return out
 
