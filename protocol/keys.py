@@ -35,6 +35,9 @@ class Keys:
     def sim_pose(self, vid: str) -> str:
         return f"{self._vehicle(vid)}/sim/pose"
 
+    def sim_arena(self, vid: str) -> str:
+        return f"{self._vehicle(vid)}/sim/arena"
+
     def alive_vehicle(self, vid: str = "*") -> str:
         return f"{self.prefix}/alive/vehicle/{vid}"
 

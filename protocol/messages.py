@@ -154,6 +154,16 @@ class ResetRequest(Message):
         return self
 
 
+class ArenaPlan(Message):
+    """Reply of `sim/arena`: the floor plan of the arena a sim flies now (DESIGN.md's arena format, its
+    name, walls, objects and starts), for a view of a place that exists as a file nowhere but the sim."""
+
+    name: str = Field(min_length=1, max_length=200)
+    walls: list[dict] = Field(max_length=10_000)
+    objects: list[dict] = Field(default_factory=list, max_length=10_000)
+    starts: list[dict] = Field(max_length=10_000)
+
+
 class SessionStatus(Message):
     session: str = Field(pattern=_VID)
     vehicle: str = Field(pattern=_VID)
@@ -180,5 +190,5 @@ class SessionStatus(Message):
 
 MESSAGE_TYPES: dict[str, type[BaseModel]] = {
     cls.__name__: cls
-    for cls in (Observation, Command, Telemetry, VehicleInfo, SessionStatus, ResetRequest, Pose)
+    for cls in (Observation, Command, Telemetry, VehicleInfo, SessionStatus, ResetRequest, Pose, ArenaPlan)
 }

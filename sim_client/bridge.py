@@ -15,10 +15,10 @@ from protocol import (Action, Command, FlightState, Observation, Pose, ProtocolE
                       Telemetry, VehicleInfo, decode, encode)
 from protocol.bus import BusSettings, open_session, put
 from protocol.codec import WIRE_JPEG_QUALITY
-from protocol.messages import MOVES
+from protocol.messages import MOVES, ArenaPlan
 from protocol.vehicle import VehicleBridge, attachment, decode_command, serve, vehicle_endpoints
 from sim_client.free_pose import free_pose
-from sim_client.random_arenas import world_in_arena, world_in_shipped
+from sim_client.random_arenas import arena_json, world_in_arena, world_in_shipped
 from sim_client.world import World
 
 log = logging.getLogger("navren.sim")
@@ -57,7 +57,8 @@ class SimBridge(VehicleBridge):
     def run(self, stop: threading.Event) -> None:
         k, vid = self.keys, self.vid
         with open_session(self.bus) as session, vehicle_endpoints(
-                session, k, vid, self.inbox, [("reset", k.sim_reset(vid)), ("pose", k.sim_pose(vid))]) as (obs, tele_pub):
+                session, k, vid, self.inbox, [("reset", k.sim_reset(vid)), ("pose", k.sim_pose(vid)),
+                                           ("arena", k.sim_arena(vid))]) as (obs, tele_pub):
             self.obs_pub = obs
             tele = self.start_telemetry(tele_pub, stop, self.telemetry_period)
             log.info("sim vehicle %s up in arena %s on %s", vid, self.world.arena.name, self.bus.router)
@@ -81,6 +82,9 @@ class SimBridge(VehicleBridge):
                 reply = self.info()
             elif kind == "pose":
                 reply = self.pose()
+            elif kind == "arena":  # the floor plan of where it flies now (a procedural place is in no file)
+                plan = arena_json(self.world.arena)
+                reply = ArenaPlan(**{k: plan.get(k, []) for k in ("walls", "objects", "starts")}, name=plan["name"])
             else:
                 payload = item.payload.to_bytes() if item.payload is not None else b""
                 req = decode(payload, attachment(item), ResetRequest) if attachment(item) else ResetRequest()

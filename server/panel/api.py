@@ -14,6 +14,7 @@ from protocol import PROTOCOL_VERSION
 from server.panel.manager import PanelError, PanelSession, SessionManager
 from server.panel.models import ID, CreateSession
 from server.panel.security import require_token
+from server.runtime.link import FlightError, query_arena
 from server.runtime.session_config import SessionConfig
 
 router = APIRouter()
@@ -78,12 +79,24 @@ def _arena_file(request: Request, name: str) -> Path:
 
 @router.get("/vehicles/{vid}/arena")
 def vehicle_arena(vid: Id, request: Request) -> dict:
-    """The floor plan of a sim vehicle's arena (its JSON file: docs/architecture.md, Arenas), for the trajectory view."""
-    info = _alive(request, vid).describe(vid)["info"] or {}
-    name = info.get("arena")
-    if not name:
-        raise PanelError(404, f"vehicle {vid} reports no arena (kind {info.get('kind')})")
-    p = _arena_file(request, name)
+    """The floor plan of a sim vehicle's arena now (its JSON file: docs/architecture.md, Arenas; a place in no
+    file, a procedural one, from the sim itself), for the trajectory view."""
+    d = _alive(request, vid)
+    try:
+        info = d.info(vid, fresh=True)  # training across places moves it
+    except FlightError as e:
+        raise PanelError(504, str(e)) from None
+    if not info.arena:
+        raise PanelError(404, f"vehicle {vid} reports no arena (kind {info.kind})")
+    try:
+        p = _arena_file(request, info.arena)
+    except PanelError:
+        if info.kind != "sim":
+            raise
+        try:
+            return query_arena(d.zs, d.bus, vid).model_dump(mode="json", exclude={"v"})
+        except FlightError as e:
+            raise PanelError(504, str(e)) from None
     try:
         raw = json.loads(p.read_text())
     except (OSError, json.JSONDecodeError) as e:

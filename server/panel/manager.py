@@ -95,6 +95,9 @@ class PanelSession:
             self._losses = []
             self.episodes.append(ev)
             self.hub.publish(self.id, ev)
+        elif rec.get("event") == "place":  # the page draws the new place's floor plan
+            self.hub.publish(self.id, {"type": "place", "vehicle": rec.get("vehicle", self.vehicle),
+                                       "episode": rec["episode"], "arena": rec["arena"]})
 
     # -- views --------------------------------------------------------------------------
     def _obs(self, vehicle: str | None):

@@ -81,10 +81,11 @@ class VehicleDirectory:
         with self._lock:
             return vid in self._alive
 
-    def info(self, vid: str) -> VehicleInfo:
-        """The vehicle's VehicleInfo, asked once per appearance. Blocking: call off the event loop."""
+    def info(self, vid: str, fresh: bool = False) -> VehicleInfo:
+        """The vehicle's VehicleInfo, asked once per appearance (`fresh`: asked again, as a sim that has moved
+        to another place answers anew). Blocking: call off the event loop."""
         with self._lock:
-            if vid in self._info:
+            if vid in self._info and not fresh:
                 return self._info[vid]
         info = query_info(self.zs, self.bus, vid, self.info_timeout_s)
         with self._lock:

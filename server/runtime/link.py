@@ -16,7 +16,7 @@ from protocol import (Action, Command, Observation, Pose, ProtocolError, ResetRe
                       decode, encode)
 from protocol.bus import BusSettings, put
 from protocol.errors import Rejects
-from protocol.messages import MOVES
+from protocol.messages import MOVES, ArenaPlan
 
 log = logging.getLogger("navren.server")
 
@@ -80,6 +80,15 @@ def query_info(session: zenoh.Session, bus: BusSettings, vehicle: str, timeout_s
             return decode(reply.ok.payload.to_bytes(), reply.ok.attachment.to_bytes(), VehicleInfo)
         log.warning("info query for %s failed: %s", vehicle, reply.err.payload.to_string())
     raise FlightError(f"vehicle {vehicle} did not answer its info query")
+
+
+def query_arena(session: zenoh.Session, bus: BusSettings, vehicle: str, timeout_s: float = 5.0) -> ArenaPlan:
+    """The floor plan of the arena a sim vehicle flies now (`sim/arena`, sim only)."""
+    for reply in session.get(bus.keys.sim_arena(vehicle), timeout=timeout_s):
+        if reply.ok is not None:
+            return decode(reply.ok.payload.to_bytes(), reply.ok.attachment.to_bytes(), ArenaPlan)
+        raise FlightError(f"vehicle {vehicle} refused the arena query: {reply.err.payload.to_string()}")
+    raise FlightError(f"vehicle {vehicle} did not answer its arena query (a sim answers it; a drone has no arena)")
 
 
 def reset_vehicle(session: zenoh.Session, bus: BusSettings, vehicle: str, start: int | None = None,

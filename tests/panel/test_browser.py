@@ -113,3 +113,35 @@ def test_page_before_a_session_during_pretrain_and_after_it(stack):
         assert c.delete("/sessions/phases").status_code == 204
     r = httpx.get(stack.url + "/favicon.ico", timeout=30)
     assert r.status_code == 200 and r.headers["content-type"].startswith("image/svg+xml")
+
+
+def test_page_draws_each_new_place_a_session_flies(stack):
+    """Training across places: the trajectory view swaps to the floor plan of each arena the sim moves to,
+    which is in no file the panel has (the sim sends it, `sim/arena`)."""
+    from protocol.bus import BusSettings, open_session
+    from server.runtime.link import reset_vehicle
+    from panel_util import PREFIX
+
+    errors = []
+    try:
+        with panel_page(stack, errors) as page:
+            assert page.evaluate("S.arena && S.arena.name") == "hallway"
+            page.fill("#create-form input[name=session]", "places")
+            page.fill("#create-form input[name=n_expert]", "5000")
+            page.fill("#create-form input[name=arenas]", "procedural:100040")
+            page.click("#create-btn")
+            page.wait_for_function("document.getElementById('session-state').dataset.state === 'created'",
+                                   timeout=30_000)
+            page.click("#start-btn")
+            page.wait_for_function("S.arena && S.arena.name.endsWith('-100040')", timeout=60_000)
+            assert page.evaluate("S.arena.walls.length") >= 4 and page.evaluate("S.arena.starts.length") >= 1
+            page.click("#stop-btn")
+            page.wait_for_function("document.getElementById('session-state').dataset.state === 'stopped'",
+                                   timeout=60_000)
+        assert not errors, errors
+    finally:  # the other tests fly the hallway
+        with open_session(BusSettings(router=stack.router, prefix=PREFIX)) as zs:
+            reset_vehicle(zs, BusSettings(router=stack.router, prefix=PREFIX), "sim0", start=0, arena="hallway")
+        with stack.client() as c:
+            assert c.get("/vehicles/sim0/arena").json()["name"] == "hallway"  # and the panel knows it again
+            c.delete("/sessions/places")

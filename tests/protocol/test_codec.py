@@ -13,6 +13,7 @@ from protocol.codec import DEFAULT_MAX_BYTES, DEPTH_ENCODING, DEPTH_MAX_M, decod
 from protocol.errors import ProtocolError
 from protocol.messages import (
     LEARNED_ACTIONS,
+    ArenaPlan,
     MESSAGE_TYPES,
     PROTOCOL_VERSION,
     Action,
@@ -131,6 +132,8 @@ NON_OBS_SAMPLES = [
                 vfov_deg=73.7, primitives=list(Action), frame_encoding="rgb8", arena="hallway", starts=12),
     VehicleInfo(vehicle="ar1", kind="ardrone", camera_width=320, camera_height=240, hfov_deg=92.0,
                 vfov_deg=70.0, primitives=list(LEARNED_ACTIONS)),
+    ArenaPlan(name="office-100003", walls=[{"a": [0, 0], "b": [4.5, 0]}], objects=[{"kind": "box", "at": [1, 2]}],
+              starts=[{"x": 1.0, "y": 1.0, "yaw": 90.0}]),
     SessionStatus(session="s1", vehicle="d1", phase="online", step=1234, episode=5, p_greedy=0.875,
                   loss=0.0321, reward=-0.5, action=Action.left, q_values=[0.1, -2.5, 3.75],
                   d_l=1.5, d_c=2.25, d_r=0.75, crashed=True, virtual_crashes=3, collisions=2,

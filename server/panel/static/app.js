@@ -173,6 +173,7 @@ async function selectSession(id) {
   S.events.addEventListener("status", (m) => onStatus(JSON.parse(m.data)));
   S.events.addEventListener("episode", (m) => { S.episodes.push(JSON.parse(m.data)); drawCharts(); });
   S.events.addEventListener("crash", (m) => onCrash(JSON.parse(m.data)));
+  S.events.addEventListener("place", (m) => onPlace(JSON.parse(m.data)));
   S.events.addEventListener("state", (m) => showState(JSON.parse(m.data)));
   drawAll();
 }
@@ -208,6 +209,15 @@ $("delete-btn").onclick = async () => {
 };
 
 // -- live status ----------------------------------------------------------------------
+// Training across places: the vehicle flies another arena from this episode on; its floor plan replaces the
+// old one and the trajectory starts again there.
+async function onPlace(ev) {
+  if (ev.vehicle !== S.vehicle) return;
+  S.traj = []; S.crashes = [];
+  try { S.arena = await call("GET", `/vehicles/${ev.vehicle}/arena`); } catch (e) { S.arena = null; }
+  drawTrajectory();
+}
+
 function onStatus(ev) {
   window.navrenLatencies.push(performance.timeOrigin + performance.now() - ev.t_ns / 1e6);
   if (window.navrenLatencies.length > 10000) window.navrenLatencies.shift();
