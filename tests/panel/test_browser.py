@@ -41,6 +41,14 @@ def panel_page(stack, errors: list, on_response=None):
             browser.close()
 
 
+def create_on_page(page, session: str, **fields) -> None:
+    """Fills the new-session form (a long expert phase: the session flies until stopped) and creates it."""
+    for name, value in {"session": session, "n_expert": "5000", **fields}.items():
+        page.fill(f"#create-form input[name={name}]", value)
+    page.click("#create-btn")
+    page.wait_for_function("document.getElementById('session-state').dataset.state === 'created'", timeout=30_000)
+
+
 def test_page_creates_starts_watches_and_stops_a_session(stack):
     errors = []
     with panel_page(stack, errors) as page:
@@ -126,12 +134,7 @@ def test_page_draws_each_new_place_a_session_flies(stack):
     try:
         with panel_page(stack, errors) as page:
             assert page.evaluate("S.arena && S.arena.name") == "hallway"
-            page.fill("#create-form input[name=session]", "places")
-            page.fill("#create-form input[name=n_expert]", "5000")
-            page.fill("#create-form input[name=arenas]", "procedural:100040")
-            page.click("#create-btn")
-            page.wait_for_function("document.getElementById('session-state').dataset.state === 'created'",
-                                   timeout=30_000)
+            create_on_page(page, "places", arenas="procedural:100040")
             page.click("#start-btn")
             page.wait_for_function("S.arena && S.arena.name.endsWith('-100040')", timeout=60_000)
             assert page.evaluate("S.arena.walls.length") >= 4 and page.evaluate("S.arena.starts.length") >= 1

@@ -5,7 +5,7 @@ import pytest
 
 from panel_util import PREFIX, stop_and_delete, wait_for
 from server.runtime.procs import spawn, stop_all
-from test_browser import panel_page
+from test_browser import create_on_page, panel_page
 
 pytestmark = [pytest.mark.browser, pytest.mark.process, pytest.mark.bus]
 
@@ -28,12 +28,7 @@ def test_a_session_flies_two_vehicles_and_the_page_shows_each(stack, sim1):
         r = c.post("/sessions", json={"vehicle": "sim0", "vehicles": ["nobody"], "session": "ghost"})
         assert r.status_code == 404 and "no vehicle 'nobody' alive" in r.text
         with panel_page(stack, errors) as page:
-            page.fill("#create-form input[name=session]", "fleet")
-            page.fill("#create-form input[name=n_expert]", "5000")
-            page.fill("#create-form input[name=vehicles]", "sim1")
-            page.click("#create-btn")
-            page.wait_for_function("document.getElementById('session-state').dataset.state === 'created'",
-                                   timeout=30_000)
+            create_on_page(page, "fleet", vehicles="sim1")
             assert c.get("/sessions/fleet").json()["vehicles"] == ["sim0", "sim1"]
             page.click("#start-btn")
             for v in ("sim0", "sim1"):  # each vehicle's row fills with its own state
