@@ -40,6 +40,13 @@ def train(variant: str, arena: str, seed: int, d: Path, budget: tuple[int, int])
     return "navren", str(d / "checkpoints" / "s" / "learner")
 
 
+def checkpoint_of(variant: str, d: Path) -> tuple[str, str]:
+    ckpt = d / "ss" if variant == "ss" else d / "checkpoints" / "s" / "learner"
+    if not (ckpt.with_suffix(".json").is_file() or ckpt.is_dir() or ckpt.is_file()):
+        raise FileNotFoundError(f"{ckpt}: fly {variant} first (its run trains it)")
+    return ("ss" if variant == "ss" else "navren"), str(ckpt)
+
+
 def run(variant: str, arena: str, seed: int, budget: tuple[int, int], out: Path) -> Path:
     path = out / f"{arena}-{variant}-{seed}.json"
     if path.is_file():
@@ -47,10 +54,14 @@ def run(variant: str, arena: str, seed: int, budget: tuple[int, int], out: Path)
     from server.evaluation.eval_runs import run_eval
 
     t0 = time.perf_counter()
-    method, ckpt = train(variant, arena, seed, WORK / arena / f"{variant}-{seed}", budget)
+    base, guard = variant.removesuffix("+guard"), variant.endswith("+guard")
+    if guard:  # the base run's checkpoint, flown behind the flight guard on the sim's depth (nothing trained)
+        method, ckpt = checkpoint_of(base, WORK / arena / f"{base}-{seed}")
+    else:
+        method, ckpt = train(variant, arena, seed, WORK / arena / f"{variant}-{seed}", budget)
     t_train = time.perf_counter() - t0
     r = run_eval(arena, method, ckpt, seeds=1, seed=EVAL_SEED, max_steps=MAX_STEPS, progress=False,
-                 random_poses=RANDOM_POSES, frame_encoding="jpeg")
+                 random_poses=RANDOM_POSES, frame_encoding="jpeg", guard=guard, depth="oracle")
     write_json(path, {"arena": arena, "variant": variant, "seed": seed, "budget": list(budget),
                       "safe_flight_mean": r["safe_flight_mean"], "flights": r["flights"],
                       "distances": [f["distance_m"] for f in r["per_start"]],
@@ -63,7 +74,9 @@ def run(variant: str, arena: str, seed: int, budget: tuple[int, int], out: Path)
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--arena", default="sc_room")
-    ap.add_argument("--variants", default="k1,k3,ss", help="k<N>: NAVREN-RL with an N-frame state; ss: SS")
+    ap.add_argument("--variants", default="k1,k3,ss",
+                    help="k<N>: NAVREN-RL with an N-frame state; ss: SS; <variant>+guard: its checkpoint behind the "
+                         "flight guard (docs/architecture.md, Flight guard) on the sim's depth")
     ap.add_argument("--seeds", default="0,1,2,3,4")
     ap.add_argument("--budget", help="E,O data points (a smoke run; its runs go to a scratch folder)")
     a = ap.parse_args(argv)
