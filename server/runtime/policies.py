@@ -84,7 +84,7 @@ class GreedyQ:
     def __init__(self, learner):
         self.learner = learner
         self.last: int | None = None  # the previous action (the learner may mask its reversal)
-        k = learner.cfg.frame_stack
+        k = getattr(learner.cfg, "frame_stack", 1)  # a learner-like policy without stacks reads one frame
         self.history = FrameHistory(k) if k > 1 else None  # one per flight: a flight is one path
 
     def act(self, frame: np.ndarray, depth: np.ndarray | None, mask: frozenset = frozenset()) -> Action:
