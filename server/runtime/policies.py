@@ -86,13 +86,21 @@ class GreedyQ:
         self.last: int | None = None  # the previous action (the learner may mask its reversal)
         k = getattr(learner.cfg, "frame_stack", 1)  # a learner-like policy without stacks reads one frame
         self.history = FrameHistory(k) if k > 1 else None  # one per flight: a flight is one path
+        self._newest = None
+
+    def seen(self, frame: np.ndarray, fresh: bool = False) -> None:
+        """A view on the path it did not act on (a recovery's), or where a new path starts (`fresh`: the
+        vehicle restarted): a frame stack holds it, as the store holds a session's."""
+        if self.history is not None and (fresh or frame is not self._newest):
+            self.history.push(frame, fresh)
+            self._newest = frame
 
     def act(self, frame: np.ndarray, depth: np.ndarray | None, mask: frozenset = frozenset()) -> Action:
         masked = {LEARNED_ACTIONS.index(a) for a in mask if a in LEARNED_ACTIONS} | self.learner.reversal(self.last)
         if len(masked) == len(LEARNED_ACTIONS):  # boxed in (a guard, say): turning is the way out, forward is not
             masked -= {1, 2}
         if self.history is not None:
-            self.history.push(frame)
+            self.seen(frame)
             frame = self.history.state()
         self.last = self.learner.greedy(frame, masked)
         return LEARNED_ACTIONS[self.last]
@@ -148,6 +156,10 @@ class Guarded:
             masked = frozenset({Action.forward})
         self.last = self.policy.act(frame, depth, masked)
         return self.last
+
+    def seen(self, frame: np.ndarray, fresh: bool = False) -> None:
+        if (seen := getattr(self.policy, "seen", None)) is not None:
+            seen(frame, fresh)
 
 
 class RewardGreedy:

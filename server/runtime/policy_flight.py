@@ -86,6 +86,7 @@ class Flight:
     def _fly(self, budget: int | None, stop: threading.Event) -> None:
         """One policy step; a virtual crash recovers within `budget` commands."""
         sp, st = self.stepper, self.stats
+        seen = getattr(self.policy, "seen", lambda frame, fresh=False: None)  # a frame stack keeps the path
         action = self.policy.act(sp.obs.frame, sp.obs.depth, sp.mask)
         step = sp.step(action)
         self._record("fly", step)
@@ -94,14 +95,20 @@ class Flight:
             # start, so the episode ends there without a recovery.
             st.collisions += 1
             st.episodes += 1
+            seen(sp.obs.frame, fresh=True)
             return
         if not step.reward.crashed:
             return
         st.virtual_crashes += 1
-        rec = sp.recover(action, lambda s: self._record("recover", s), stop, None if budget is None else budget - 1)
+
+        def recovered(s: Step) -> None:
+            self._record("recover", s)
+            seen(s.obs.frame)
+        rec = sp.recover(action, recovered, stop, None if budget is None else budget - 1)
         if rec.collision is not None:
             self._record("recover", rec.collision)
             st.collisions += 1
+            seen(sp.obs.frame, fresh=True)
         elif rec.gave_up:
             st.recoveries_failed += 1
             log.warning("vehicle %s: recovery gave up after %d steps (d_c %.3f)", self.vid, len(rec.steps),

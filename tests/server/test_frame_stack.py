@@ -164,3 +164,20 @@ def test_acting_and_learning_see_the_same_stacks(tmp_path):
     batch = worker._batch()
     assert batch.s.shape[:2] == (learner.cfg.batch, 3) and batch.s2.shape == batch.s.shape
     store.close()
+
+
+def test_a_deployed_flight_stacks_its_recoveries_and_starts_anew_after_a_restart():
+    learner = Learner(LearnerConfig(**TINY, frame_stack=3))
+    seen = []
+    learner.greedy = lambda state, masked: seen.append(state) or 0
+    policy = GreedyQ(learner)
+    a, b, c, d = (frame(i) for i in range(4))
+    policy.act(a, None)
+    policy.seen(b)  # a recovery move's view
+    policy.act(b, None)  # acting on it pushes it once
+    assert np.array_equal(seen[-1], np.stack([b, a, a]))
+    policy.seen(c, fresh=True)  # the vehicle restarted
+    policy.act(c, None)
+    assert np.array_equal(seen[-1], np.stack([c, c, c]))
+    policy.act(d, None)
+    assert np.array_equal(seen[-1], np.stack([d, c, c]))
