@@ -44,10 +44,10 @@ def table(runs: dict, variants: list[str], ss: str) -> dict:
             rlo, rhi = iqm_ratio_ci(score[v], score[ss])
             ratio = f"{iqm_ratio(score[v], score[ss]):.2f} [{rlo:.2f}, {rhi:.2f}]"
             p = f"{p_improvement(score[v], score[ss]):.2f}"
-        train = sum(runs[v][s]["train_s"] for s in seeds) / len(seeds)
+        train = "–" if v.endswith("+guard") else f"{sum(runs[v][s]['train_s'] for s in seeds) / len(seeds):.0f}"
         print(f"| {name(v)} | {len(seeds)} | {', '.join(f'{x:.1f}' for x in score[v][0])} | "
               f"{iqm_of_tasks(score[v]):.2f} [{lo:.2f}, {hi:.2f}] | {ratio} | {p} | "
-              f"{ends['collision']} / {ends['stuck']} / {ends['cap']} | {train:.0f} |")
+              f"{ends['collision']} / {ends['stuck']} / {ends['cap']} | {train} |")
     return score
 
 
