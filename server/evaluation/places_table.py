@@ -19,7 +19,7 @@ from server.evaluation.stats import iqm_ci, iqm_of_tasks, iqm_ratio, iqm_ratio_c
 NAMES = {"navren": "NAVREN-RL", "navren-oracle": "NAVREN-RL (oracle depth)", "paper": "NAVREN-RL as written (`paper`)",
          "ss": "SS", "lrs": "LRS", "sb3-dqn": "SB3 DQN"}
 TRAINED = {"hallway": "the hallway", "places": "procedural places",
-           "mix": "procedural places and the home arenas (every other episode in hallway or sc_room)"}
+           "mix": "places and the home arenas"}  # every other episode in the hallway or sc_room
 # reports/REPORT.md's NAVREN-RL (camera, trained in the arena itself): IQM of its runs' safe flight, m
 IN_ARENA = {"hallway": 25.0, "sc_room": 4.1}
 
