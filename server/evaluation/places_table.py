@@ -61,7 +61,9 @@ def places_section(root: Path, heading: str = "#") -> list[str]:
     exp = [[float(np.mean(refs[s]["expert"]))] for s in seeds]
     print(f"{heading} Flight in places never seen\n")
     print(f"Each method trained at the hallway's budget (700 expert + 2300 online data points; 3,000 frames for "
-          f"SS), in the hallway or across procedural training arenas (a new one each episode), then flown greedily "
+          f"SS, LRS and SB3 DQN), in the hallway or across procedural training arenas (a new one each episode; "
+          f"NAVREN-RL also with every other episode in the hallway or sc_room, `--arenas "
+          f"procedural,hallway,procedural,sc_room`), then flown greedily "
           f"from {len(refs[seeds[0]]['sl'])} free poses in each of {len(seeds)} held-out arenas "
           f"(seeds {seeds[0]}-{seeds[-1]}, {', '.join(sorted({refs[s]['arena'].split('-')[0] for s in seeds}))}). "
           "A flight is scored on its arena's scale: always-forward 0, the scripted expert on the sim's depth 1. "
