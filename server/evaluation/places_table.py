@@ -61,7 +61,8 @@ def places_section(root: Path, heading: str = "#") -> list[str]:
     exp = [[float(np.mean(refs[s]["expert"]))] for s in seeds]
     print(f"{heading} Flight in places never seen\n")
     print(f"Each method trained at the hallway's budget (700 expert + 2300 online data points; 3,000 frames for "
-          f"SS and SB3 DQN, LRS from the 700 expert ones), in the hallway or across procedural training arenas (a new one each episode; "
+          f"SS and SB3 DQN, LRS from the 700 expert ones), in the hallway or across procedural training arenas "
+          f"(a new one each episode; "
           f"NAVREN-RL also with every other episode in the hallway or sc_room, `--arenas "
           f"procedural,hallway,procedural,sc_room`), then flown greedily "
           f"from {len(refs[seeds[0]]['sl'])} free poses in each of {len(seeds)} held-out arenas "
