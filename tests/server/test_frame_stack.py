@@ -131,16 +131,35 @@ def test_an_exported_expert_set_keeps_its_paths(tmp_path):
     dst.close()
 
 
+def recording_policy(k: int) -> tuple[GreedyQ, list[np.ndarray]]:
+    """A greedy policy on a k-frame learner, and the states its choices are made on (it always flies forward)."""
+    learner = Learner(LearnerConfig(**TINY, frame_stack=k))
+    states: list[np.ndarray] = []
+    learner.greedy = lambda state, masked: states.append(state) or 0
+    return GreedyQ(learner), states
+
+
 def test_a_greedy_flight_stacks_its_own_views():
-    learner = Learner(LearnerConfig(**TINY, frame_stack=2))
-    seen = []
-    learner.greedy = lambda state, masked: seen.append(state) or 0
-    policy = GreedyQ(learner)
+    policy, seen = recording_policy(2)
     policy.act(frame(1), None)
     policy.act(frame(2), None)
     assert np.array_equal(seen[0], np.stack([frame(1), frame(1)]))
     assert np.array_equal(seen[1], np.stack([frame(2), frame(1)]))
-    assert GreedyQ(learner).history.k == 2  # a new flight: a new path
+    assert GreedyQ(policy.learner).history.k == 2  # a new flight: a new path
+
+
+def test_a_deployed_flight_stacks_its_recoveries_and_starts_anew_after_a_restart():
+    policy, seen = recording_policy(3)
+    a, b, c, d = (frame(i) for i in range(4))
+    policy.act(a, None)
+    policy.seen(b)  # a recovery move's view
+    policy.act(b, None)  # acting on it pushes it once
+    assert np.array_equal(seen[-1], np.stack([b, a, a]))
+    policy.seen(c, fresh=True)  # the vehicle restarted
+    policy.act(c, None)
+    assert np.array_equal(seen[-1], np.stack([c, c, c]))
+    policy.act(d, None)
+    assert np.array_equal(seen[-1], np.stack([d, c, c]))
 
 
 def test_acting_and_learning_see_the_same_stacks(tmp_path):
@@ -164,20 +183,3 @@ def test_acting_and_learning_see_the_same_stacks(tmp_path):
     batch = worker._batch()
     assert batch.s.shape[:2] == (learner.cfg.batch, 3) and batch.s2.shape == batch.s.shape
     store.close()
-
-
-def test_a_deployed_flight_stacks_its_recoveries_and_starts_anew_after_a_restart():
-    learner = Learner(LearnerConfig(**TINY, frame_stack=3))
-    seen = []
-    learner.greedy = lambda state, masked: seen.append(state) or 0
-    policy = GreedyQ(learner)
-    a, b, c, d = (frame(i) for i in range(4))
-    policy.act(a, None)
-    policy.seen(b)  # a recovery move's view
-    policy.act(b, None)  # acting on it pushes it once
-    assert np.array_equal(seen[-1], np.stack([b, a, a]))
-    policy.seen(c, fresh=True)  # the vehicle restarted
-    policy.act(c, None)
-    assert np.array_equal(seen[-1], np.stack([c, c, c]))
-    policy.act(d, None)
-    assert np.array_equal(seen[-1], np.stack([d, c, c]))
