@@ -76,6 +76,9 @@ def add_depth_parser(sub, bsub) -> None:
     f.add_argument("--navren", action="append", default=[], metavar="ARENA=CKPT",
                    help="a trained NAVREN-RL checkpoint flown in ARENA (a shipped name, or * for every arena)")
     f.add_argument("--per-arena", type=int, default=300, help="pose pairs kept per arena")
+    f.add_argument("--crash-share", type=float, default=0.0,
+                   help="least share of crash states (clearance < d_thresh) per arena, where flown (default 0)")
+    f.add_argument("--free-poses", type=int, default=0, help="random free poses flown from per round (default 0)")
     f.add_argument("--seed", type=int, default=0)
     f.set_defaults(func=cmd_poses)
     g = dsub.add_parser("flight-data", help="depth training data from flights (views a flight meets, near ones kept)")
@@ -102,6 +105,8 @@ def add_depth_parser(sub, bsub) -> None:
     b.add_argument("--n", type=int, help="with --poses random: renders per arena (default 300)")
     b.add_argument("--seed", type=int, default=7)
     b.add_argument("--arena", action="append", help="with --poses random: arena name or path (default both)")
+    b.add_argument("--per-frame", action="store_true",
+                   help="with --poses flight: also write each frame's estimated and true clearance")
     b.set_defaults(func=cmd_bench)
     add_onnx_parsers(dsub, bsub)
 
@@ -232,13 +237,20 @@ def cmd_poses(args) -> int:
             print(f"navren depth poses: --navren takes ARENA=CKPT, got {item!r}", file=sys.stderr)
             return 2
         navren[arena] = ckpt
+    if not 0.0 <= args.crash_share <= 1.0 or args.free_poses < 0 or args.per_arena < 1:
+        print(f"navren depth poses: --crash-share takes 0-1 (got {args.crash_share}), --free-poses 0 or more "
+              f"(got {args.free_poses}), --per-arena 1 or more (got {args.per_arena})", file=sys.stderr)
+        return 2
     try:
-        doc = record_set(Path(args.out), navren, per_arena=args.per_arena, seed=args.seed)
+        doc = record_set(Path(args.out), navren, per_arena=args.per_arena, seed=args.seed,
+                         crash_share=args.crash_share, free_poses=args.free_poses)
     except ValueError as e:
         print(f"navren depth poses: {e}", file=sys.stderr)
         return 2
     for a in doc["arenas"]:
-        print(f"{a['name']:<18} {len(a['pairs']):>5} pairs of {a['flown']} flown")
+        crashes = sum(p[-1] for p in a["pairs"])  # near flags; the crash states are counted when scored
+        print(f"{a['name']:<18} {len(a['pairs']):>5} pairs of {a['flown']} flown ({a['crash_flown']} crash states "
+              f"flown), {crashes} near")
     return 0
 
 
@@ -269,8 +281,9 @@ def cmd_bench(args) -> int:
                   "(flight poses are the set's own, see --set)", file=sys.stderr)
             return 2
         return _bench_flight(args)
-    if args.estimator != "learned":
-        print("navren bench depth: --poses random scores the learned network only", file=sys.stderr)
+    if args.estimator != "learned" or args.per_frame:
+        print("navren bench depth: --poses random scores the learned network only, and per frame only on flight "
+              "poses", file=sys.stderr)
         return 2
     est = make_estimator("learned", args.model)
     frame = np.random.default_rng(0).integers(0, 256, (90, 160, 3), dtype=np.uint8)
@@ -301,7 +314,7 @@ def _bench_flight(args) -> int:
     except ValueError as e:
         print(f"navren bench depth: {e}", file=sys.stderr)
         return 2
-    r = score_flight_set(est, arenas)
+    r = score_flight_set(est, arenas, per_frame=args.per_frame)
     print_table(r, f"flight poses ({args.set}), estimator {args.estimator}, model {args.model or 'shipped'}")
     top = r.get("unseen", {})
     write_json(args.json, {**top, "estimator": args.estimator, "model": args.model or "shipped", "threads": 2,

@@ -31,6 +31,7 @@ class PosePair:
     action: Action
     pose: tuple[float, float, float]  # after it: the frame that is scored
     near: bool = False  # its oracle clearance was within 2 d_thresh: the views a virtual crash is called on
+    crash: bool = False  # below d_thresh when flown; only for choosing pairs (the bench renders the truth)
 
 
 @dataclass

@@ -44,7 +44,7 @@ def fly_pairs(arena: str, make_policy, source: str, flights: int, steps: int, se
     def keep(st) -> None:
         if not st.collided:
             near = st.reward.clearance < 2 * rs.d_thresh
-            pairs.append(PosePair(source, _xyyaw(st.s), st.action, _xyyaw(st.obs), near))
+            pairs.append(PosePair(source, _xyyaw(st.s), st.action, _xyyaw(st.obs), near, st.reward.crashed))
 
     try:
         for k in range(flights):
@@ -80,11 +80,28 @@ def _commit() -> str:
         return "unknown"
 
 
+def _pick(pairs: list[PosePair], per_arena: int, crash_share: float, rng) -> list[int]:
+    """Indices of `per_arena` pairs: `crash_share` of them crash states (clearance below d_thresh),
+    at least half near views (crash states are near), the rest any; each where the flights had as many."""
+    pick: list[int] = []
+    crash = [i for i, p in enumerate(pairs) if p.crash]
+    if k := min(round(crash_share * per_arena), len(crash)):
+        pick += rng.choice(crash, k, replace=False).tolist()
+    taken = set(pick)
+    near = [i for i, p in enumerate(pairs) if p.near and i not in taken]
+    if near:
+        pick += rng.choice(near, min(max(0, per_arena // 2 - len(pick)), len(near)), replace=False).tolist()
+    taken = set(pick)
+    rest = [i for i in range(len(pairs)) if i not in taken]
+    return sorted(pick + rng.choice(rest, min(per_arena - len(pick), len(rest)), replace=False).tolist())
+
+
 def record_set(out: Path, navren: dict[str, str], per_arena: int = 300, flights: int = 2, steps: int = 150,
-               unseen: int = 3, seed: int = 0) -> dict:
+               unseen: int = 3, seed: int = 0, crash_share: float = 0.0, free_poses: int = 0) -> dict:
     """Writes `out/poses.json` and `out/arenas/*.json`: per arena, `per_arena` pairs drawn at random
-    from the expert's flights and, where `navren` names a checkpoint for the arena (or `*`), its flights;
-    half of them (where the flights had as many) from the near views, so that crash calls are many."""
+    from the expert's flights and, where `navren` names a checkpoint for the arena (or `*`), its flights
+    (from every start and `free_poses` random free poses a round); at least `crash_share` of them crash
+    states and half near views (where the flights had as many), so that crash calls are many."""
     from server.evaluation.methods import policy_factory
 
     out.mkdir(parents=True, exist_ok=True)
@@ -97,19 +114,18 @@ def record_set(out: Path, navren: dict[str, str], per_arena: int = 300, flights:
     for arena in [*SHIPPED_ARENAS, *files]:
         where = arena if arena in SHIPPED_ARENAS else str(out / arena)
         name = Path(arena).stem
-        pairs = fly_pairs(where, policy_factory("expert"), "expert", flights, steps, seed)
+        pairs = fly_pairs(where, policy_factory("expert"), "expert", flights, steps, seed, free_poses=free_poses)
         ckpt = navren.get(name) or navren.get("*")
         if ckpt:
-            pairs += fly_pairs(where, policy_factory("navren", ckpt), "navren", flights, steps, seed)
-        near = [i for i, p in enumerate(pairs) if p.near]
-        pick = rng.choice(near, min(per_arena // 2, len(near)), replace=False).tolist() if near else []
-        rest = [i for i in range(len(pairs)) if i not in set(pick)]
-        pick = sorted(pick + rng.choice(rest, min(per_arena - len(pick), len(rest)), replace=False).tolist())
+            pairs += fly_pairs(where, policy_factory("navren", ckpt), "navren", flights, steps, seed,
+                               free_poses=free_poses)
+        pick = _pick(pairs, per_arena, crash_share, rng)
         arenas.append({"name": name, "arena": arena, "unseen": arena not in SHIPPED_ARENAS, "flown": len(pairs),
-                       "near_flown": len(near),
+                       "near_flown": sum(p.near for p in pairs), "crash_flown": sum(p.crash for p in pairs),
                        "pairs": [[p.source, *p.prev, p.action.value, *p.pose, p.near] for p in (pairs[i] for i in pick)]})
     doc = {"version": VERSION, "commit": _commit(), "command": "navren " + " ".join(sys.argv[1:]),
            "navren_checkpoints": navren, "per_arena": per_arena, "flights": flights, "steps": steps, "seed": seed,
+           "crash_share": crash_share, "free_poses": free_poses,
            "pair": list(FIELDS), "arenas": arenas}
     (out / "poses.json").write_text(json.dumps(doc, indent=1) + "\n")
     return doc

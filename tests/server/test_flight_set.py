@@ -13,8 +13,9 @@ import pytest
 from protocol import Action
 from server.cli.main import main
 from server.depth.flight_set import SET_DIR, SHIPPED_ARENAS, ArenaPoses, load_set
-from server.evaluation.depth_flight_bench import score_flight_set
-from server.evaluation.flight_poses import render_pairs
+from server.depth.flight_set import PosePair
+from server.evaluation.depth_flight_bench import crash_auc, operating_curve, score_flight_set
+from server.evaluation.flight_poses import _pick, render_pairs
 from sim_client.arena import load_arena
 
 
@@ -108,6 +109,42 @@ def test_the_scores_of_estimators_whose_calls_are_known(tmp_path):
     assert always["crash_recall"] == 1 and always["crash_precision"] == pytest.approx(n_crash / 12, abs=1e-4)
     never = score_flight_set(Constant(10.0), arenas)["unseen"]
     assert never["crash_recall"] == 0 and never["crash_precision"] is None  # no call made
+    # The clearance itself: exact on the oracle, a constant ranks nothing (every pair a tie).
+    u = exact["unseen"]
+    assert u["crash_auc"] == 1 and u["near_clearance_log_rmse"] == 0 and u["near_clearance_log_bias"] == 0
+    assert {(c["recall"], c["precision"]) for c in u["crash_curve"] if c["threshold_m"] == 0.4} == {(1, 1)}
+    assert always["crash_auc"] == 0.5 and never["crash_auc"] == 0.5
+    assert all(c["recall"] == 1 for c in always["crash_curve"])  # 0.2 m is under every threshold
+    assert always["near_clearance_log_bias"] < 0 < never["near_clearance_log_bias"]
+
+
+def test_the_clearance_scores_on_hand_computed_cases():
+    # Crash states read 0.3 and 0.5 m, safe ones 0.4, 0.6 and 0.5: of 6 pairs 0.3 is lower than all three,
+    # 0.5 is lower than 0.6, ties 0.5, and is above 0.4: (3 + 1 + 0.5) / 6.
+    assert crash_auc([0.3, 0.5, 0.4, 0.6, 0.5], [True, True, False, False, False]) == pytest.approx(4.5 / 6)
+    assert crash_auc([0.3, 0.4], [True, True]) is None and crash_auc([], []) is None
+    # True clearance 0.35 and 0.38 (crash states below 0.40), 0.45 and 0.9 (safe); read 0.36, 0.55, 0.42, 0.7.
+    curve = {c["threshold_m"]: (c["recall"], c["precision"])
+             for c in operating_curve([0.36, 0.55, 0.42, 0.7], [0.35, 0.38, 0.45, 0.9], 0.4)}
+    assert curve[0.3] == (0, None) and curve[0.4] == (0.5, 1) and curve[0.5] == (0.5, 0.5)
+    assert curve[0.6] == (1, 0.6667) and curve[0.8] == (1, 0.5)
+    assert operating_curve([0.5], [0.9], 0.4)[0]["recall"] is None  # no crash state to recall
+
+
+def _pair(near: bool, crash: bool) -> PosePair:
+    return PosePair("expert", (0, 0, 0), Action.forward, (0, 0.25, 0), near, crash)
+
+
+@pytest.mark.parametrize("share, crashes", [(0.0, None), (0.25, 5), (0.5, 6), (1.0, 6)])
+def test_the_recording_keeps_its_crash_share_and_half_near(share, crashes):
+    pairs = [_pair(True, True)] * 6 + [_pair(True, False)] * 30 + [_pair(False, False)] * 64
+    pick = _pick(pairs, 20, share, np.random.default_rng(0))
+    assert len(pick) == len(set(pick)) == 20 and pick == sorted(pick)
+    assert sum(pairs[i].near for i in pick) >= 10  # half near
+    if crashes is not None:  # the share, where flown (6 crash states)
+        assert sum(pairs[i].crash for i in pick) >= min(crashes, 6)
+    few = _pick(pairs[:8], 20, share, np.random.default_rng(0))  # fewer flown than asked: all kept
+    assert few == list(range(8))
 
 
 @pytest.mark.slow  # renders the set's pairs in six arenas: ~3 s on 2 cores
@@ -122,6 +159,29 @@ def test_bench_depth_on_flight_poses_writes_the_issue_keys(tmp_path, capsys):
     assert set(r["arenas"]) == {a.name for a in load_set()} and r["frames"] == 6
     assert main(["bench", "depth", "--poses", "flight", "--set", str(tmp_path), "--json", str(out)]) == 2
     assert "poses.json" in capsys.readouterr().err
+    assert main(["bench", "depth", "--poses", "random", "--per-frame", "--json", str(out)]) == 2
+    assert "per frame only on flight poses" in capsys.readouterr().err
+
+
+@pytest.mark.slow  # renders two pairs in five arenas: ~2 s
+def test_bench_depth_per_frame_writes_each_frames_clearances(tmp_path):
+    out = tmp_path / "bench.json"
+    assert main(["bench", "depth", "--set", str(small_set(tmp_path / "set", n=2)), "--per-frame",
+                 "--json", str(out)]) == 0
+    r = json.loads(out.read_text())
+    for a in r["arenas"].values():
+        got = np.array(a["clearances_m"])
+        assert got.shape == (a["frames"], 2) and (got > 0).all()
+        assert int((got[:, 1] < 0.4).sum()) == a["crash_states"]  # the true clearance makes the true call
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("noise", SET_DIR.parents[2] / "reports" / "crash_call_noise.py")
+    noise = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(noise)
+    true = np.array([0.3, 0.33, 0.36, 0.45, 0.6, 1.2, 3.0])  # each > 5 σ of 0.02 from 0.40 m
+    exact, loose = noise.noise_table(true, draws=50)[0], noise.noise_table(true, draws=50)[-1]
+    assert exact[1:] == (1.0, 1.0)  # σ 0.02 moves none across 0.40 m
+    assert loose[1] < 1 or loose[2] < 1  # σ 0.3 flips some
 
 
 def test_an_arena_missing_from_the_set_folder_is_named(tmp_path):
