@@ -8,13 +8,12 @@ reports/frame-stack/runs is kept. `reports/frame_stack_table.py` renders reports
 """
 
 import argparse
-import shutil
 import sys
 import time
 from pathlib import Path
 
-from server.defaults import BUDGETS, EVAL_SEED, MAX_STEPS, RANDOM_POSES
-from server.evaluation.benchio import machine, write_json
+import seed_runs
+from seed_runs import each_run, fly_and_write
 
 OUT = Path(__file__).resolve().parent / "frame-stack" / "runs"
 WORK = Path(__file__).resolve().parents[1] / "data" / "frame-stack-work"
@@ -22,22 +21,7 @@ WORK = Path(__file__).resolve().parents[1] / "data" / "frame-stack-work"
 
 def train(variant: str, arena: str, seed: int, d: Path, budget: tuple[int, int]) -> tuple[str, str]:
     """(the policy's method, its checkpoint)."""
-    ne, no = budget
-    shutil.rmtree(d, ignore_errors=True)
-    d.mkdir(parents=True)
-    if variant == "ss":
-        from server.evaluation.baselines.ss import train_ss
-
-        train_ss(arena, ne + no, str(d / "ss"), epochs=8, seed=seed, progress=False)
-        return "ss", str(d / "ss")
-    from server.cli.train import train_session
-
-    k = int(variant.removeprefix("k"))
-    rc = train_session(arena, d, "s", seed, ne, no, "oracle", progress=False, pretrain=ne, lockstep=True,
-                       method="navren", inprocess=True, frame_stack=k)
-    if rc:
-        raise RuntimeError(f"training {variant} in {arena} (seed {seed}) failed with exit code {rc}")
-    return "navren", str(d / "checkpoints" / "s" / "learner")
+    return seed_runs.train(variant, arena, seed, d, budget, **({} if variant == "ss" else {"frame_stack": int(variant[1:])}))
 
 
 def checkpoint_of(variant: str, d: Path) -> tuple[str, str]:
@@ -51,23 +35,14 @@ def run(variant: str, arena: str, seed: int, budget: tuple[int, int], out: Path)
     path = out / f"{arena}-{variant}-{seed}.json"
     if path.is_file():
         return path
-    from server.evaluation.eval_runs import run_eval
-
     t0 = time.perf_counter()
     base, guard = variant.removesuffix("+guard"), variant.endswith("+guard")
     if guard:  # the base run's checkpoint, flown behind the flight guard on the sim's depth (nothing trained)
         method, ckpt = checkpoint_of(base, WORK / arena / f"{base}-{seed}")
     else:
         method, ckpt = train(variant, arena, seed, WORK / arena / f"{variant}-{seed}", budget)
-    t_train = time.perf_counter() - t0
-    r = run_eval(arena, method, ckpt, seeds=1, seed=EVAL_SEED, max_steps=MAX_STEPS, progress=False,
-                 random_poses=RANDOM_POSES, frame_encoding="jpeg", guard=guard, depth="oracle")
-    write_json(path, {"arena": arena, "variant": variant, "seed": seed, "budget": list(budget),
-                      "safe_flight_mean": r["safe_flight_mean"], "flights": r["flights"],
-                      "distances": [f["distance_m"] for f in r["per_start"]],
-                      "ends": [f.get("end") for f in r["per_start"]],
-                      "train_s": round(t_train, 1), "eval_s": round(time.perf_counter() - t0 - t_train, 1),
-                      "machine": machine()})
+    fly_and_write(path, arena, method, ckpt, {"variant": variant, "seed": seed, "budget": list(budget)}, t0,
+                  time.perf_counter() - t0, guard=guard, depth="oracle")
     return path
 
 
@@ -80,15 +55,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", default="0,1,2,3,4")
     ap.add_argument("--budget", help="E,O data points (a smoke run; its runs go to a scratch folder)")
     a = ap.parse_args(argv)
-    budget = tuple(int(x) for x in a.budget.split(",")) if a.budget else BUDGETS[a.arena]
-    out = OUT if not a.budget else WORK / "smoke"
-    out.mkdir(parents=True, exist_ok=True)
-    for seed in (int(s) for s in a.seeds.split(",")):
-        for variant in a.variants.split(","):
-            t0 = time.perf_counter()
-            path = run(variant, a.arena, seed, budget, out)
-            print(f"{a.arena} {variant} seed {seed}: {time.perf_counter() - t0:.0f} s -> {path}", file=sys.stderr,
-                  flush=True)
+    each_run(a, OUT, WORK, run)
     return 0
 
 

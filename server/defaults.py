@@ -5,8 +5,9 @@ Light on purpose (no torch): the CLI, the panel and the settings validate with t
 
 from typing import Literal, get_args
 
-Estimator = Literal["oracle", "learned", "motion", "file", "onnx"]  # server/depth/estimator.py makes each
+Estimator = Literal["oracle", "learned", "motion", "file", "onnx", "oracle-noise"]  # server/depth/estimator.py makes each
 ESTIMATORS: tuple[str, ...] = get_args(Estimator)
+SIM_DEPTH = ("oracle", "oracle-noise")  # the estimators that read the sim's depth part: a vehicle must send it
 Preset = Literal["cpu", "paper"]  # the learner's layouts (server/rl/learner.py PRESETS)
 PRESETS: tuple[str, ...] = get_args(Preset)
 

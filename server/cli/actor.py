@@ -12,6 +12,7 @@ import time
 
 from protocol.bus import BusSettings, add_bus_args, open_session
 from protocol.lifecycle import SAVE_GRACE_S, stop_on_signals
+from server.defaults import SIM_DEPTH
 
 log = logging.getLogger("navren.actor")
 
@@ -45,7 +46,7 @@ def run_actor(args) -> int:
         try:
             for want in args.vehicle_ids:
                 vid = wait_for_vehicle(zs, bus, want, args.wait_s, stop)
-                links.append(VehicleLink(zs, bus, vid, args.session, need_depth=w.config.get("depth_estimator") == "oracle",
+                links.append(VehicleLink(zs, bus, vid, args.session, need_depth=w.config.get("depth_estimator") in SIM_DEPTH,
                                          info=query_info(zs, bus, vid)))
             actor = Actor(links, w, args.data_dir, zs, bus, args.actor, seed=args.seed, epsilon=eps)
         except (FlightError, ValueError) as e:

@@ -1,7 +1,7 @@
 """The estimators that read one frame (server/depth/estimator.py makes each by name): the sim's depth
-(`oracle`), our network (`learned`, on torch or on its ONNX twin) and a user's TorchScript model
-(`file`). The motion cue builds on `learned` in server/depth/motion.py; this module imports neither
-that nor the factory."""
+(`oracle`), the sim's depth with an error of known size (`oracle-noise`), our network (`learned`, on
+torch or on its ONNX twin) and a user's TorchScript model (`file`). The motion cue builds on `learned`
+in server/depth/motion.py; this module imports neither that nor the factory."""
 
 from pathlib import Path
 
@@ -34,6 +34,28 @@ class OracleDepth:
 
     def resolution(self, frame_shape) -> tuple[int, int]:
         return tuple(frame_shape[:2])
+
+
+class NoisyOracleDepth(OracleDepth):
+    """The sim's depth times a smooth random field exp(N(0, σ)), drawn anew each frame on a 2×3 grid and
+    spread bilinearly: the windows' distances err by about σ in log, independently of each other. It
+    measures what a depth error of that size costs a flight (reports/depth-noise.md); it reads the
+    sim, so it is not camera-only."""
+
+    name = "oracle-noise"
+    GRID = (2, 3)  # rows, columns: the three windows get errors of their own
+
+    def __init__(self, sigma: float, seed: int = 0):
+        if not 0.0 <= sigma <= 2.0:
+            raise ValueError(f"the oracle-noise estimator's σ is a log error from 0 to 2, got {sigma}")
+        self.sigma, self.rng = float(sigma), np.random.default_rng(seed)
+
+    def estimate(self, frame, oracle_depth: np.ndarray | None = None) -> np.ndarray:
+        import cv2
+
+        d = super().estimate(frame, oracle_depth)
+        field = np.exp(self.rng.normal(0.0, self.sigma, self.GRID)).astype(np.float32)
+        return d * cv2.resize(field, (d.shape[1], d.shape[0]), interpolation=cv2.INTER_LINEAR)
 
 
 class LearnedDepth:

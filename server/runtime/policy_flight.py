@@ -16,6 +16,7 @@ import zenoh
 
 from protocol import Action, Observation, SessionStatus, VehicleInfo
 from protocol.bus import BusSettings
+from server.defaults import SIM_DEPTH
 from server.depth.estimator import make_estimator
 from server.runtime.link import (FlightError, VehicleLink, VehicleLost, query_info,  # noqa: F401
                          wait_for_vehicle)  # FlightError, query_info and wait_for_vehicle: re-exported
@@ -53,7 +54,7 @@ class Flight:
                  info: VehicleInfo, on_step=None):
         self.s, self.vid, self.info = settings, vehicle, info
         self.depth = make_estimator(settings.depth_estimator, settings.depth_model)
-        if self.depth.name == "oracle" and info.kind != "sim":
+        if self.depth.name in SIM_DEPTH and info.kind != "sim":
             raise FlightError(f"vehicle {vehicle} is a {info.kind}: the oracle depth estimator needs a sim")
         self.policy = make_policy(settings.policy, info.hfov_deg, info.vfov_deg, settings.reward.depth_cap_m,
                                   settings.checkpoint, settings.reward if settings.flight_guard else None)
@@ -61,7 +62,7 @@ class Flight:
         self.stats = FlightStats()
         self.on_step = on_step
         self.link = VehicleLink(session, bus, vehicle, self.sid, settings.cmd_timeout_s, settings.cmd_retries,
-                                need_depth=self.depth.name == "oracle", info=info)
+                                need_depth=self.depth.name in SIM_DEPTH, info=info)
         self.stepper = Stepper(self.link, self.depth, settings.reward, settings.d_recover, settings.max_recover_steps)
 
     def close(self) -> None:

@@ -35,6 +35,7 @@ import zenoh
 from protocol import Action, Observation, VehicleInfo
 from protocol.bus import BusSettings
 from protocol.messages import LEARNED_ACTIONS
+from server.defaults import SIM_DEPTH
 from server.rl.aggregation import aggregated_transitions
 from server.rl.learner import Learner
 from server.rl.replay import ReplayStore, TransitionRow, open_store
@@ -62,7 +63,7 @@ TELEOP_ACTIONS = (*LEARNED_ACTIONS, Action.hover, Action.takeoff, Action.land, A
 def bus_link(zsession: zenoh.Session, bus: BusSettings, cfg: SessionConfig, vehicle: str,
              info: VehicleInfo | None = None) -> VehicleLink:
     """The session's vehicle over the bus (its status is published under the session's id)."""
-    return VehicleLink(zsession, bus, vehicle, cfg.session, need_depth=cfg.depth_estimator == "oracle", info=info)
+    return VehicleLink(zsession, bus, vehicle, cfg.session, need_depth=cfg.depth_estimator in SIM_DEPTH, info=info)
 
 
 @dataclass(frozen=True)

@@ -37,13 +37,13 @@ def estimators(tmp_path):
         torch.onnx.export(HalfOf(), (torch.zeros(1, 3, 8, 8),), str(ox), dynamo=False, input_names=["rgb"],
                           dynamic_axes={"rgb": {2: "h", 3: "w"}})
     return [make_estimator("oracle"), make_estimator("learned"), make_estimator("motion"), make_estimator("file", str(ts)),
-            make_estimator("onnx", str(ox))]
+            make_estimator("onnx", str(ox)), make_estimator("oracle-noise", "0.2")]
 
 
 def test_names_and_camera_only(tmp_path):
     ests = estimators(tmp_path)
     assert [e.name for e in ests] == list(NAMES)
-    assert [e.camera_only for e in ests] == [False, True, True, True, True]
+    assert [e.camera_only for e in ests] == [False, True, True, True, True, False]
 
 
 @pytest.mark.parametrize("shape", [(90, 160, 3), (48, 64, 3)])
@@ -67,6 +67,22 @@ def test_oracle_needs_the_depth_part():
         make_estimator("oracle").estimate(FRAME, None)
     with pytest.raises(ValueError, match="oracle depth is"):
         make_estimator("oracle").estimate(FRAME, ORACLE[:10])
+
+
+def test_oracle_noise_errs_by_its_sigma_smoothly_and_names_bad_input():
+    assert np.array_equal(make_estimator("oracle-noise", "0").estimate(FRAME, ORACLE), ORACLE)
+    est = make_estimator("oracle-noise", "0.2")
+    logs = np.array([np.log(est.estimate(FRAME, ORACLE) / ORACLE) for _ in range(400)])
+    assert not np.allclose(logs[0], logs[1])  # drawn anew each frame
+    # At the grid's cell centres (here a frame's corners) the log error is N(0, σ); between them, a blend.
+    assert logs[:, 0, 0].std() == pytest.approx(0.2, rel=0.15) and abs(logs[:, 0, 0].mean()) < 0.04
+    assert np.abs(np.diff(logs, axis=2)).max() < 0.2  # smooth: no jumps from pixel to pixel
+    assert np.corrcoef(logs[:, 45, 0], logs[:, 45, 159])[0, 1] < 0.3  # left and right windows err apart
+    for bad in (None, "x", "-0.1", "3"):
+        with pytest.raises(ValueError, match="oracle-noise"):
+            make_estimator("oracle-noise", bad)
+    with pytest.raises(ValueError, match="needs the sim's depth part"):
+        est.estimate(FRAME, None)
 
 
 def test_the_shipped_checkpoint_loads_and_gives_finite_depth():
