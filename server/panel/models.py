@@ -68,9 +68,18 @@ class CreateSession(BaseModel):
 
     @model_validator(mode="after")
     def _depth_model(self):
-        if self.depth_estimator in ("file", "onnx") and not self.depth_model:
+        needs = {"file": "a TorchScript file", "onnx": "an ONNX file", "oracle-noise": "its σ, a number from 0 to 2"}
+        if self.depth_estimator in needs and not self.depth_model:
             raise ValueError(f"depth_estimator {self.depth_estimator!r} needs depth_model "
-                             f"(a {'TorchScript' if self.depth_estimator == 'file' else 'ONNX'} file)")
+                             f"({needs[self.depth_estimator]})")
+        if self.depth_estimator == "oracle-noise":
+            try:
+                ok = 0.0 <= float(self.depth_model) <= 2.0
+            except ValueError:
+                ok = False
+            if not ok:
+                raise ValueError(f"depth_estimator 'oracle-noise' takes depth_model as its σ, a number from 0 to 2; "
+                                 f"got {self.depth_model!r}")
         return self
 
 

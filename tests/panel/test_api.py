@@ -36,6 +36,9 @@ def test_malformed_requests_get_field_paths_and_the_panel_keeps_running(stack):
         assert r.status_code == 422 and r.json()["errors"]
         r = c.post("/sessions", json={"vehicle": "sim0", "depth_estimator": "file"})
         assert r.status_code == 422 and "depth_model" in r.json()["detail"]
+        for model in (None, "lots", "5"):  # the sim's depth with an error needs the error's σ
+            r = c.post("/sessions", json={"vehicle": "sim0", "depth_estimator": "oracle-noise", "depth_model": model})
+            assert r.status_code == 422 and "σ" in r.json()["detail"], model
         r = c.get("/sessions/bad%20id!")
         assert r.status_code == 422 and r.json()["errors"][0]["field"] == "path.sid"
         r = c.post("/sessions", json={"vehicle": "nobody"})
