@@ -39,12 +39,12 @@ def train(variant: str, arena: str, seed: int, d: Path, budget: tuple[int, int])
     return seed_runs.train(variant, arena, seed, d, budget, depth, depth_model=model)
 
 
-def run(variant: str, arena: str, seed: int, budget: tuple[int, int], out: Path) -> Path:
+def run(variant: str, arena: str, seed: int, budget: tuple[int, int], out: Path, work: Path) -> Path:
     path = out / f"{arena}-{variant}-{seed}.json"
     if path.is_file():
         return path
     t0 = time.perf_counter()
-    work = WORK / arena / f"{variant}-{seed}"
+    work = work / arena / f"{variant}-{seed}"
     method, ckpt = train(variant, arena, seed, work, budget)
     fly_and_write(path, arena, method, ckpt, {"variant": variant, "seed": seed, "budget": list(budget)}, t0,
                   time.perf_counter() - t0)

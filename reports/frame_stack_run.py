@@ -31,16 +31,16 @@ def checkpoint_of(variant: str, d: Path) -> tuple[str, str]:
     return ("ss" if variant == "ss" else "navren"), str(ckpt)
 
 
-def run(variant: str, arena: str, seed: int, budget: tuple[int, int], out: Path) -> Path:
+def run(variant: str, arena: str, seed: int, budget: tuple[int, int], out: Path, work: Path) -> Path:
     path = out / f"{arena}-{variant}-{seed}.json"
     if path.is_file():
         return path
     t0 = time.perf_counter()
     base, guard = variant.removesuffix("+guard"), variant.endswith("+guard")
     if guard:  # the base run's checkpoint, flown behind the flight guard on the sim's depth (nothing trained)
-        method, ckpt = checkpoint_of(base, WORK / arena / f"{base}-{seed}")
+        method, ckpt = checkpoint_of(base, work / arena / f"{base}-{seed}")
     else:
-        method, ckpt = train(variant, arena, seed, WORK / arena / f"{variant}-{seed}", budget)
+        method, ckpt = train(variant, arena, seed, work / arena / f"{variant}-{seed}", budget)
     fly_and_write(path, arena, method, ckpt, {"variant": variant, "seed": seed, "budget": list(budget)}, t0,
                   time.perf_counter() - t0, guard=guard, depth="oracle")
     return path

@@ -2,6 +2,7 @@
 (lock-step, in process, at the arena's budget), flown as REPORT.md flies it (the arena's starts and
 random free poses) and written as one run's JSON, and the loop over seeds and variants."""
 
+import json
 import shutil
 import sys
 import time
@@ -29,6 +30,14 @@ def train(variant: str, arena: str, seed: int, d: Path, budget: tuple[int, int],
                        method="navren", inprocess=True, **over)
     if rc:
         raise RuntimeError(f"training {variant} in {arena} (seed {seed}) failed with exit code {rc}")
+    # A signal stops a session cleanly, with exit code 0: only a spent budget makes a run.
+    import sqlite3
+
+    with sqlite3.connect(d / "replay.sqlite") as db:
+        st = json.loads(db.execute("SELECT * FROM sessions WHERE rowid = 1").fetchone()[1])["state"]
+    if st["n_expert_done"] < ne or st["n_online_done"] < no:
+        raise RuntimeError(f"training {variant} in {arena} (seed {seed}) stopped after {st['n_expert_done']} of {ne} "
+                           f"expert and {st['n_online_done']} of {no} online data points")
     return "navren", str(d / "checkpoints" / "s" / "learner")
 
 
@@ -47,14 +56,15 @@ def fly_and_write(path: Path, arena: str, method: str, ckpt: str, meta: dict, t0
 
 
 def each_run(args, runs: Path, work: Path, run) -> None:
-    """run(variant, arena, seed, budget, out) -> its JSON path, for args.variants × args.seeds, every
-    variant of a seed before the next seed; args.budget "E,O" makes a smoke run into work/smoke."""
+    """run(variant, arena, seed, budget, out, work) -> its JSON path (out/...), trained under work/, for
+    args.variants × args.seeds, every variant of a seed before the next seed; args.budget "E,O" makes
+    a smoke run, its JSON and training both under work/smoke, apart from the real runs."""
     budget = tuple(int(x) for x in args.budget.split(",")) if args.budget else BUDGETS[args.arena]
-    out = runs if not args.budget else work / "smoke"
+    out, work = (runs, work) if not args.budget else (work / "smoke", work / "smoke")
     out.mkdir(parents=True, exist_ok=True)
     for seed in (int(s) for s in args.seeds.split(",")):
         for variant in args.variants.split(","):
             t0 = time.perf_counter()
-            path = run(variant, args.arena, seed, budget, out)
+            path = run(variant, args.arena, seed, budget, out, work)
             print(f"{args.arena} {variant} seed {seed}: {time.perf_counter() - t0:.0f} s -> {path}",
                   file=sys.stderr, flush=True)
