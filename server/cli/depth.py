@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from protocol.depth_shards import read_manifest, read_previous, read_shards
+from server.cli.depth_calibrate import add_calibrate_parser
 from server.cli.depth_onnx import add_onnx_parsers
 from server.depth.flight_set import SET_DIR
 from server.evaluation.benchio import write_json
@@ -109,6 +110,7 @@ def add_depth_parser(sub, bsub) -> None:
                    help="with --poses flight: also write each frame's estimated and true clearance")
     b.set_defaults(func=cmd_bench)
     add_onnx_parsers(dsub, bsub)
+    add_calibrate_parser(dsub)
 
 
 def _render(out: Path, *args: str) -> int:

@@ -7,6 +7,10 @@ from pathlib import Path
 
 import numpy as np
 
+from server.depth.calibration import KEY
+from server.depth.calibration import apply as apply_calibration
+from server.depth.calibration import check as check_calibration
+
 WEIGHTS = Path(__file__).parent / "weights" / "depthnet"  # the shipped checkpoint (safetensors + JSON)
 
 
@@ -84,6 +88,8 @@ class LearnedDepth:
         self.twin = onnx_twin(checkpoint) if runtime == "auto" else None
         trained = self.meta.get("train", {}).get("frame_hw")
         self.trained_hw = tuple(trained) if trained else None
+        cal = self.meta.get(KEY)  # server/depth/calibration.py: the network's range, undone
+        self.calibration = check_calibration(cal) if cal is not None else None
 
     @property
     def runtime(self) -> str:
@@ -99,6 +105,7 @@ class LearnedDepth:
         size = self.resolution(hw)
         x = f if size == hw else cv2.resize(f, size[::-1], interpolation=cv2.INTER_AREA)
         d = self.twin.run(x) if self.twin is not None and size == self.twin.size else predict(self.net, x[None])[0]
+        d = apply_calibration(d, self.calibration)
         return d if size == hw else cv2.resize(d, hw[::-1], interpolation=cv2.INTER_LINEAR)
 
     def estimate_many(self, frames, oracle_depths=None) -> list[np.ndarray]:
@@ -116,7 +123,7 @@ class LearnedDepth:
             return [self.estimate(f) for f in fs]
         xs = np.stack([f if size == hw else cv2.resize(f, size[::-1], interpolation=cv2.INTER_AREA) for f in fs])
         return [d if size == hw else cv2.resize(d, hw[::-1], interpolation=cv2.INTER_LINEAR)
-                for d in predict(self.net, xs)]
+                for d in (apply_calibration(m, self.calibration) for m in predict(self.net, xs))]
 
     def resolution(self, frame_shape) -> tuple[int, int]:
         """The size a frame is read at: the trained size for a frame of its shape (within 1 %)."""
@@ -159,7 +166,7 @@ class TwoFrameDepth(LearnedDepth):
         prev, step, self._prev, self._step = self._prev, self._step, x, None
         if prev is None or step is None or prev.shape != x.shape:
             prev, step = x, 0.0
-        d = predict(self.net, x[None], prev=prev[None], step_m=float(step))[0]
+        d = apply_calibration(predict(self.net, x[None], prev=prev[None], step_m=float(step))[0], self.calibration)
         return d if size == hw else cv2.resize(d, hw[::-1], interpolation=cv2.INTER_LINEAR)
 
 
