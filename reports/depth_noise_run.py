@@ -20,13 +20,14 @@ from server.defaults import BUDGETS
 
 OUT = Path(__file__).resolve().parent / "depth-noise" / "runs"
 WORK = Path(__file__).resolve().parents[1] / "data" / "depth-noise-work"
-# `navren depth calibrate --data data/flight-101 --out data/depth-calibrated/depthnet` (the shipped network,
-# its range calibrated on flight views of arenas no scoring set uses)
+# The shipped network, its range calibrated on flight views of arenas no scoring set uses:
+#   navren depth flight-data --out data/flight-101s --arenas 3 --seed 101 --flights 1 --free-poses 4
+#   navren depth calibrate --data data/flight-101s --out data/depth-calibrated/depthnet
 CALIBRATED = Path(__file__).resolve().parents[1] / "data" / "depth-calibrated" / "depthnet"
 
 
 def depth_of(variant: str) -> tuple[str, str | None]:
-    """(estimator, its model) of a NAVREN-RL variant: learned, calibrated, oracle, or n<σ>."""
+    """(estimator, its model) of a NAVREN-RL variant: learned, calibrated, oracle, n<σ> or s<log slope>."""
     if variant in ("learned", "oracle"):
         return variant, None
     if variant == "calibrated":
@@ -35,7 +36,10 @@ def depth_of(variant: str) -> tuple[str, str | None]:
         return "learned", str(CALIBRATED)
     if variant.startswith("n"):
         return "oracle-noise", str(float(variant[1:]))
-    raise ValueError(f"unknown variant {variant!r}: learned, calibrated, oracle, n<σ> (e.g. n0.2) or ss")
+    if variant.startswith("s"):  # squeezed like a least-error network, no noise
+        return "oracle-noise", f"0,{float(variant[1:])}"
+    raise ValueError(f"unknown variant {variant!r}: learned, calibrated, oracle, n<σ> (e.g. n0.2), s<slope> "
+                     "(e.g. s0.6) or ss")
 
 
 def train(variant: str, arena: str, seed: int, d: Path, budget: tuple[int, int]) -> tuple[str, str]:
@@ -64,7 +68,8 @@ def main(argv=None) -> int:
     ap.add_argument("--arena", default="sc_room", choices=sorted(BUDGETS))
     ap.add_argument("--variants", default="learned,oracle,n0.1,n0.2,n0.3,ss",
                     help="learned: the shipped network; calibrated: the same, its range calibrated (CALIBRATED); "
-                         "oracle: the sim's depth; n<σ>: the sim's depth with a log error of σ (oracle-noise); ss: SS")
+                         "oracle: the sim's depth; n<σ>: the sim's depth with a log error of σ (oracle-noise); s<k>: the "
+                         "sim's depth squeezed to log slope k; ss: SS")
     ap.add_argument("--seeds", default="0,1,2,3,4")
     ap.add_argument("--budget", help="E,O data points (a smoke run; its runs go to a scratch folder)")
     a = ap.parse_args(argv)

@@ -1,8 +1,8 @@
 """Depth estimators: an RGB uint8 H×W×3 frame in, float32 metric depth (metres) out.
 
 - `oracle`: the sim's evaluation-only depth part; refuses frames that come without one.
-- `oracle-noise`: the same times a smooth per-frame error exp(N(0, σ)), σ given as the model
-  (`--depth oracle-noise --depth-model 0.2`): what a depth error of that size costs a flight.
+- `oracle-noise`: the same times a smooth per-frame error exp(N(0, σ)), its range optionally squeezed
+  (`--depth oracle-noise --depth-model 0.2`, or `0,0.6`): what a depth error of either kind costs a flight.
 - `learned`: our own monocular network (server/depth/model.py), trained on sim renders; 160×90 frames
   run on its shipped ONNX twin (ONNX Runtime, the same metres in less time), others on torch. A
   two-frame network (TwoFrameDepth) also reads the previous frame and the step it was told.
@@ -16,7 +16,7 @@ Only an estimator with `camera_only = True` lets a session call itself camera-on
 
 from server.defaults import ESTIMATORS
 from server.depth.frame_depth import (WEIGHTS, FileDepth, LearnedDepth, NoisyOracleDepth, OracleDepth, TwoFrameDepth,
-                                      check_frame, learned)
+                                      check_frame, learned, noise_spec)
 from server.depth.motion import MotionDepth
 
 NAMES = ESTIMATORS
@@ -28,11 +28,7 @@ def make_estimator(name: str, model: str | None = None):
     if name == "oracle":
         return OracleDepth()
     if name == "oracle-noise":
-        try:
-            return NoisyOracleDepth(float(model))
-        except (TypeError, ValueError):
-            raise ValueError(f"the oracle-noise estimator takes its σ as the model (--depth-model 0.2), "
-                             f"a number from 0 to 2; got {model!r}") from None
+        return NoisyOracleDepth(*noise_spec(model))
     if name == "learned":
         return learned(model or WEIGHTS)  # a two-frame network keeps its last frame
     if name == "motion":

@@ -7,6 +7,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 from protocol.arena_seeds import PLACE_LIST, is_places, places_of
 from protocol.messages import ID_PATTERN
 from server.defaults import Estimator, Preset
+from server.depth.frame_depth import noise_spec
 
 ID = ID_PATTERN
 
@@ -68,18 +69,12 @@ class CreateSession(BaseModel):
 
     @model_validator(mode="after")
     def _depth_model(self):
-        needs = {"file": "a TorchScript file", "onnx": "an ONNX file", "oracle-noise": "its σ, a number from 0 to 2"}
+        needs = {"file": "a TorchScript file", "onnx": "an ONNX file", "oracle-noise": "its σ, e.g. 0.2"}
         if self.depth_estimator in needs and not self.depth_model:
             raise ValueError(f"depth_estimator {self.depth_estimator!r} needs depth_model "
                              f"({needs[self.depth_estimator]})")
         if self.depth_estimator == "oracle-noise":
-            try:
-                ok = 0.0 <= float(self.depth_model) <= 2.0
-            except ValueError:
-                ok = False
-            if not ok:
-                raise ValueError(f"depth_estimator 'oracle-noise' takes depth_model as its σ, a number from 0 to 2; "
-                                 f"got {self.depth_model!r}")
+            noise_spec(self.depth_model)  # its error names what is wrong
         return self
 
 

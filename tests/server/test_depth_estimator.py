@@ -78,7 +78,10 @@ def test_oracle_noise_errs_by_its_sigma_smoothly_and_names_bad_input():
     assert logs[:, 0, 0].std() == pytest.approx(0.2, rel=0.15) and abs(logs[:, 0, 0].mean()) < 0.04
     assert np.abs(np.diff(logs, axis=2)).max() < 0.2  # smooth: no jumps from pixel to pixel
     assert np.corrcoef(logs[:, 45, 0], logs[:, 45, 159])[0, 1] < 0.3  # left and right windows err apart
-    for bad in (None, "x", "-0.1", "3"):
+    # Squeezed about 0.7 m with log slope 0.5 and no noise: 2.8 m reads 0.7 * (2.8 / 0.7) ** 0.5 = 1.4 m.
+    squeezed = make_estimator("oracle-noise", "0,0.5").estimate(FRAME, np.full((90, 160), 2.8, np.float32))
+    assert np.allclose(squeezed, 1.4)
+    for bad in (None, "x", "-0.1", "3", "0,0.1", "0,2", "0.1,0.5,3"):
         with pytest.raises(ValueError, match="oracle-noise"):
             make_estimator("oracle-noise", bad)
     with pytest.raises(ValueError, match="needs the sim's depth part"):
