@@ -36,6 +36,8 @@ def depth_of(variant: str) -> tuple[str, str | None]:
         return "learned", str(CALIBRATED)
     if variant.startswith("n"):
         return "oracle-noise", str(float(variant[1:]))
+    if variant == "borrowed":  # the shipped network's error fields, each on another frame
+        return "oracle-noise", "borrowed"
     if variant.startswith("s"):  # squeezed like a least-error network, no noise
         return "oracle-noise", f"0,{float(variant[1:])}"
     raise ValueError(f"unknown variant {variant!r}: learned, calibrated, oracle, n<σ> (e.g. n0.2), s<slope> "

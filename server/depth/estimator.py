@@ -1,8 +1,8 @@
 """Depth estimators: an RGB uint8 H×W×3 frame in, float32 metric depth (metres) out.
 
 - `oracle`: the sim's evaluation-only depth part; refuses frames that come without one.
-- `oracle-noise`: the same times a smooth per-frame error exp(N(0, σ)), its range optionally squeezed
-  (`--depth oracle-noise --depth-model 0.2`, or `0,0.6`): what a depth error of either kind costs a flight.
+- `oracle-noise`: the same with an error of a known kind (server/depth/error_depth.py; `--depth-model
+  0.2`, `0,0.6` or `borrowed`): what each kind of depth error costs a flight.
 - `learned`: our own monocular network (server/depth/model.py), trained on sim renders; 160×90 frames
   run on its shipped ONNX twin (ONNX Runtime, the same metres in less time), others on torch. A
   two-frame network (TwoFrameDepth) also reads the previous frame and the step it was told.
@@ -15,8 +15,8 @@ Only an estimator with `camera_only = True` lets a session call itself camera-on
 """
 
 from server.defaults import ESTIMATORS
-from server.depth.frame_depth import (WEIGHTS, FileDepth, LearnedDepth, NoisyOracleDepth, OracleDepth, TwoFrameDepth,
-                                      check_frame, learned, noise_spec)
+from server.depth.error_depth import NoisyOracleDepth, make_error_depth
+from server.depth.frame_depth import WEIGHTS, FileDepth, LearnedDepth, OracleDepth, TwoFrameDepth, check_frame, learned
 from server.depth.motion import MotionDepth
 
 NAMES = ESTIMATORS
@@ -28,7 +28,7 @@ def make_estimator(name: str, model: str | None = None):
     if name == "oracle":
         return OracleDepth()
     if name == "oracle-noise":
-        return NoisyOracleDepth(*noise_spec(model))
+        return make_error_depth(model)
     if name == "learned":
         return learned(model or WEIGHTS)  # a two-frame network keeps its last frame
     if name == "motion":

@@ -1,7 +1,8 @@
 """The estimators that read one frame (server/depth/estimator.py makes each by name): the sim's depth
-(`oracle`), the sim's depth with an error of known size (`oracle-noise`), our network (`learned`, on
-torch or on its ONNX twin) and a user's TorchScript model (`file`). The motion cue builds on `learned`
-in server/depth/motion.py; this module imports neither that nor the factory."""
+(`oracle`), our network (`learned`, on torch or on its ONNX twin) and a user's TorchScript model
+(`file`). The motion cue builds on `learned` in server/depth/motion.py, the sim's depth with errors of
+a known kind (`oracle-noise`) in server/depth/error_depth.py; this module imports neither that nor the
+factory."""
 
 from pathlib import Path
 
@@ -38,43 +39,6 @@ class OracleDepth:
 
     def resolution(self, frame_shape) -> tuple[int, int]:
         return tuple(frame_shape[:2])
-
-
-def noise_spec(model) -> tuple[float, float]:
-    """`oracle-noise`'s model string "σ" or "σ,squeeze" -> (σ, squeeze), or an error that names it."""
-    try:
-        parts = [float(x) for x in str(model).split(",")] if model is not None else []
-    except ValueError:
-        parts = []
-    if len(parts) not in (1, 2) or not 0.0 <= parts[0] <= 2.0 or not 0.2 <= (parts + [1.0])[1] <= 1.0:
-        raise ValueError(f"the oracle-noise estimator takes its model as σ or σ,squeeze (--depth-model 0.2, or "
-                         f"0,0.6): σ a log error from 0 to 2, squeeze a log slope from 0.2 to 1; got {model!r}")
-    return parts[0], (parts + [1.0])[1]
-
-
-class NoisyOracleDepth(OracleDepth):
-    """The sim's depth, squeezed in range (log slope `squeeze` about PIVOT_M: near reads far and far near,
-    as a least-error monocular network reads them, server/depth/calibration.py), times a smooth random
-    field exp(N(0, σ)) drawn anew each frame on a 2×3 grid and spread bilinearly, so that the windows'
-    distances err by about σ in log, each on its own. It measures what a depth error of either kind
-    costs a flight (reports/depth-noise.md); it reads the sim, so it is not camera-only."""
-
-    name = "oracle-noise"
-    GRID = (2, 3)  # rows, columns: the three windows get errors of their own
-    PIVOT_M = 0.7  # the distance the shipped network reads right (its calibration's pivot, 0.68 m)
-
-    def __init__(self, sigma: float, squeeze: float = 1.0, seed: int = 0):
-        self.sigma, self.squeeze = noise_spec(f"{sigma},{squeeze}")
-        self.rng = np.random.default_rng(seed)
-
-    def estimate(self, frame, oracle_depth: np.ndarray | None = None) -> np.ndarray:
-        import cv2
-
-        d = super().estimate(frame, oracle_depth)
-        if self.squeeze != 1.0:
-            d = (self.PIVOT_M * np.power(np.maximum(d, 1e-3) / self.PIVOT_M, self.squeeze)).astype(np.float32)
-        field = np.exp(self.rng.normal(0.0, self.sigma, self.GRID)).astype(np.float32)
-        return d * cv2.resize(field, (d.shape[1], d.shape[0]), interpolation=cv2.INTER_LINEAR)
 
 
 class LearnedDepth:

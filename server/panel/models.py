@@ -7,7 +7,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 from protocol.arena_seeds import PLACE_LIST, is_places, places_of
 from protocol.messages import ID_PATTERN
 from server.defaults import Estimator, Preset
-from server.depth.frame_depth import noise_spec
+from server.depth.error_depth import noise_spec
 
 ID = ID_PATTERN
 
@@ -73,7 +73,7 @@ class CreateSession(BaseModel):
         if self.depth_estimator in needs and not self.depth_model:
             raise ValueError(f"depth_estimator {self.depth_estimator!r} needs depth_model "
                              f"({needs[self.depth_estimator]})")
-        if self.depth_estimator == "oracle-noise":
+        if self.depth_estimator == "oracle-noise" and self.depth_model != "borrowed":
             noise_spec(self.depth_model)  # its error names what is wrong
         return self
 

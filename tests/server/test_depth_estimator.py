@@ -88,6 +88,17 @@ def test_oracle_noise_errs_by_its_sigma_smoothly_and_names_bad_input():
         est.estimate(FRAME, None)
 
 
+def test_borrowed_error_is_the_networks_own_of_another_frame():
+    est, net = make_estimator("oracle-noise", "borrowed"), make_estimator("learned")
+    frames = np.random.default_rng(3).integers(0, 256, (6, 90, 160, 3), dtype=np.uint8)
+    assert np.allclose(est.estimate(frames[0], ORACLE), net.estimate(frames[0]), rtol=1e-4)  # only its own to borrow
+    fields = [np.log(net.estimate(f) / ORACLE) for f in frames]
+    for f in frames[1:]:
+        got = np.log(est.estimate(f, ORACLE) / ORACLE)
+        assert min(np.abs(got - e).max() for e in fields) < 1e-4  # some frame's error field, whole
+    assert len(est.fields) == 6 and not est.camera_only
+
+
 def test_the_shipped_checkpoint_loads_and_gives_finite_depth():
     assert WEIGHTS.with_suffix(".safetensors").stat().st_size <= 5 * 1024 * 1024
     d = make_estimator("learned").estimate(FRAME)
