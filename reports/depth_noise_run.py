@@ -27,8 +27,8 @@ CALIBRATED = Path(__file__).resolve().parents[1] / "data" / "depth-calibrated" /
 
 
 def depth_of(variant: str) -> tuple[str, str | None]:
-    """(estimator, its model) of a NAVREN-RL variant: learned, calibrated, oracle, n<σ> or s<log slope>."""
-    if variant in ("learned", "oracle"):
+    """(estimator, its model) of a NAVREN-RL variant: learned, motion, calibrated, oracle, n<σ> or s<log slope>."""
+    if variant in ("learned", "motion", "oracle"):
         return variant, None
     if variant == "calibrated":
         if not CALIBRATED.with_suffix(".json").is_file():
@@ -40,7 +40,7 @@ def depth_of(variant: str) -> tuple[str, str | None]:
         return "oracle-noise", "borrowed"
     if variant.startswith("s"):  # squeezed like a least-error network, no noise
         return "oracle-noise", f"0,{float(variant[1:])}"
-    raise ValueError(f"unknown variant {variant!r}: learned, calibrated, oracle, n<σ> (e.g. n0.2), s<slope> "
+    raise ValueError(f"unknown variant {variant!r}: learned, motion, calibrated, oracle, n<σ> (e.g. n0.2), s<slope> "
                      "(e.g. s0.6) or ss")
 
 
@@ -69,9 +69,10 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--arena", default="sc_room", choices=sorted(BUDGETS))
     ap.add_argument("--variants", default="learned,oracle,n0.1,n0.2,n0.3,ss",
-                    help="learned: the shipped network; calibrated: the same, its range calibrated (CALIBRATED); "
-                         "oracle: the sim's depth; n<σ>: the sim's depth with a log error of σ (oracle-noise); s<k>: the "
-                         "sim's depth squeezed to log slope k; ss: SS")
+                    help="learned: the shipped network; motion: the same with the motion cue; calibrated: the same, "
+                         "its range calibrated (CALIBRATED); oracle: the sim's depth; n<σ>: the sim's depth with a log "
+                         "error of σ (oracle-noise); s<k>: the sim's depth squeezed to log slope k; borrowed: the sim's "
+                         "depth times the shipped network's error on another frame; ss: SS")
     ap.add_argument("--seeds", default="0,1,2,3,4")
     ap.add_argument("--budget", help="E,O data points (a smoke run; its runs go to a scratch folder)")
     a = ap.parse_args(argv)

@@ -19,13 +19,15 @@ RUNS = Path(__file__).resolve().parent / "depth-noise" / "runs"
 def name(v: str) -> str:
     return {"learned": "NAVREN-RL on the shipped network (camera-only)", "oracle": "NAVREN-RL on the sim's depth",
             "calibrated": "NAVREN-RL on the shipped network, its range calibrated (camera-only)",
+            "motion": "NAVREN-RL on the shipped network with the motion cue (camera-only)",
             "borrowed": "NAVREN-RL on the sim's depth times the shipped network's error on another frame",
             "ss": "SS"}.get(v) or (f"NAVREN-RL on the sim's depth, log error σ {float(v[1:]):.2f}" if v[0] == "n" else
                                    f"NAVREN-RL on the sim's depth, range squeezed to log slope {float(v[1:]):.2f}")
 
 
 def order(v: str) -> tuple:
-    fixed = {"oracle": (0, 0.0), "learned": (2, 0.0), "calibrated": (2, 1.0), "borrowed": (1.7, 0.0), "ss": (3, 0.0)}
+    fixed = {"oracle": (0, 0.0), "learned": (2, 0.0), "calibrated": (2, 1.0), "motion": (2, 0.5), "borrowed": (1.7, 0.0),
+             "ss": (3, 0.0)}
     return fixed.get(v) or ((1, float(v[1:])) if v[0] == "n" else (1.5, -float(v[1:])))
 
 
