@@ -65,18 +65,23 @@ def main() -> int:
     machines = sorted({r["machine"] for a in by_arena.values() for v in a.values() for r in v.values()})
     print("# How good must depth be for the flight?\n")
     print("NAVREN-RL (`navren`) learning from a depth map (the reward and its virtual crashes; the policy flies on "
-          "the camera): the shipped network's, the sim's true depth, and the sim's depth times a smooth error "
-          "exp(N(0, σ)) drawn anew each frame, each window its own (estimator `oracle-noise`), beside SS, on the "
-          "same training seeds. Each run trains at the arena's budget, lock-step, and flies greedily from the "
-          "arena's starts and random free poses as REPORT.md flies them. A run's score is its safe flight (the "
-          "mean over its flights); IQMs over runs with 95 % bootstrap intervals. Built by "
+          "the camera), beside SS, on the same training seeds. The maps: the shipped network's alone, with the motion "
+          "cue, and with its range calibrated (`navren depth calibrate`); the sim's true depth; and the sim's depth "
+          "with an error of a known kind (estimator `oracle-noise`, server/depth/error_depth.py): times a smooth "
+          "random field exp(N(0, σ)) drawn anew each frame, each window its own; squeezed in range to a log slope "
+          "about 0.7 m, as a least-error network reads near walls far and open views near; or times the shipped "
+          "network's own error field of another frame. Each run trains at the arena's budget, lock-step, and flies "
+          "greedily from the arena's starts and random free poses as REPORT.md flies them. A run's score is its safe "
+          "flight (the mean over its flights); IQMs over runs with 95 % bootstrap intervals. Built by "
           "`reports/depth_noise_run.py`, rendered by `reports/depth_noise_table.py`, on "
-          f"{'; '.join(machines)} (one thread a run).\n")
+          f"{'; '.join(machines)} (one thread a run; a run with `copied_from` is another report's run of the same "
+          "runner and seed).\n")
     for arena in sorted(by_arena):
         budget = next(iter(next(iter(by_arena[arena].values())).values()))["budget"]
         print(f"## {arena} ({budget[0]} expert + {budget[1]} online data points)\n")
         table(by_arena[arena])
         print()
+    print("What it shows: reports/depth-decision.md, \"What a depth error costs the flight\".")
     return 0
 
 
