@@ -1,12 +1,16 @@
 """`navren depth calibrate`: fit a depth network's range calibration on flight views with the sim's
 depth and write a copy of the checkpoint that carries it (server/depth/calibration.py)."""
 
+import json
+import shutil
 import sys
 from pathlib import Path
 
 import numpy as np
 
 from protocol.depth_shards import read_shards
+from server.depth.calibration import KEY, MAX_FIT_M, apply, check, fit, window_distances
+from server.depth.frame_depth import WEIGHTS, LearnedDepth, twin_path
 
 
 def add_calibrate_parser(dsub) -> None:
@@ -19,8 +23,6 @@ def add_calibrate_parser(dsub) -> None:
 
 
 def cmd_calibrate(args) -> int:
-    from server.depth.calibration import MAX_FIT_M, apply, fit, window_distances, write_calibrated
-    from server.depth.frame_depth import WEIGHTS, LearnedDepth
     from server.rl.method import reward_settings
 
     model = args.model or str(WEIGHTS)
@@ -44,3 +46,18 @@ def cmd_calibrate(args) -> int:
     print(f"{len(maps)} views, {cal['windows']} window distances: log slope {cal['slope']:.3f} -> {after:.3f} "
           f"(pivot {cal['pivot_m']:.3f} m, exponent {cal['exponent']:.3f}) -> {out}")
     return 0
+
+
+def write_calibrated(src: str | Path, out: str | Path, cal: dict, fitted_on: list[str]) -> Path:
+    """A copy of checkpoint `src` (weights, JSON and its ONNX twin, if any) that carries `cal`."""
+    src, out = Path(src), Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(src.with_suffix(".safetensors"), out.with_suffix(".safetensors"))
+    doc = json.loads(src.with_suffix(".json").read_text())
+    doc.setdefault("meta", {})[KEY] = {**check(cal), "fitted_on": fitted_on}
+    out.with_suffix(".json").write_text(json.dumps(doc, indent=1) + "\n")
+    twin = twin_path(src)
+    if twin.is_file():  # the twin names the weights' sha256, which the copy keeps
+        shutil.copyfile(twin, twin_path(out))
+        shutil.copyfile(twin.with_suffix(".json"), twin_path(out).with_suffix(".json"))
+    return out

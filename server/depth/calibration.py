@@ -7,13 +7,9 @@ size does not cost the flight; this squeeze may (reports/depth-noise.md).
 The calibration fits log d_est = a + k log d_true on the reward's window distances of flight views
 with the sim's depth (`navren depth flight-data`, arenas the scoring sets do not use), and undoes it:
 d = pivot · (d_est / pivot)^(1/k), where pivot = exp(a / (1 − k)) is the distance the network reads
-right. It is stored in the checkpoint's JSON (`meta.range_calibration`); `learned` applies it to
-every map.
+right. It is stored in the checkpoint's JSON (`meta.range_calibration`, written by `navren depth
+calibrate`, server/cli/depth_calibrate.py); `learned` applies it to every map.
 """
-
-import json
-import shutil
-from pathlib import Path
 
 import numpy as np
 
@@ -65,20 +61,3 @@ def window_distances(maps: list[np.ndarray], truths: list[np.ndarray], rs) -> tu
         true += [w.d_l, w.d_c, w.d_r]
         est += [window_distance(m[win], rs) for win in (w.left, w.centre, w.right)]
     return np.array(est), np.array(true)
-
-
-def write_calibrated(src: str | Path, out: str | Path, cal: dict, fitted_on: list[str]) -> Path:
-    """A copy of checkpoint `src` (weights, JSON and its ONNX twin, if any) that carries `cal`."""
-    from server.depth.frame_depth import twin_path
-
-    src, out = Path(src), Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(src.with_suffix(".safetensors"), out.with_suffix(".safetensors"))
-    doc = json.loads(src.with_suffix(".json").read_text())
-    doc.setdefault("meta", {})[KEY] = {**check(cal), "fitted_on": fitted_on}
-    out.with_suffix(".json").write_text(json.dumps(doc, indent=1) + "\n")
-    twin = twin_path(src)
-    if twin.is_file():  # the twin names the weights' sha256, which the copy keeps
-        shutil.copyfile(twin, twin_path(out))
-        shutil.copyfile(twin.with_suffix(".json"), twin_path(out).with_suffix(".json"))
-    return out

@@ -9,7 +9,8 @@ import pytest
 
 from protocol.depth_shards import write_manifest, write_shard
 from server.cli.main import main
-from server.depth.calibration import KEY, apply, check, fit, write_calibrated
+from server.cli.depth_calibrate import write_calibrated
+from server.depth.calibration import KEY, apply, check, fit
 from server.depth.frame_depth import WEIGHTS, LearnedDepth
 
 FRAMES = np.random.default_rng(1).integers(0, 256, (30, 90, 160, 3), dtype=np.uint8)
