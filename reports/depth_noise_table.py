@@ -8,10 +8,11 @@ intervals; ratios against SS and against true depth on the same seeds).
 
 import json
 import sys
-from collections import Counter, defaultdict
+from collections import defaultdict
 from pathlib import Path
 
-from server.evaluation.stats import iqm_ci, iqm_of_tasks, iqm_ratio, iqm_ratio_ci, p_improvement
+from seed_runs import run_cells, scores_on_shared_seeds
+from server.evaluation.stats import iqm_ratio, iqm_ratio_ci, p_improvement
 
 RUNS = Path(__file__).resolve().parent / "depth-noise" / "runs"
 
@@ -38,20 +39,16 @@ def against(x: list, y: list) -> str:
 
 def table(runs: dict) -> None:
     variants = sorted(runs, key=order)
-    seeds = sorted(set.intersection(*(set(runs[v]) for v in variants)))
-    score = {v: [[runs[v][s]["safe_flight_mean"] for s in seeds]] for v in variants}
+    seeds, score = scores_on_shared_seeds(runs, variants)
     print("| variant | runs | safe flight per seed (m) | IQM [95 % CI] (m) | × SS [95 % CI], P(> SS) | "
           "× true depth [95 % CI] | flight ends (collision / stuck / cap) |")
     print("|---|---|---|---|---|---|---|")
     for v in variants:
-        lo, hi = iqm_ci(score[v])
-        ends = Counter(e for s in seeds for e in runs[v][s]["ends"])
+        per_seed, iqm, ends = run_cells(runs, v, seeds, score)
         ss = against(score[v], score["ss"]) if v != "ss" and "ss" in score else "–"
         true = against(score[v], score["oracle"]).split(", P")[0] if v not in ("ss", "oracle") and "oracle" in score \
             else "–"
-        print(f"| {name(v)} | {len(seeds)} | {', '.join(f'{x:.1f}' for x in score[v][0])} | "
-              f"{iqm_of_tasks(score[v]):.2f} [{lo:.2f}, {hi:.2f}] | {ss} | {true} | "
-              f"{ends['collision']} / {ends['stuck']} / {ends['cap']} |")
+        print(f"| {name(v)} | {len(seeds)} | {per_seed} | {iqm} | {ss} | {true} | {ends} |")
 
 
 def main() -> int:

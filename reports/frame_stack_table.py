@@ -7,10 +7,11 @@ safe flight, the mean over its flights; IQMs over runs with their 95 % bootstrap
 
 import json
 import sys
-from collections import Counter, defaultdict
+from collections import defaultdict
 from pathlib import Path
 
-from server.evaluation.stats import iqm_ci, iqm_of_tasks, iqm_ratio, iqm_ratio_ci, p_improvement, p_improvement_ci
+from seed_runs import run_cells, scores_on_shared_seeds
+from server.evaluation.stats import iqm_ratio, iqm_ratio_ci, p_improvement, p_improvement_ci
 
 RUNS = Path(__file__).resolve().parent / "frame-stack" / "runs"
 NAMES = {"ss": "SS"}
@@ -30,14 +31,12 @@ def _key(v: str) -> tuple:
 
 def table(runs: dict, variants: list[str], ss: str) -> dict:
     """The rows of `variants` on the seeds they all have, each against `ss`; their scores by variant."""
-    seeds = sorted(set.intersection(*(set(runs[v]) for v in variants)))
-    score = {v: [[runs[v][s]["safe_flight_mean"] for s in seeds]] for v in variants}
+    seeds, score = scores_on_shared_seeds(runs, variants)
     print("| variant | runs | safe flight per seed (m) | IQM [95 % CI] (m) | × SS [95 % CI] | P(> SS) | "
           "flight ends (collision / stuck / cap) | train (s) |")
     print("|---|---|---|---|---|---|---|---|")
     for v in variants:
-        lo, hi = iqm_ci(score[v])
-        ends = Counter(e for s in seeds for e in runs[v][s]["ends"])
+        per_seed, iqm, ends = run_cells(runs, v, seeds, score)
         if v == ss:
             ratio = p = "–"
         else:
@@ -45,9 +44,7 @@ def table(runs: dict, variants: list[str], ss: str) -> dict:
             ratio = f"{iqm_ratio(score[v], score[ss]):.2f} [{rlo:.2f}, {rhi:.2f}]"
             p = f"{p_improvement(score[v], score[ss]):.2f}"
         train = "–" if v.endswith("+guard") else f"{sum(runs[v][s]['train_s'] for s in seeds) / len(seeds):.0f}"
-        print(f"| {name(v)} | {len(seeds)} | {', '.join(f'{x:.1f}' for x in score[v][0])} | "
-              f"{iqm_of_tasks(score[v]):.2f} [{lo:.2f}, {hi:.2f}] | {ratio} | {p} | "
-              f"{ends['collision']} / {ends['stuck']} / {ends['cap']} | {train} |")
+        print(f"| {name(v)} | {len(seeds)} | {per_seed} | {iqm} | {ratio} | {p} | {ends} | {train} |")
     return score
 
 

@@ -1,11 +1,13 @@
 """What the per-seed experiment scripts under reports/ share: a run trained as the report trains it
 (lock-step, in process, at the arena's budget), flown as REPORT.md flies it (the arena's starts and
-random free poses) and written as one run's JSON, and the loop over seeds and variants."""
+random free poses) and written as one run's JSON, the loop over seeds and variants, and the cells
+their tables share."""
 
 import json
 import shutil
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 
 from server.defaults import BUDGETS, EVAL_SEED, MAX_STEPS, RANDOM_POSES
@@ -68,3 +70,19 @@ def each_run(args, runs: Path, work: Path, run) -> None:
             path = run(variant, args.arena, seed, budget, out, work)
             print(f"{args.arena} {variant} seed {seed}: {time.perf_counter() - t0:.0f} s -> {path}",
                   file=sys.stderr, flush=True)
+
+
+def scores_on_shared_seeds(runs: dict, variants: list[str]) -> tuple[list[int], dict]:
+    """(the seeds every variant has, each variant's safe flights on them as one task for server/evaluation/stats.py)."""
+    seeds = sorted(set.intersection(*(set(runs[v]) for v in variants)))
+    return seeds, {v: [[runs[v][s]["safe_flight_mean"] for s in seeds]] for v in variants}
+
+
+def run_cells(runs: dict, v: str, seeds: list[int], score: dict) -> tuple[str, str, str]:
+    """A table row's shared cells: the safe flight per seed, the IQM [95 % CI], and how flights ended."""
+    from server.evaluation.stats import iqm_ci, iqm_of_tasks
+
+    lo, hi = iqm_ci(score[v])
+    ends = Counter(e for s in seeds for e in runs[v][s]["ends"])
+    return (", ".join(f"{x:.1f}" for x in score[v][0]), f"{iqm_of_tasks(score[v]):.2f} [{lo:.2f}, {hi:.2f}]",
+            f"{ends['collision']} / {ends['stuck']} / {ends['cap']}")
